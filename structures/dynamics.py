@@ -1,0 +1,336 @@
+"""Class-1 and Class-k rigid-bar dynamics in non-minimal node coordinates (thesis Ch. 2, App. A, App. C).
+
+The thesis writes the motion as  N'' M + N K = W + Omega P^T  (Eq. 2.41a) with
+K = Cs^T diag(gamma) Cs - Cb^T diag(lambda) Cb  (Eq. 2.41c), splitting every Class-k joint into k coincident
+copies tied by N P = D (Eq. 2.40) and solving a 3c x 3c system for the joint forces Omega (App. C).
+
+Here the shared nodes stay merged (one column of N per physical node), which is the same mechanics with the
+joint forces eliminated: the kinetic energy 1/2 tr(N' M N'^T) with M = Cb^T J Cb + Cr^T m Cr (Eq. 2.39b)
+summed over the bars that meet at a node is exactly the split-node kinetic energy restricted to N P = D.
+Pinned nodes are removed from the unknowns (their reactions are not needed for the motion). The only
+multipliers left are the bar force densities lambda, one per bar, fixed by the second derivative of the
+length constraint b_i^T b_i'' = -|b_i'|^2 (Eq. 2.17):
+
+    N''_f = (W - S diag(gamma) Cs + B diag(lambda) Cb)_f M_ff^-1            (Eqs. 2.37, 2.39a)
+    [(B^T B) o (Cb_f M_ff^-1 Cb_f^T)] lambda = -|B'|^2 - diag(B^T Y Cb^T)    (from Eq. 2.17)
+
+with Y = (W - S diag(gamma) Cs)_f M_ff^-1 and o the elementwise product. M_ff is constant, so its inverse,
+G = Cb_f M_ff^-1 Cb_f^T and H = Cb_f M_ff^-1 are made once. M_ff is block diagonal over the groups of nodes
+that bars connect (a rigid-bar cluster, or a single point mass), so everything is done per cluster: the
+beta x beta system splits into one small dense system per cluster. ``structures.thesis`` implements the
+thesis's split-node path literally; the tests show both give the same accelerations to 1e-10.
+
+For a Class-1 structure with no pins, the cluster systems are 1 x 1 and lambda reduces to Eq. 2.39d.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .model import Structure, StructureError
+
+__all__ = ["Dynamics", "gravity_forces"]
+
+_JIT = dict(cache=True, nogil=True, fastmath=False)
+
+
+def gravity_forces(structure: Structure, g: np.ndarray) -> np.ndarray:
+    """(3, n) node forces W of uniform gravity g (3,), m/s^2, N.
+
+    A uniform bar's weight m g is equivalent to m g / 2 at each end (the generalised force of m g at the
+    centre r = N Cr^T, Eq. 2.22); point masses carry their own weight.
+    """
+    g = np.asarray(g, dtype=float).reshape(3)
+    node_m = structure.Cr.T @ structure.bar_mass + structure.node_mass
+    return g[:, None] * node_m[None, :]
+
+
+@dataclass(frozen=True)
+class _Clusters:
+    """Flat (CSR-like) description of the rigid-bar clusters, for the compiled kernels."""
+
+    node_ptr: np.ndarray  # (C+1,) offsets into nodes
+    nodes: np.ndarray  # (n_free,) free node indices grouped by cluster
+    bar_ptr: np.ndarray  # (C+1,) offsets into bars
+    bars: np.ndarray  # (beta_active,) bar indices grouped by cluster
+    minv_ptr: np.ndarray  # (C+1,) offsets of the n_c x n_c blocks of M_ff^-1
+    minv: np.ndarray
+    g_ptr: np.ndarray  # (C+1,) offsets of the beta_c x beta_c blocks of G
+    g: np.ndarray
+    h_ptr: np.ndarray  # (C+1,) offsets of the beta_c x n_c blocks of H
+    h: np.ndarray
+    sizes: np.ndarray  # (C, 2) nodes and bars per cluster
+
+
+def _clusters(structure: Structure) -> _Clusters:
+    n, free, pm = structure.n, structure.free, structure.pinned_mask
+    act = structure.active_bars
+    bars = structure.bars
+    both_free = act[~pm[bars[act, 0]] & ~pm[bars[act, 1]]] if len(act) else act
+    adj = csr_matrix((np.ones(len(both_free)), (bars[both_free, 0], bars[both_free, 1])), shape=(n, n))
+    _, label = connected_components(adj, directed=False)
+    # cluster id for each free node, renumbered 0..C-1 in order of first appearance
+    ids: dict[int, int] = {}
+    node_cluster = np.full(n, -1)
+    for j in free:
+        node_cluster[j] = ids.setdefault(int(label[j]), len(ids))
+    C = len(ids)
+    bar_cluster = np.array([node_cluster[bars[i, 0]] if not pm[bars[i, 0]] else node_cluster[bars[i, 1]]
+                            for i in act], dtype=np.int64)
+    M = structure.M
+    Cb = structure.Cb
+    node_ptr, bar_ptr, minv_ptr, g_ptr, h_ptr = ([0] for _ in range(5))
+    nodes_l, bars_l, minv_l, g_l, h_l, sizes = [], [], [], [], [], []
+    for c in range(C):
+        nc = np.flatnonzero(node_cluster == c)
+        bc = act[bar_cluster == c] if len(act) else np.zeros(0, dtype=np.int64)
+        Mc = M[np.ix_(nc, nc)]
+        try:
+            Minv = np.linalg.inv(Mc)
+        except np.linalg.LinAlgError:
+            raise StructureError(f"nodes[{nc[0]}]: the mass matrix of its bar cluster is singular") from None
+        Cbc = Cb[np.ix_(bc, nc)]
+        H = Cbc @ Minv  # (beta_c, n_c)  Cb_f M_ff^-1
+        G = H @ Cbc.T  # (beta_c, beta_c)  Cb_f M_ff^-1 Cb_f^T
+        nodes_l.append(nc)
+        bars_l.append(bc)
+        minv_l.append(Minv.ravel())
+        g_l.append(G.ravel())
+        h_l.append(H.ravel())
+        sizes.append((len(nc), len(bc)))
+        node_ptr.append(node_ptr[-1] + len(nc))
+        bar_ptr.append(bar_ptr[-1] + len(bc))
+        minv_ptr.append(minv_ptr[-1] + Minv.size)
+        g_ptr.append(g_ptr[-1] + G.size)
+        h_ptr.append(h_ptr[-1] + H.size)
+
+    def cat(parts: list, dtype: type) -> np.ndarray:
+        return np.ascontiguousarray(np.concatenate(parts).astype(dtype)) if parts else np.zeros(0, dtype)
+
+    return _Clusters(
+        node_ptr=np.array(node_ptr, np.int64), nodes=cat(nodes_l, np.int64),
+        bar_ptr=np.array(bar_ptr, np.int64), bars=cat(bars_l, np.int64),
+        minv_ptr=np.array(minv_ptr, np.int64), minv=cat(minv_l, float),
+        g_ptr=np.array(g_ptr, np.int64), g=cat(g_l, float),
+        h_ptr=np.array(h_ptr, np.int64), h=cat(h_l, float),
+        sizes=np.array(sizes, np.int64).reshape(-1, 2),
+    )
+
+
+# ---------------------------------------------------------------------------------------------- kernels
+# Every kernel takes the model as the same positional arrays (see Dynamics._model):
+#   e0, e1, lsq        bar ends and squared lengths (all bars; only clustered ones are used)
+#   s0, s1, k, z, rho  string ends, stiffness, damping, rest length (App. A)
+#   cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch    cluster tables (_Clusters)
+
+
+@nb.njit(**_JIT)
+def _string_gamma(N, Nd, s0, s1, k, z, rho, gamma):
+    """Force densities of the elastic strings, Eq. A.2, written into gamma (alpha,); slack -> 0."""
+    for j in range(s0.shape[0]):
+        a, b = s0[j], s1[j]
+        sx = N[0, b] - N[0, a]
+        sy = N[1, b] - N[1, a]
+        sz = N[2, b] - N[2, a]
+        ss = sx * sx + sy * sy + sz * sz
+        if ss <= 0.0:
+            gamma[j] = 0.0
+            continue
+        sd = sx * (Nd[0, b] - Nd[0, a]) + sy * (Nd[1, b] - Nd[1, a]) + sz * (Nd[2, b] - Nd[2, a])
+        g = k[j] * (1.0 - rho[j] / np.sqrt(ss)) + z[j] * sd / ss  # Eq. A.2
+        gamma[j] = g if g > 0.0 else 0.0  # a string cannot push (App. A)
+
+
+@nb.njit(**_JIT)
+def _cluster_matrix(N, e0, e1, bars, g_blk, nb_c):
+    """A = (B^T B) o G for one cluster: the bar-multiplier matrix (beta_c, beta_c)."""
+    A = np.empty((nb_c, nb_c))
+    for p in range(nb_c):
+        ip = bars[p]
+        bpx = N[0, e1[ip]] - N[0, e0[ip]]
+        bpy = N[1, e1[ip]] - N[1, e0[ip]]
+        bpz = N[2, e1[ip]] - N[2, e0[ip]]
+        for q in range(p, nb_c):
+            iq = bars[q]
+            dot = (bpx * (N[0, e1[iq]] - N[0, e0[iq]]) + bpy * (N[1, e1[iq]] - N[1, e0[iq]])
+                   + bpz * (N[2, e1[iq]] - N[2, e0[iq]]))
+            A[p, q] = dot * g_blk[p * nb_c + q]
+            A[q, p] = A[p, q]
+    return A
+
+
+@nb.njit(**_JIT)
+def _apply_bar_forces(N, e0, e1, bars, lam, h_blk, nodes, nb_c, nn_c, out):
+    """out[:, nodes] += (B_c diag(lam)) H_c: the motion the bar forces lam cause (Eqs. 2.39a, 2.39c)."""
+    for p in range(nb_c):
+        ip = bars[p]
+        if lam[p] == 0.0:
+            continue
+        fx = (N[0, e1[ip]] - N[0, e0[ip]]) * lam[p]
+        fy = (N[1, e1[ip]] - N[1, e0[ip]]) * lam[p]
+        fz = (N[2, e1[ip]] - N[2, e0[ip]]) * lam[p]
+        row = p * nn_c
+        for q in range(nn_c):
+            h = h_blk[row + q]
+            if h != 0.0:
+                j = nodes[q]
+                out[0, j] += fx * h
+                out[1, j] += fy * h
+                out[2, j] += fz * h
+
+
+@nb.njit(**_JIT)
+def _accel(N, Nd, gamma, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, Ndd, lam_out):
+    """Node accelerations N'' (3, n) into Ndd and bar force densities lambda (beta,) into lam_out."""
+    n = N.shape[1]
+    F = W.copy()
+    for j in range(s0.shape[0]):  # F = W - S diag(gamma) Cs  (Eq. 2.37)
+        a, b = s0[j], s1[j]
+        g = gamma[j]
+        if g == 0.0:
+            continue
+        for d in range(3):
+            t = g * (N[d, b] - N[d, a])
+            F[d, a] += t
+            F[d, b] -= t
+    for j in range(n):
+        Ndd[0, j] = 0.0
+        Ndd[1, j] = 0.0
+        Ndd[2, j] = 0.0
+    for c in range(cnp.shape[0] - 1):
+        n0, nn_c = cnp[c], cnp[c + 1] - cnp[c]
+        b0, nb_c = cbp[c], cbp[c + 1] - cbp[c]
+        nodes = cn[n0:n0 + nn_c]
+        minv = cm[cmp[c]:cmp[c + 1]]
+        # Y = F_f M_ff^-1 on this cluster (the motion without bar forces), written into Ndd
+        for q in range(nn_c):
+            jq = nodes[q]
+            for d in range(3):
+                acc = 0.0
+                for p in range(nn_c):
+                    acc += F[d, nodes[p]] * minv[p * nn_c + q]
+                Ndd[d, jq] = acc
+        if nb_c == 0:
+            continue
+        bars = cb[b0:b0 + nb_c]
+        A = _cluster_matrix(N, e0, e1, bars, cg[cgp[c]:cgp[c + 1]], nb_c)
+        r = np.empty(nb_c)
+        for p in range(nb_c):  # r_i = -|b_i'|^2 - b_i . (Y Cb^T)_i   (Eq. 2.17)
+            i = bars[p]
+            a, b = e0[i], e1[i]
+            acc = 0.0
+            for d in range(3):
+                bd = Nd[d, b] - Nd[d, a]
+                acc -= bd * bd + (N[d, b] - N[d, a]) * (Ndd[d, b] - Ndd[d, a])
+            r[p] = acc
+        lam = np.linalg.solve(A, r)
+        for p in range(nb_c):
+            lam_out[bars[p]] = lam[p]
+        _apply_bar_forces(N, e0, e1, bars, lam, ch[chp[c]:chp[c + 1]], nodes, nb_c, nn_c, Ndd)
+
+
+# ---------------------------------------------------------------------------------------------- API
+class Dynamics:
+    """The equations of motion of one structure under constant external forces, built once per run.
+
+    Args:
+        structure: the structure.
+        W: (3, n) constant external node forces, N (Eq. 2.37); default none.
+        gravity: (3,) uniform gravity, m/s^2, added to W through :func:`gravity_forces`.
+
+    All methods take and return arrays in the user's node numbering: N, Nd, Ndd are (3, n) in m, m/s,
+    m/s^2; gamma is (alpha,) in N/m; lambda is (beta,) in N/m.
+    """
+
+    def __init__(self, structure: Structure, W: np.ndarray | None = None, gravity: np.ndarray | None = None):
+        self.structure = structure
+        n = structure.n
+        W_total = np.zeros((3, n)) if W is None else np.array(W, dtype=float).reshape(3, n)
+        if gravity is not None:
+            W_total = W_total + gravity_forces(structure, gravity)
+        W_total[:, structure.pinned_mask] = 0.0  # loads on pinned nodes go straight to the support
+        self.W = np.ascontiguousarray(W_total)
+        self.clusters = _clusters(structure)
+        s = structure
+        cl = self.clusters
+        # Arrays handed to the compiled kernels (also by structures.integrate).
+        #: (e0, e1, l^2): bar ends and squared lengths, (beta,) each
+        self.bar_args = (np.ascontiguousarray(s.bars[:, 0]), np.ascontiguousarray(s.bars[:, 1]),
+                         np.ascontiguousarray(s.bar_lengths**2))
+        #: (s0, s1, k, z, rho): string ends and properties, (alpha,) each
+        self.string_args = tuple(np.ascontiguousarray(a) for a in (
+            s.strings[:, 0], s.strings[:, 1], s.stiffness, s.damping, s.rest_length))
+        #: cluster tables (see _Clusters)
+        self.cluster_args = (cl.node_ptr, cl.nodes, cl.bar_ptr, cl.bars, cl.minv_ptr, cl.minv,
+                             cl.g_ptr, cl.g, cl.h_ptr, cl.h)
+        self._check_regular()
+
+    def _check_regular(self) -> None:
+        """Refuse bar frameworks whose multiplier matrix is singular at the reference configuration."""
+        cl, s = self.clusters, self.structure
+        N = s.N
+        for c in range(len(cl.sizes)):
+            bars = cl.bars[cl.bar_ptr[c]:cl.bar_ptr[c + 1]]
+            if len(bars) == 0:
+                continue
+            B = (N[:, s.bars[bars, 1]] - N[:, s.bars[bars, 0]])
+            G = cl.g[cl.g_ptr[c]:cl.g_ptr[c + 1]].reshape(len(bars), len(bars))
+            A = (B.T @ B) * G
+            if np.linalg.cond(A) > 1e12:
+                raise StructureError(
+                    f"bars[{bars[0]}]: the bars of its cluster ({len(bars)} bars) have a self-stress "
+                    "(redundant length constraints); the bar forces are not unique")
+
+    # -- pieces of the model -------------------------------------------------------------------------
+    def string_force_densities(self, N: np.ndarray, Nd: np.ndarray) -> np.ndarray:
+        """(alpha,) force densities of the elastic strings, N/m (Eq. A.2; slack strings 0)."""
+        gamma = np.empty(self.structure.alpha)
+        _string_gamma(np.ascontiguousarray(N, float), np.ascontiguousarray(Nd, float), *self.string_args, gamma)
+        return gamma
+
+    def tensions(self, N: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+        """(alpha,) string tensions ||t_i|| = gamma_i ||s_i||, N."""
+        s = self.structure
+        return np.asarray(gamma) * np.linalg.norm(N[:, s.strings[:, 1]] - N[:, s.strings[:, 0]], axis=0)
+
+    def accelerations(self, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray | None = None,
+                      return_lambda: bool = False):
+        """(3, n) node accelerations N'' (Eq. 2.41a); gamma None means the strings' elastic law (Eq. A.2).
+
+        With ``return_lambda`` also returns the (beta,) bar force densities lambda (0 for bars pinned at
+        both ends, which carry no dynamics).
+        """
+        N = np.ascontiguousarray(N, dtype=float)
+        Nd = np.ascontiguousarray(Nd, dtype=float)
+        g = self.string_force_densities(N, Nd) if gamma is None else np.ascontiguousarray(gamma, float)
+        Ndd = np.zeros_like(N)
+        lam = np.zeros(self.structure.beta)
+        self.accelerations_into(N, Nd, g, Ndd, lam)
+        return (Ndd, lam) if return_lambda else Ndd
+
+    def accelerations_into(self, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray, Ndd: np.ndarray,
+                           lam: np.ndarray) -> None:
+        """Hot-path form of :meth:`accelerations`: contiguous float arrays in, results written in place."""
+        e0, e1, _ = self.bar_args
+        _accel(N, Nd, gamma, self.W, e0, e1, self.string_args[0], self.string_args[1], *self.cluster_args,
+               Ndd, lam)
+
+    # -- invariants ----------------------------------------------------------------------------------
+    def energy(self, N: np.ndarray, Nd: np.ndarray) -> tuple[float, float]:
+        """(kinetic, potential) energy, J: 1/2 tr(N' M N'^T); 1/2 sum k (|s| - rho)_+^2 - tr(W^T N)."""
+        s = self.structure
+        T = 0.5 * float(np.einsum("di,ij,dj->", Nd, s.M, Nd))
+        L = np.linalg.norm(N[:, s.strings[:, 1]] - N[:, s.strings[:, 0]], axis=0)
+        V = 0.5 * float(np.sum(s.stiffness * np.maximum(L - s.rest_length, 0.0) ** 2)) - float(np.sum(self.W * N))
+        return T, V
+
+    def momentum(self, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Linear momentum N' M 1 (3,), kg m/s, and angular momentum about the origin
+        sum_ij M_ij n_i x n_j' (3,), kg m^2/s (bar translation plus J b x b', Section 2.3)."""
+        P = Nd @ self.structure.M  # (3, n): column i is sum_j M_ij n_j'
+        return P.sum(axis=1), np.cross(N.T, P.T).sum(axis=0)

@@ -1,0 +1,309 @@
+"""Time steppers for the node-coordinate dynamics: fixed-step RK4 (compiled) and adaptive DOP853 (scipy),
+both projecting onto the constraint manifold after every step, with a divergence check.
+
+The constraints are the bar lengths |b_i| = l_i (Eq. 2.16) and, at the velocity level, b_i . b_i' = 0
+(Eq. 2.17); joints hold exactly because shared nodes are one column of N, and pinned nodes are never moved.
+The projection is the M-metric one (the smallest change in kinetic-energy norm): a Newton iteration
+dN = B diag(mu) Cb_f M^-1 for the positions, then one linear correction of the same form for the velocities
+— the same matrices the multiplier solve uses, so it costs one small solve per cluster.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numba as nb
+import numpy as np
+from scipy.integrate import DOP853
+
+from .dynamics import Dynamics, _accel, _apply_bar_forces, _cluster_matrix, _string_gamma
+
+__all__ = ["project_state", "rk4", "dop853", "StepResult", "DIVERGED_BAR_ERROR"]
+
+_JIT = dict(cache=True, nogil=True, fastmath=False)
+
+#: a relative bar-length error above this after projection means the run has diverged
+DIVERGED_BAR_ERROR = 1e-6
+
+@nb.njit(**_JIT)
+def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_iter):
+    """Project positions onto |b_i| = l_i and velocities onto b_i . b_i' = 0, in the M metric.
+
+    Newton steps dN = (B diag(mu)) Cb_f M^-1 with [(B^T B) o G] mu = -c, c_i = (|b_i|^2 - l_i^2)/2; then the
+    velocity correction of the same form. Returns the largest relative bar-length error left, |b|/l - 1.
+    """
+    worst = 0.0
+    for c in range(cnp.shape[0] - 1):
+        n0, nn_c = cnp[c], cnp[c + 1] - cnp[c]
+        b0, nb_c = cbp[c], cbp[c + 1] - cbp[c]
+        if nb_c == 0:
+            continue
+        nodes = cn[n0:n0 + nn_c]
+        bars = cb[b0:b0 + nb_c]
+        g_blk = cg[cgp[c]:cgp[c + 1]]
+        h_blk = ch[chp[c]:chp[c + 1]]
+        rhs = np.empty(nb_c)
+        for it in range(max_iter):
+            err = 0.0
+            for p in range(nb_c):
+                i = bars[p]
+                ss = 0.0
+                for d in range(3):
+                    bd = N[d, e1[i]] - N[d, e0[i]]
+                    ss += bd * bd
+                rhs[p] = -0.5 * (ss - lsq[i])
+                e = abs(ss - lsq[i]) / lsq[i]
+                if e > err:
+                    err = e
+            if err <= tol:
+                break
+            A = _cluster_matrix(N, e0, e1, bars, g_blk, nb_c)
+            mu = np.linalg.solve(A, rhs)
+            _apply_bar_forces(N.copy(), e0, e1, bars, mu, h_blk, nodes, nb_c, nn_c, N)
+        A = _cluster_matrix(N, e0, e1, bars, g_blk, nb_c)
+        for p in range(nb_c):
+            i = bars[p]
+            acc = 0.0
+            for d in range(3):
+                acc += (N[d, e1[i]] - N[d, e0[i]]) * (Nd[d, e1[i]] - Nd[d, e0[i]])
+            rhs[p] = -acc
+        nu = np.linalg.solve(A, rhs)
+        _apply_bar_forces(N, e0, e1, bars, nu, h_blk, nodes, nb_c, nn_c, Nd)
+        for p in range(nb_c):
+            i = bars[p]
+            ss = 0.0
+            for d in range(3):
+                bd = N[d, e1[i]] - N[d, e0[i]]
+                ss += bd * bd
+            e = abs(np.sqrt(ss / lsq[i]) - 1.0)
+            if e > worst:
+                worst = e
+    return worst
+
+
+@nb.njit(**_JIT)
+def _rhs_gamma(N, Nd, gamma, use_strings, s0, s1, k, z, rho):
+    if use_strings:
+        _string_gamma(N, Nd, s0, s1, k, z, rho, gamma)
+
+
+@nb.njit(**_JIT)
+def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
+               e0, e1, lsq, s0, s1, k, z, rho, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch,
+               out_every, N_out, Nd_out, gamma_out, lam_scratch, bar_error_limit):
+    """Take nsteps classical RK4 steps of (N, N') in place, projecting onto the constraints after each.
+
+    gamma_in holds gamma for the control mode (use_strings False: zero-order hold over the steps);
+    with use_strings True the strings' elastic law (Eq. A.2) gives gamma at every stage.
+    Every out_every steps the state is written to N_out/Nd_out/gamma_out (row m for the m-th sample).
+    Returns (steps taken, samples written, status): status 0 ok, 1 non-finite state, 2 constraint blow-up.
+    """
+    n = N.shape[1]
+    alpha = s0.shape[0]
+    g = gamma_in.copy()
+    k1x = np.empty((3, n)); k1v = np.empty((3, n))
+    k2x = np.empty((3, n)); k2v = np.empty((3, n))
+    k3x = np.empty((3, n)); k3v = np.empty((3, n))
+    k4v = np.empty((3, n))
+    Nt = np.empty((3, n)); Ndt = np.empty((3, n))
+    pinned = np.ones(n, dtype=np.bool_)
+    for j in cn:
+        pinned[j] = False
+    written = 0
+    for step in range(nsteps):
+        _rhs_gamma(N, Nd, g, use_strings, s0, s1, k, z, rho)
+        _accel(N, Nd, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, k1v, lam_scratch)
+        for d in range(3):
+            for j in range(n):
+                k1x[d, j] = Nd[d, j]
+                Nt[d, j] = N[d, j] + 0.5 * dt * Nd[d, j]
+                Ndt[d, j] = Nd[d, j] + 0.5 * dt * k1v[d, j]
+        _rhs_gamma(Nt, Ndt, g, use_strings, s0, s1, k, z, rho)
+        _accel(Nt, Ndt, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, k2v, lam_scratch)
+        for d in range(3):
+            for j in range(n):
+                k2x[d, j] = Ndt[d, j]
+                Nt[d, j] = N[d, j] + 0.5 * dt * Ndt[d, j]
+                Ndt[d, j] = Nd[d, j] + 0.5 * dt * k2v[d, j]
+        _rhs_gamma(Nt, Ndt, g, use_strings, s0, s1, k, z, rho)
+        _accel(Nt, Ndt, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, k3v, lam_scratch)
+        for d in range(3):
+            for j in range(n):
+                k3x[d, j] = Ndt[d, j]
+                Nt[d, j] = N[d, j] + dt * Ndt[d, j]
+                Ndt[d, j] = Nd[d, j] + dt * k3v[d, j]
+        _rhs_gamma(Nt, Ndt, g, use_strings, s0, s1, k, z, rho)
+        _accel(Nt, Ndt, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, k4v, lam_scratch)
+        finite = True
+        for d in range(3):
+            for j in range(n):
+                if pinned[j]:
+                    continue
+                N[d, j] += dt / 6.0 * (k1x[d, j] + 2.0 * k2x[d, j] + 2.0 * k3x[d, j] + Ndt[d, j])
+                Nd[d, j] += dt / 6.0 * (k1v[d, j] + 2.0 * k2v[d, j] + 2.0 * k3v[d, j] + k4v[d, j])
+                if not (np.isfinite(N[d, j]) and np.isfinite(Nd[d, j])):
+                    finite = False
+        if not finite:
+            return step, written, 1
+        if project:
+            err = _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, 8)
+            if not err < bar_error_limit:
+                return step + 1, written, 2
+        if out_every > 0 and (step + 1) % out_every == 0:
+            _rhs_gamma(N, Nd, g, use_strings, s0, s1, k, z, rho)
+            for d in range(3):
+                for j in range(n):
+                    N_out[written, d, j] = N[d, j]
+                    Nd_out[written, d, j] = Nd[d, j]
+            for j in range(alpha):
+                gamma_out[written, j] = g[j]
+            written += 1
+    return nsteps, written, 0
+
+
+# ---------------------------------------------------------------------------------------------- API
+@dataclasses.dataclass
+class StepResult:
+    """What a stepper returns.
+
+    N, Nd: (3, n) final state. samples: (t (m,), N (m,3,n), Nd (m,3,n), gamma (m,alpha)) recorded states.
+    status: "ok" or "diverged: <why>". steps: steps taken. evaluations: right-hand-side evaluations.
+    """
+
+    N: np.ndarray
+    Nd: np.ndarray
+    t: np.ndarray
+    N_out: np.ndarray
+    Nd_out: np.ndarray
+    gamma_out: np.ndarray
+    status: str
+    steps: int
+    evaluations: int
+
+
+def project_state(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, tol: float = 1e-15,
+            max_iter: int = 50) -> tuple[np.ndarray, np.ndarray, float]:
+    """Copies of (N, N') projected onto the bar-length constraints (M metric) and the relative bar-length
+    error left, max | |b_i|/l_i - 1 |. Pinned nodes keep their positions and get zero velocity."""
+    N = np.array(N, dtype=float)
+    Nd = np.array(Nd, dtype=float)
+    Nd[:, dyn.structure.pinned_mask] = 0.0
+    N[:, dyn.structure.pinned_mask] = dyn.structure.N[:, dyn.structure.pinned_mask]
+    cl = dyn.cluster_args
+    err = _project(N, Nd, *dyn.bar_args, cl[0], cl[1], cl[2], cl[3], cl[6], cl[7], cl[8], cl[9], tol, max_iter)
+    return N, Nd, float(err)
+
+
+_STATUS = {1: "diverged: the state became non-finite", 2: "diverged: bar-length constraint violation blew up"}
+
+
+def rk4(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, dt: float, nsteps: int, *, t0: float = 0.0,
+        gamma: np.ndarray | None = None, out_every: int = 1, project: bool = True, tol: float = 1e-15,
+        bar_error_limit: float = DIVERGED_BAR_ERROR) -> StepResult:
+    """nsteps classical RK4 steps of size dt, s (compiled loop), recording every out_every steps.
+
+    gamma: (alpha,) force densities held over the steps (the control input), N/m; None uses the strings'
+    elastic law (Eq. A.2) at every stage. project: correct onto the constraints after each step.
+    """
+    s = dyn.structure
+    N = np.array(N, dtype=float)
+    Nd = np.array(Nd, dtype=float)
+    m = nsteps // out_every if out_every > 0 else 0
+    N_out = np.empty((m, 3, s.n))
+    Nd_out = np.empty((m, 3, s.n))
+    g_out = np.empty((m, s.alpha))
+    use_strings = gamma is None
+    g = np.zeros(s.alpha) if gamma is None else np.ascontiguousarray(gamma, float)
+    taken, written, status = _rk4_steps(
+        N, Nd, g, use_strings, dyn.W, float(dt), int(nsteps), bool(project), float(tol),
+        *dyn.bar_args, *dyn.string_args, *dyn.cluster_args, int(out_every), N_out, Nd_out, g_out,
+        np.zeros(s.beta), float(bar_error_limit))
+    t = t0 + dt * out_every * np.arange(1, written + 1)
+    return StepResult(N, Nd, t, N_out[:written], Nd_out[:written], g_out[:written],
+                      _STATUS.get(int(status), "ok"), int(taken), 4 * int(taken))
+
+
+def dop853(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, t_out: np.ndarray, *, t0: float = 0.0,
+           rtol: float = 1e-10, atol: float = 1e-12, gamma: np.ndarray | None = None, project: bool = True,
+           max_step: float = np.inf, progress: Callable[[float], None] | None = None,
+           bar_error_limit: float = DIVERGED_BAR_ERROR) -> StepResult:
+    """Adaptive 8th-order Dormand-Prince (scipy's DOP853) from t0 to t_out[-1], s, sampling at t_out (m,).
+
+    After every accepted step the state is projected onto the constraints and the solver restarted from
+    the projected state (its derivative recomputed), so the drift never accumulates; the samples are taken
+    from the step's dense output and projected too. progress(t) is called after each step.
+    """
+    s = dyn.structure
+    free = s.free
+    nf = len(free)
+    Nfull = np.array(N, dtype=float)
+    Ndfull = np.array(Nd, dtype=float)
+    Ndd = np.zeros((3, s.n))
+    lam = np.zeros(s.beta)
+    g = np.zeros(s.alpha) if gamma is None else np.ascontiguousarray(gamma, float)
+    counter = [0]
+
+    def unpack(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Nfull[:, free] = y[:3 * nf].reshape(3, nf)
+        Ndfull[:, free] = y[3 * nf:].reshape(3, nf)
+        return Nfull, Ndfull
+
+    def pack(Nx: np.ndarray, Ndx: np.ndarray) -> np.ndarray:
+        return np.concatenate([Nx[:, free].ravel(), Ndx[:, free].ravel()])
+
+    def fun(t: float, y: np.ndarray) -> np.ndarray:
+        counter[0] += 1
+        Nx, Ndx = unpack(y)
+        if gamma is None:
+            _string_gamma(Nx, Ndx, *dyn.string_args, g)
+        dyn.accelerations_into(Nx, Ndx, g, Ndd, lam)
+        return np.concatenate([y[3 * nf:], Ndd[:, free].ravel()])
+
+    def projected(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        Nx, Ndx = unpack(y)
+        return project_state(dyn, Nx, Ndx) if project else (Nx.copy(), Ndx.copy(), 0.0)
+
+    t_out = np.asarray(t_out, dtype=float)
+    m = len(t_out)
+    N_out = np.empty((m, 3, s.n))
+    Nd_out = np.empty((m, 3, s.n))
+    g_out = np.empty((m, s.alpha))
+    solver = DOP853(fun, t0, pack(Nfull, Ndfull), float(t_out[-1]), rtol=rtol, atol=atol, max_step=max_step)
+    i = 0
+    steps = 0
+    status = "ok"
+    while i < m:
+        msg = solver.step()
+        steps += 1
+        if solver.status == "failed":
+            status = f"diverged: adaptive step failed at t = {solver.t:.6g} s ({msg})"
+            break
+        if not np.all(np.isfinite(solver.y)):
+            status = "diverged: the state became non-finite"
+            break
+        dense = solver.dense_output()
+        while i < m and t_out[i] <= solver.t + 1e-12 * max(1.0, abs(solver.t)):
+            Nx, Ndx, _ = projected(dense(t_out[i]))
+            N_out[i], Nd_out[i] = Nx, Ndx
+            if gamma is None:
+                _string_gamma(Nx, Ndx, *dyn.string_args, g)
+            g_out[i] = g
+            i += 1
+        Nx, Ndx, err = projected(solver.y)
+        if err > bar_error_limit:
+            status = "diverged: bar-length constraint violation blew up"
+            break
+        if project:
+            solver.y = pack(Nx, Ndx)
+            solver.f = fun(solver.t, solver.y)
+        if progress is not None:
+            progress(solver.t)
+        if solver.status == "finished" and i < m:  # floating-point end effects: take the last state
+            while i < m:
+                N_out[i], Nd_out[i] = Nx, Ndx
+                g_out[i] = g
+                i += 1
+    Nx, Ndx = (N_out[i - 1], Nd_out[i - 1]) if i else (np.array(N, float), np.array(Nd, float))
+    return StepResult(Nx.copy(), Ndx.copy(), t_out[:i], N_out[:i], Nd_out[:i], g_out[:i], status, steps,
+                      counter[0])

@@ -1,0 +1,440 @@
+"""The immutable description of a tensegrity structure (the thesis's N, Cb, Cs and member properties).
+
+A :class:`Structure` is what is built: nodes, bars, strings, pins and their physical properties. It holds
+no simulation state; that lives in :class:`State` (and in :class:`structures.simulate.Trajectory`), the way
+MuJoCo keeps ``MjData`` apart from ``MjModel``.
+
+Conventions (thesis Section 2.4):
+- ``N``: (3, n) node matrix, metres; column i is node i (0-based here, ``n{i+1}`` in the thesis).
+- bar i joins ``bars[i] = (a, b)``; its vector is ``b_i = n_b - n_a`` so that ``B = N Cb^T`` with
+  ``Cb[i, a] = -1``, ``Cb[i, b] = +1``.
+- string j joins ``strings[j] = (a, b)``; ``s_j = n_b - n_a`` and ``S = N Cs^T`` likewise.
+- ``Cr[i, a] = Cr[i, b] = 1/2`` locates bar centres, ``R = N Cr^T`` (Eq. 2.22).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable, Sequence
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Structure", "State", "StructureError", "connectivity_matrix"]
+
+#: Defaults for member properties (documented in the README).
+DEFAULT_BAR_MASS = 1.0  # kg
+DEFAULT_BAR_RADIUS = 0.0  # m: thin-rod inertia J = m/12
+DEFAULT_STIFFNESS = 100.0  # N/m (the thesis's k)
+DEFAULT_DAMPING = 0.0  # N s/m (the thesis's z)
+
+
+class StructureError(ValueError):
+    """A user mistake in a structure or scenario: the message names the field and the member."""
+
+
+def _fail(field: str, message: str) -> None:
+    raise StructureError(f"{field}: {message}")
+
+
+def connectivity_matrix(members: np.ndarray, n: int) -> np.ndarray:
+    """(m, n) matrix with -1 at each member's first node and +1 at its second (``Cb`` or ``Cs``)."""
+    C = np.zeros((len(members), n))
+    if len(members):
+        rows = np.arange(len(members))
+        C[rows, members[:, 0]] = -1.0
+        C[rows, members[:, 1]] = 1.0
+    return C
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+def _as_float_vector(value: Any, count: int, field: str, default: float | None) -> np.ndarray:
+    if value is None:
+        if default is None:
+            raise StructureError(f"{field}: required")
+        return np.full(count, float(default))
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(count, float(arr))
+    if arr.shape != (count,):
+        _fail(field, f"expected {count} values, got shape {arr.shape}")
+    return arr
+
+
+def _as_pairs(value: Any, field: str) -> np.ndarray:
+    arr = np.asarray(value if value is not None else np.zeros((0, 2)), dtype=float)
+    if arr.size == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        _fail(field, f"expected a list of node pairs, got shape {arr.shape}")
+    bad = np.flatnonzero(~np.isfinite(arr).all(axis=1) | (arr != np.round(arr)).any(axis=1))
+    if len(bad):
+        _fail(f"{field}[{bad[0]}].nodes", f"node indices must be whole numbers, got {arr[bad[0]].tolist()}")
+    return arr.astype(np.int64)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Structure:
+    """An immutable tensegrity structure.
+
+    Attributes (arrays are read-only):
+        N: (3, n) node coordinates in the reference configuration, metres. Bar lengths are taken from here.
+        bars: (beta, 2) node indices of each bar.
+        bar_mass: (beta,) kg.  bar_radius: (beta,) m (enters the inertia J of Eq. 2.12).
+        strings: (alpha, 2) node indices of each string.
+        stiffness: (alpha,) k, N/m.  damping: (alpha,) z, N s/m.  rest_length: (alpha,) rho, m (Eq. A.1).
+        pinned: sorted tuple of node indices fixed in space.
+        node_mass: (n,) point masses, kg (needed for a free node that belongs to no bar).
+        labels: node labels, default ``n1 .. nn`` as in the thesis.
+        name: free text.
+        meta: free-form metadata (e.g. the preset and parameters it was built from); not used by physics.
+    """
+
+    N: np.ndarray
+    bars: np.ndarray
+    strings: np.ndarray
+    bar_mass: np.ndarray
+    bar_radius: np.ndarray
+    stiffness: np.ndarray
+    damping: np.ndarray
+    rest_length: np.ndarray
+    pinned: tuple[int, ...] = ()
+    node_mass: np.ndarray | None = None
+    labels: tuple[str, ...] = ()
+    name: str = ""
+    meta: dict = dataclasses.field(default_factory=dict)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def build(
+        cls,
+        N: Any,
+        bars: Any = (),
+        strings: Any = (),
+        *,
+        bar_mass: Any = None,
+        bar_radius: Any = None,
+        stiffness: Any = None,
+        damping: Any = None,
+        rest_length: Any = None,
+        pinned: Iterable[int] = (),
+        node_mass: Any = None,
+        labels: Sequence[str] | None = None,
+        name: str = "",
+        meta: dict | None = None,
+    ) -> "Structure":
+        """Build from member lists. ``N`` is a (3, n) matrix, or an (n, 2|3) list of points (2D points get z = 0).
+
+        Scalars broadcast over members. ``rest_length`` defaults to each string's length in ``N``
+        (no tension). Raises :class:`StructureError` on any invalid input.
+        """
+        Nm = _as_node_matrix(N, "nodes")
+        n = Nm.shape[1]
+        B = _as_pairs(bars, "bars")
+        S = _as_pairs(strings, "strings")
+        beta, alpha = len(B), len(S)
+        bm = _as_float_vector(bar_mass, beta, "bars.mass", DEFAULT_BAR_MASS)
+        br = _as_float_vector(bar_radius, beta, "bars.radius", DEFAULT_BAR_RADIUS)
+        k = _as_float_vector(stiffness, alpha, "strings.stiffness", DEFAULT_STIFFNESS)
+        z = _as_float_vector(damping, alpha, "strings.damping", DEFAULT_DAMPING)
+        if rest_length is None:
+            _check_indices(S, n, "strings")
+            rho = np.linalg.norm(Nm[:, S[:, 1]] - Nm[:, S[:, 0]], axis=0) if alpha else np.zeros(0)
+        else:
+            rho = _as_float_vector(rest_length, alpha, "strings.rest_length", None)
+        nm = _as_float_vector(node_mass, n, "node_mass", 0.0)
+        pins = [int(p) for p in pinned]
+        return cls(
+            N=Nm, bars=B, strings=S, bar_mass=bm, bar_radius=br, stiffness=k, damping=z,
+            rest_length=rho, pinned=tuple(pins), node_mass=nm,
+            labels=tuple(labels) if labels is not None else (), name=name, meta=dict(meta or {}),
+        )
+
+    @classmethod
+    def from_matrices(cls, N: Any, Cb: Any, Cs: Any, **kwargs: Any) -> "Structure":
+        """Build from the thesis's matrices: ``N`` (3, n), ``Cb`` (beta, n), ``Cs`` (alpha, n).
+
+        Each row of ``Cb``/``Cs`` must hold exactly one -1 (first node) and one +1 (second node).
+        Other keyword arguments as in :meth:`build`.
+        """
+        Nm = _as_node_matrix(N, "N")
+        pairs = []
+        for field, C in (("Cb", Cb), ("Cs", Cs)):
+            C = np.asarray(C, dtype=float).reshape(-1, Nm.shape[1]) if np.size(C) else np.zeros((0, Nm.shape[1]))
+            if C.shape[1] != Nm.shape[1]:
+                _fail(field, f"expected {Nm.shape[1]} columns (one per node), got {C.shape[1]}")
+            rows = []
+            for i, row in enumerate(C):
+                neg, pos = np.flatnonzero(row == -1), np.flatnonzero(row == 1)
+                if len(neg) != 1 or len(pos) != 1 or np.count_nonzero(row) != 2:
+                    _fail(f"{field}[{i}]", "each row needs exactly one -1 and one +1")
+                rows.append((neg[0], pos[0]))
+            pairs.append(np.array(rows, dtype=np.int64).reshape(-1, 2))
+        return cls.build(Nm, pairs[0], pairs[1], **kwargs)
+
+    def __post_init__(self) -> None:
+        n = np.asarray(self.N).shape[1] if np.ndim(self.N) == 2 else 0
+        nm = self.node_mass if self.node_mass is not None else np.zeros(n)
+        object.__setattr__(self, "N", _frozen(np.asarray(self.N, dtype=float)))
+        for f in ("bars", "strings"):
+            object.__setattr__(self, f, _frozen(np.asarray(getattr(self, f), dtype=np.int64).reshape(-1, 2)))
+        for f in ("bar_mass", "bar_radius", "stiffness", "damping", "rest_length"):
+            object.__setattr__(self, f, _frozen(np.asarray(getattr(self, f), dtype=float).reshape(-1)))
+        object.__setattr__(self, "node_mass", _frozen(np.asarray(nm, dtype=float).reshape(-1)))
+        object.__setattr__(self, "pinned", tuple(int(p) for p in self.pinned))
+        if not self.labels:
+            object.__setattr__(self, "labels", tuple(f"n{i + 1}" for i in range(n)))
+        else:
+            object.__setattr__(self, "labels", tuple(str(s) for s in self.labels))
+        self._validate()
+
+    # ------------------------------------------------------------------ validation
+    def _validate(self) -> None:
+        N = self.N
+        if N.ndim != 2 or N.shape[0] != 3:
+            _fail("nodes", f"expected a (3, n) node matrix, got shape {N.shape}")
+        n = N.shape[1]
+        if n == 0:
+            _fail("nodes", "a structure needs at least one node")
+        bad = np.flatnonzero(~np.isfinite(N).all(axis=0))
+        if len(bad):
+            _fail(f"nodes[{bad[0]}]", f"coordinates must be finite numbers, got {N[:, bad[0]].tolist()}")
+        for field, members in (("bars", self.bars), ("strings", self.strings)):
+            _check_indices(members, n, field)
+            seen: dict[tuple[int, int], int] = {}
+            for i, (a, b) in enumerate(members):
+                key = (min(a, b), max(a, b))
+                if key in seen:
+                    _fail(f"{field}[{i}]", f"duplicates {field}[{seen[key]}] (both join nodes {key[0]} and {key[1]})")
+                seen[key] = i
+        beta, alpha = len(self.bars), len(self.strings)
+        for field, arr, count in (
+            ("bars.mass", self.bar_mass, beta), ("bars.radius", self.bar_radius, beta),
+            ("strings.stiffness", self.stiffness, alpha), ("strings.damping", self.damping, alpha),
+            ("strings.rest_length", self.rest_length, alpha), ("node_mass", self.node_mass, n),
+        ):
+            group, prop = field.split(".") if "." in field else (field, "")
+            if arr.shape != (count,):
+                _fail(field, f"expected {count} values, got {arr.shape[0]}")
+            where = f"{group}[{{}}].{prop}" if prop else f"{group}[{{}}]"
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if len(bad):
+                _fail(where.format(bad[0]), f"must be a finite number, got {arr[bad[0]]}")
+            bad = np.flatnonzero(arr < 0)
+            if len(bad):
+                _fail(where.format(bad[0]), f"must not be negative, got {arr[bad[0]]}")
+        if beta:
+            lengths = self.bar_lengths
+            bad = np.flatnonzero(lengths <= 1e-12 * max(1.0, float(np.abs(N).max())))
+            if len(bad):
+                a, b = self.bars[bad[0]]
+                _fail(f"bars[{bad[0]}]", f"zero length: nodes {a} and {b} coincide")
+            bad = np.flatnonzero(self.bar_mass <= 0)
+            if len(bad):
+                _fail(f"bars[{bad[0]}].mass", "must be positive")
+        pins = self.pinned
+        for i, p in enumerate(pins):
+            if not 0 <= p < n:
+                _fail(f"pinned[{i}]", f"node {p} is out of range (structure has {n} nodes, 0..{n - 1})")
+        if len(set(pins)) != len(pins):
+            dup = next(p for p in pins if pins.count(p) > 1)
+            _fail("pinned", f"node {dup} is pinned twice")
+        if len(self.labels) != n:
+            _fail("labels", f"expected {n} labels, got {len(self.labels)}")
+        # A free node with no mass has no dynamics: it must belong to a bar or carry a point mass.
+        in_bar = np.zeros(n, dtype=bool)
+        in_bar[self.bars.reshape(-1)] = True
+        massless = np.flatnonzero(~in_bar & (self.node_mass <= 0) & ~self.pinned_mask)
+        if len(massless):
+            _fail(f"nodes[{massless[0]}]", "free node with no mass: it belongs to no bar; pin it or give it a node_mass")
+        # A bar with both ends pinned carries no dynamics; it is kept but left out of the solve.
+
+    # ------------------------------------------------------------------ derived quantities
+    @property
+    def n(self) -> int:
+        """Number of nodes."""
+        return self.N.shape[1]
+
+    @property
+    def beta(self) -> int:
+        """Number of bars (the thesis's beta)."""
+        return len(self.bars)
+
+    @property
+    def alpha(self) -> int:
+        """Number of strings (the thesis's alpha)."""
+        return len(self.strings)
+
+    @cached_property
+    def Cb(self) -> np.ndarray:
+        """(beta, n) bar connectivity, B = N Cb^T (Section 2.4)."""
+        return _frozen(connectivity_matrix(self.bars, self.n))
+
+    @cached_property
+    def Cs(self) -> np.ndarray:
+        """(alpha, n) string connectivity, S = N Cs^T (Section 2.4)."""
+        return _frozen(connectivity_matrix(self.strings, self.n))
+
+    @cached_property
+    def Cr(self) -> np.ndarray:
+        """(beta, n) bar-centre connectivity, R = N Cr^T (Eq. 2.22)."""
+        return _frozen(np.abs(self.Cb) / 2.0)
+
+    @cached_property
+    def bar_lengths(self) -> np.ndarray:
+        """(beta,) bar lengths l in the reference configuration, m."""
+        return _frozen(np.linalg.norm(self.N @ self.Cb.T, axis=0) if self.beta else np.zeros(0))
+
+    @cached_property
+    def string_lengths(self) -> np.ndarray:
+        """(alpha,) string lengths ||s|| in the reference configuration, m."""
+        return _frozen(np.linalg.norm(self.N @ self.Cs.T, axis=0) if self.alpha else np.zeros(0))
+
+    @cached_property
+    def J(self) -> np.ndarray:
+        """(beta,) J = m/12 + m r^2 / (4 l^2), kg (Eq. 2.12)."""
+        m, r, l = self.bar_mass, self.bar_radius, self.bar_lengths
+        return _frozen(m / 12.0 + m * r**2 / (4.0 * l**2))
+
+    @cached_property
+    def M(self) -> np.ndarray:
+        """(n, n) mass matrix M = Cb^T J Cb + Cr^T m Cr (Eq. 2.39b), plus point masses on the diagonal."""
+        M = self.Cb.T @ (self.J[:, None] * self.Cb) + self.Cr.T @ (self.bar_mass[:, None] * self.Cr)
+        M = M + np.diag(self.node_mass)
+        return _frozen(M)
+
+    @cached_property
+    def pinned_mask(self) -> np.ndarray:
+        """(n,) True where a node is pinned."""
+        mask = np.zeros(self.n, dtype=bool)
+        mask[list(self.pinned)] = True
+        return _frozen(mask)
+
+    @cached_property
+    def free(self) -> np.ndarray:
+        """Indices of the free (not pinned) nodes."""
+        return _frozen(np.flatnonzero(~self.pinned_mask))
+
+    @cached_property
+    def bars_per_node(self) -> np.ndarray:
+        """(n,) how many bars meet at each node."""
+        return _frozen(np.bincount(self.bars.reshape(-1), minlength=self.n))
+
+    @property
+    def class_k(self) -> int:
+        """The class k: the most bars meeting at any node (Section 2.5); 1 when no bars share a node."""
+        return int(max(1, self.bars_per_node.max(initial=0)))
+
+    @cached_property
+    def active_bars(self) -> np.ndarray:
+        """Indices of bars with at least one free end (a bar pinned at both ends has no dynamics)."""
+        pm = self.pinned_mask
+        return _frozen(np.flatnonzero(~(pm[self.bars[:, 0]] & pm[self.bars[:, 1]])) if self.beta else np.zeros(0, int))
+
+    @property
+    def dof(self) -> int:
+        """Node coordinates free to move, 3 x (free nodes): the thesis's count of degrees of freedom (Sec. 4.3)."""
+        return 3 * len(self.free)
+
+    @cached_property
+    def mechanism_dof(self) -> int:
+        """True degrees of freedom: free coordinates less the independent bar-length constraints."""
+        act = self.active_bars
+        if len(act) == 0:
+            return self.dof
+        Jac = np.zeros((len(act), 3 * self.n))
+        B = self.N @ self.Cb.T
+        for r, i in enumerate(act):
+            a, b = self.bars[i]
+            Jac[r, 3 * b:3 * b + 3] += B[:, i]
+            Jac[r, 3 * a:3 * a + 3] -= B[:, i]
+        cols = np.concatenate([np.arange(3 * j, 3 * j + 3) for j in self.free]) if len(self.free) else []
+        return self.dof - int(np.linalg.matrix_rank(Jac[:, cols])) if len(cols) else 0
+
+    @property
+    def total_mass(self) -> float:
+        """Total mass, kg: bars plus point masses."""
+        return float(self.bar_mass.sum() + self.node_mass.sum())
+
+    @cached_property
+    def planar(self) -> bool:
+        """True when every node has z = 0 (a 2D structure of the thesis's Chapters 2-3)."""
+        return bool(np.all(self.N[2] == 0.0))
+
+    # ------------------------------------------------------------------ editing (returns new structures)
+    def replace(self, **changes: Any) -> "Structure":
+        """A copy with some fields replaced; validated like any new structure."""
+        return dataclasses.replace(self, **changes)
+
+    def with_nodes(self, N: Any) -> "Structure":
+        """The same members on new node positions (bar lengths follow the new positions)."""
+        return self.replace(N=_as_node_matrix(N, "nodes"))
+
+    def summary(self) -> dict[str, Any]:
+        """Counts and derived figures, as ``tensegrity info`` prints them."""
+        return {
+            "name": self.name,
+            "nodes": self.n,
+            "bars": self.beta,
+            "strings": self.alpha,
+            "pinned": len(self.pinned),
+            "class": self.class_k,
+            "dof": self.dof,
+            "mechanism_dof": self.mechanism_dof,
+            "total_mass_kg": self.total_mass,
+        }
+
+    def __repr__(self) -> str:  # a short one: arrays are long
+        return (f"Structure({self.name!r}, n={self.n}, bars={self.beta}, strings={self.alpha}, "
+                f"pinned={len(self.pinned)}, class={self.class_k})")
+
+
+def _check_indices(members: np.ndarray, n: int, field: str) -> None:
+    for i, (a, b) in enumerate(members):
+        for v in (a, b):
+            if not 0 <= v < n:
+                _fail(f"{field}[{i}].nodes", f"node {v} is out of range (structure has {n} nodes, 0..{n - 1})")
+        if a == b:
+            _fail(f"{field}[{i}].nodes", f"joins node {a} to itself")
+
+
+def _as_node_matrix(N: Any, field: str) -> np.ndarray:
+    try:
+        arr = np.array(N, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise StructureError(f"{field}: expected numbers ({exc})") from None
+    if arr.ndim == 2 and arr.shape[0] == 3:
+        pass  # a (3, n) node matrix (a 3x3 input is read this way too)
+    elif arr.ndim == 2 and arr.shape[1] in (2, 3):
+        if arr.shape[1] == 2:  # 2D points get z = 0
+            arr = np.hstack([arr, np.zeros((arr.shape[0], 1))])
+        arr = arr.T
+    else:
+        _fail(field, f"expected a (3, n) matrix or an (n, 3) list of points, got shape {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class State:
+    """Simulation state, kept apart from the structure.
+
+    Attributes:
+        t: time, s.
+        N: (3, n) node positions, m.
+        Nd: (3, n) node velocities, m/s.
+    """
+
+    t: float
+    N: np.ndarray
+    Nd: np.ndarray
+
+    @classmethod
+    def rest(cls, structure: Structure, t: float = 0.0) -> "State":
+        """The structure at its reference configuration, at rest."""
+        return cls(t, np.array(structure.N), np.zeros_like(structure.N))

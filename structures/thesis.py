@@ -1,0 +1,180 @@
+"""The thesis's own formulations, written literally in dense numpy: the reference the fast kernel is held to.
+
+- :func:`class1_accelerations`: Eqs. 2.37-2.39 (Class-1, no pins): lambda in closed form (Eq. 2.39d).
+- :func:`classk_accelerations`: Eqs. 2.40-2.48 with Appendix C: every Class-k joint split into one node copy
+  per bar, the copies tied by N P = D (pinned nodes too), the joint forces Omega from the 3c x 3c system
+  of Eq. C.10/C.11, lambda from Eq. 2.41d, and N'' from the reduced-order model of Eq. 2.47.
+
+Slow (dense, rebuilt per call) and meant for verification, not for simulation.
+
+Typos of the thesis met on the way (the code follows the corrected form):
+- Eq. 2.27 prints ``B J^-2 |B'^T B'|``; it is ``B J l^-2 |B'^T B'|`` (Eqs. 2.26, 2.28).
+- Eq. 2.50 prints V = -m g (y1 + y2); with y up it is +m g (y1 + y2) (Eqs. 2.52-2.53 are right).
+- Eq. 2.48's second line drops the N''-term only because N'' U1 = 0 (Eq. 2.45).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import Structure
+
+__all__ = ["class1_accelerations", "classk_accelerations", "SplitStructure", "split_nodes"]
+
+
+def _diag_floor(X: np.ndarray) -> np.ndarray:
+    """The thesis's floor operator: keep the diagonal of a square matrix, as a vector."""
+    return np.diag(X).copy()
+
+
+def class1_accelerations(structure: Structure, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray,
+                         W: np.ndarray | None = None) -> np.ndarray:
+    """(3, n) N'' of a Class-1 structure without pins by Eq. 2.39 (lambda in closed form, Eq. 2.39d)."""
+    s = structure
+    if s.class_k > 1 or s.pinned:
+        raise ValueError("Eq. 2.39 holds for Class-1 structures without pins only")
+    W = np.zeros_like(N) if W is None else W
+    Cb, Cs = s.Cb, s.Cs
+    B, Bd, S = N @ Cb.T, Nd @ Cb.T, N @ Cs.T
+    l = s.bar_lengths
+    F = W - S @ np.diag(gamma) @ Cs  # Eq. 2.37
+    lam = -s.J / l**2 * _diag_floor(Bd.T @ Bd) - 0.5 / l**2 * _diag_floor(B.T @ F @ Cb.T)  # Eq. 2.39d
+    K = Cs.T @ np.diag(gamma) @ Cs - Cb.T @ np.diag(lam) @ Cb  # Eq. 2.39c
+    return (W - N @ K) @ np.linalg.inv(s.M)  # Eq. 2.39a
+
+
+@dataclass(frozen=True)
+class SplitStructure:
+    """A structure with every shared node split into one copy per bar (thesis Section 2.5).
+
+    copies[i]: the split-node indices of user node i; first[i] = copies[i][0].
+    Cb, Cs, Cr: (beta, n_s), (alpha, n_s), (beta, n_s) on the split nodes (bar i: copies i and beta + i as in
+    Section 2.4's N = [N1 N2]; a node in no bar gets one copy at the end).
+    P (n_s, c), D (3, c): N_s P = D (Eq. 2.40): copy - first copy = 0 for shared nodes, copy = position for
+    pinned nodes. M (n_s, n_s): Eq. 2.41b on the copies (point masses on the first copy).
+    """
+
+    copies: tuple[tuple[int, ...], ...]
+    first: np.ndarray
+    Cb: np.ndarray
+    Cs: np.ndarray
+    Cr: np.ndarray
+    M: np.ndarray
+    J: np.ndarray
+    P: np.ndarray
+    D: np.ndarray
+
+    def split(self, X: np.ndarray) -> np.ndarray:
+        """(3, n_s) copies of the user-numbered (3, n) X (node positions or velocities)."""
+        out = np.zeros((X.shape[0], self.M.shape[0]))
+        for i, cs in enumerate(self.copies):
+            out[:, list(cs)] = X[:, [i]]
+        return out
+
+    def loads(self, W: np.ndarray) -> np.ndarray:
+        """(3, n_s) external forces: each user node's load on its first copy."""
+        out = np.zeros((3, self.M.shape[0]))
+        out[:, self.first] = W
+        return out
+
+
+def split_nodes(structure: Structure) -> SplitStructure:
+    """Split the joints of ``structure`` the thesis's way (Eq. 2.40)."""
+    s = structure
+    beta = s.beta
+    copies: list[list[int]] = [[] for _ in range(s.n)]
+    for i, (a, b) in enumerate(s.bars):
+        copies[a].append(i)
+        copies[b].append(beta + i)
+    extra = 2 * beta
+    for i in range(s.n):
+        if not copies[i]:
+            copies[i].append(extra)
+            extra += 1
+    n_s = extra
+    first = np.array([c[0] for c in copies])
+    Cb = np.zeros((beta, n_s))
+    Cb[np.arange(beta), np.arange(beta)] = -1.0
+    Cb[np.arange(beta), beta + np.arange(beta)] = 1.0
+    Cr = np.abs(Cb) / 2.0
+    Cs = np.zeros((s.alpha, n_s))
+    for j, (a, b) in enumerate(s.strings):
+        Cs[j, first[a]] = -1.0
+        Cs[j, first[b]] = 1.0
+    cols, dcols = [], []
+    for i, cs in enumerate(copies):
+        if i in s.pinned:
+            for c in cs:
+                p = np.zeros(n_s)
+                p[c] = 1.0
+                cols.append(p)
+                dcols.append(s.N[:, i])
+        else:
+            for c in cs[1:]:
+                p = np.zeros(n_s)
+                p[cs[0]], p[c] = 1.0, -1.0
+                cols.append(p)
+                dcols.append(np.zeros(3))
+    P = np.array(cols).T if cols else np.zeros((n_s, 0))
+    D = np.array(dcols).T if dcols else np.zeros((3, 0))
+    J = s.J
+    M = Cb.T @ np.diag(J) @ Cb + Cr.T @ np.diag(s.bar_mass) @ Cr  # Eq. 2.41b
+    M[first, first] += s.node_mass
+    return SplitStructure(tuple(tuple(c) for c in copies), first, Cb, Cs, Cr, M, J, P, D)
+
+
+def classk_accelerations(structure: Structure, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray,
+                         W: np.ndarray | None = None, return_all: bool = False):
+    """(3, n) N'' by the thesis's Class-k path (Eqs. 2.40-2.48, App. C), in the user's numbering.
+
+    With ``return_all`` also returns a dict with the split-node N'' (3, n_s), Omega (3, c), lambda (beta,)
+    and the constraint acceleration N''_s P (should vanish).
+    """
+    s = structure
+    sp = split_nodes(s)
+    Ns, Nds = sp.split(N), sp.split(Nd)
+    W = np.zeros_like(N) if W is None else W
+    Ws = sp.loads(W)
+    Cb, Cs, M, P = sp.Cb, sp.Cs, sp.M, sp.P
+    c = P.shape[1]
+    B, Bd, S = Ns @ Cb.T, Nds @ Cb.T, Ns @ Cs.T
+    l = s.bar_lengths
+    l2inv = np.diag(1.0 / l**2)
+    Jh = np.diag(sp.J)
+    G = np.diag(gamma)
+    Minv = np.linalg.inv(M)
+    # Eq. 2.42: P = U Sigma V^T; U1 spans the constrained directions, U2 the motion space.
+    U, sig, Vt = np.linalg.svd(P, full_matrices=True)
+    U1, U2 = U[:, :c], U[:, c:]
+    if c:
+        # Appendix C: (1/2) B |l^-2 B^T Omega Cc| Dd - Omega Ee = Aa  (Eq. C.5)
+        Cc = P.T @ Cb.T  # (c, beta)
+        Dd = Cb @ Minv @ U1  # (beta, c)
+        Ee = P.T @ Minv @ U1  # (c, c)
+        inner = 0.5 * l2inv @ B.T @ (S @ G @ Cs - Ws) @ Cb.T - l2inv @ Jh @ Bd.T @ Bd
+        Aa = (-S @ G @ Cs @ Minv @ U1 + B @ np.diag(np.diag(inner)) @ Cb @ Minv @ U1 + Ws @ Minv @ U1)
+        # Eq. C.10: sum_j ( sum_i b_mi Dd_in Cc_ji / (2 l_i^2) b_i^T - Ee_jn e_m^T ) omega_j = Aa_mn
+        Theta = np.zeros((3, c, c, 3))  # rows (m, n), columns (j, component)
+        for i in range(s.beta):
+            Theta += np.einsum("m,n,j,k->mnjk", B[:, i], Dd[i], Cc[:, i], B[:, i]) / (2.0 * l[i] ** 2)
+        Theta -= np.einsum("jn,mk->mnjk", Ee, np.eye(3))
+        omega = np.linalg.solve(Theta.reshape(3 * c, 3 * c), Aa.reshape(3 * c))
+        Omega = omega.reshape(c, 3).T  # (3, c): column j is omega_j
+    else:
+        Omega = np.zeros((3, 0))
+    F = Ws + Omega @ P.T - S @ G @ Cs
+    lam = -np.diag(Jh @ l2inv @ Bd.T @ Bd) - 0.5 * np.diag(l2inv @ B.T @ F @ Cb.T)  # Eq. 2.41d
+    K = Cs.T @ G @ Cs - Cb.T @ np.diag(lam) @ Cb  # Eq. 2.41c
+    # Reduced-order dynamics, Eq. 2.47: eta2'' M2 + eta2 K2 = W U2 - eta1 U1^T K U2
+    eta1, eta2 = Ns @ U1, Ns @ U2
+    M2, K2 = U2.T @ M @ U2, U2.T @ K @ U2
+    Wt = Ws @ U2 - eta1 @ U1.T @ K @ U2
+    eta2dd = (Wt - eta2 @ K2) @ np.linalg.inv(M2)
+    Ndd_s = eta2dd @ U2.T  # eta1'' = 0 (Eq. 2.45)
+    Ndd = Ndd_s[:, sp.first]
+    if return_all:
+        return Ndd, {"Ndd_split": Ndd_s, "Omega": Omega, "lambda": lam, "NddP": Ndd_s @ P,
+                     "direct": (Ws + Omega @ P.T - Ns @ K) @ Minv}
+    return Ndd
