@@ -129,7 +129,8 @@ class Structure:
         name: str = "",
         meta: dict | None = None,
     ) -> "Structure":
-        """Build from member lists. ``N`` is a (3, n) matrix, or an (n, 2|3) list of points (2D points get z = 0).
+        """Build from member lists. ``N`` is a (3, n) matrix, or an (n, 2|3) list of points (2D points get z = 0);
+        an input with 3 rows is always read as the (3, n) matrix (use :meth:`from_points` for 3 points).
 
         Scalars broadcast over members. ``rest_length`` defaults to each string's length in ``N``
         (no tension). Raises :class:`StructureError` on any invalid input.
@@ -155,6 +156,19 @@ class Structure:
             rest_length=rho, pinned=tuple(pins), node_mass=nm,
             labels=tuple(labels) if labels is not None else (), name=name, meta=dict(meta or {}),
         )
+
+    @classmethod
+    def from_points(cls, points: Any, bars: Any = (), strings: Any = (), **kwargs: Any) -> "Structure":
+        """Build from an (n, 2|3) list of points (2D points get z = 0); other arguments as in :meth:`build`.
+
+        Unlike :meth:`build`, never reads the input as a (3, n) matrix, so three points are three nodes.
+        """
+        P = np.asarray(points, dtype=float)
+        if P.ndim != 2 or P.shape[1] not in (2, 3):
+            _fail("nodes", f"expected an (n, 2) or (n, 3) list of points, got shape {P.shape}")
+        if P.shape[1] == 2:
+            P = np.hstack([P, np.zeros((P.shape[0], 1))])
+        return cls.build(P.T, bars, strings, **kwargs)
 
     @classmethod
     def from_matrices(cls, N: Any, Cb: Any, Cs: Any, **kwargs: Any) -> "Structure":

@@ -1,0 +1,241 @@
+"""Presets: counts, geometry, prestress and parameter handling."""
+
+import math
+
+import numpy as np
+import pytest
+
+from structures import presets as P
+from structures import statics as st
+from structures.model import StructureError
+
+COUNTS = [  # (name, params, nodes, bars, strings, pinned, class, dof)
+    ("tbar", {}, 4, 2, 4, 0, 1, 12),
+    ("tbar", {"numbering": "rotated"}, 4, 2, 4, 0, 1, 12),
+    ("tbar", {"dim": 3}, 6, 5, 9, 0, 5, 18),
+    ("dbar", {}, 4, 4, 2, 0, 2, 12),
+    ("dbar", {"pinned": "0", "anchors": "1,-1;1,1", "extra_strings": "1-4,3-5"}, 6, 4, 4, 3, 2, 9),
+    ("dbar", {"dim": 3}, 5, 6, 4, 0, 3, 15),
+    ("double-pendulum", {}, 3, 2, 0, 1, 2, 6),
+    ("tkd1", {}, 19, 22, 20, 0, 6, 57),
+    ("tkd1", {"dim": 3}, 26, 33, 43, 0, 9, 78),
+    ("t2d1-arm", {}, 29, 36, 46, 4, 9, 75),
+    ("t2d1-arm", {"deployed": True}, 29, 36, 46, 4, 9, 75),
+]
+
+
+@pytest.mark.parametrize("name, params, n, beta, alpha, pins, cls, dof", COUNTS)
+def test_counts(name, params, n, beta, alpha, pins, cls, dof):
+    s = P.build(name, params)
+    assert (s.n, s.beta, s.alpha, len(s.pinned), s.class_k, s.dof) == (n, beta, alpha, pins, cls, dof)
+    assert s.meta["preset"] == name and s.name
+    if s.meta["params"].get("dim", 3 if name == "t2d1-arm" else 2) == 2:
+        assert np.all(s.N[2] == 0.0)  # 2D presets lie in the z = 0 plane
+
+
+def test_tbar_2d_is_the_thesis_tbar():
+    s = P.build("tbar")
+    np.testing.assert_array_equal(s.N, [[-1, 0, 1, 0], [0, -1, 0, 1], [0, 0, 0, 0]])
+    np.testing.assert_array_equal(s.Cb, [[-1, 0, 1, 0], [0, -1, 0, 1]])
+    np.testing.assert_array_equal(s.Cs, [[-1, 1, 0, 0], [0, -1, 1, 0], [0, 0, -1, 1], [1, 0, 0, -1]])
+    np.testing.assert_allclose(s.rest_length, math.sqrt(2) / 2, atol=1e-15)
+    np.testing.assert_array_equal(s.stiffness, 100.0)
+    np.testing.assert_array_equal(s.damping, 0.0)
+    np.testing.assert_allclose(st.force_densities(s), 50.0, atol=1e-12)
+    assert st.equilibrium_residual(s) < 1e-12
+    r = P.build("tbar", {"numbering": "rotated"})
+    np.testing.assert_array_equal(r.N[:2], [[1, 0, -1, 0], [0, 1, 0, -1]])
+    np.testing.assert_array_equal(r.Cs, s.Cs)
+    assert st.equilibrium_residual(r) < 1e-12
+
+
+def test_dbar_2d_is_the_thesis_dbar():
+    s = P.build("dbar")
+    np.testing.assert_array_equal(s.Cb, [[1, 0, 0, -1], [-1, 1, 0, 0], [0, -1, 1, 0], [0, 0, -1, 1]])
+    np.testing.assert_array_equal(s.Cs, [[0, -1, 0, 1], [-1, 0, 1, 0]])
+    np.testing.assert_allclose(s.rest_length, 1.0, atol=1e-15)
+    np.testing.assert_array_equal(s.bars_per_node, [2, 2, 2, 2])
+    assert st.equilibrium_residual(s) < 1e-12
+    m = P.build("dbar", {"pinned": [0], "anchors": [[1, -1], [1, 1]], "extra_strings": [[1, 4], [3, 5]]})
+    assert m.pinned == (0, 4, 5)
+    np.testing.assert_array_equal(m.N[:, 4:], [[1, 1], [-1, 1], [0, 0]])
+    np.testing.assert_allclose(m.string_lengths[2:], 1.0, atol=1e-15)
+    np.testing.assert_allclose(m.rest_length[2:], m.string_lengths[2:], atol=1e-15)  # extra strings tension-free
+    assert st.equilibrium_residual(m) < 1e-12
+
+
+def test_perturbed_helpers():
+    T = P.thesis_tbar_perturbed()
+    np.testing.assert_array_equal(T[:2], [[-1, -0.5, 1, -0.5], [0, -1, 0, 1]])
+    s = P.build("tbar").with_nodes(T)
+    t = 100 * (math.sqrt(2) - math.sqrt(2) / 2)
+    tension = st.force_densities(s) * s.string_lengths
+    np.testing.assert_allclose(tension / t, [0.5811, 1.5495, 1.5495, 0.5811], atol=1e-4)  # "0.58 t", "1.55 t"
+    assert st.equilibrium_residual(s) > 10.0
+    np.testing.assert_allclose(P.thesis_tbar_perturbed("rotated")[:2], -T[:2], atol=0)
+    D = P.thesis_dbar_perturbed()
+    d = P.build("dbar").with_nodes(D)
+    np.testing.assert_allclose(d.bar_lengths, math.sqrt(2), atol=1e-15)  # bar lengths kept
+    np.testing.assert_allclose(st.force_densities(d) * d.string_lengths,
+                               [100 * (2 * math.sqrt(1.75) - 1), 0.0], atol=1e-12)  # "1.65 t" and slack
+    assert st.equilibrium_residual(d) > 10.0
+
+
+def test_double_pendulum_is_sec_2_7():
+    s = P.build("double-pendulum")
+    r = math.sqrt(2) / 2
+    np.testing.assert_allclose(s.N, [[0, r, 2 * r], [0, -r, -2 * r], [0, 0, 0]], atol=1e-15)
+    np.testing.assert_array_equal(s.Cb, [[-1, 1, 0], [0, -1, 1]])
+    np.testing.assert_array_equal(s.bar_mass, 1.0)
+    np.testing.assert_allclose(s.bar_lengths, 1.0, atol=1e-15)
+    assert s.pinned == (0,) and s.alpha == 0
+    q = P.build("double-pendulum", {"theta0_deg": "0", "length": 2})
+    np.testing.assert_allclose(q.N[:2], [[0, 0, 0], [0, -2, -4]], atol=1e-15)
+
+
+def test_tbar_3d_class5():
+    s = P.build("tbar", {"dim": 3, "length": 4, "radius": 1.5})
+    assert s.bars_per_node.tolist() == [1, 5, 1, 1, 1, 1]
+    np.testing.assert_allclose(sorted(s.bar_lengths), [1.5, 1.5, 1.5, 2, 2], atol=1e-15)
+    np.testing.assert_allclose(s.N[:, 2], [0, 0, 1.5], atol=1e-15)  # first radial tip at +z
+    gamma = st.force_densities(s)
+    assert gamma.min() >= 1.0 - 1e-9 and s.meta["prestress"]["all_taut"]
+    assert st.equilibrium_residual(s) < 1e-8
+
+
+def test_dbar_3d_joints():
+    s = P.build("dbar", {"dim": 3})
+    assert sorted(s.bars_per_node.tolist()) == [2, 2, 2, 3, 3]  # three Class-2 and two Class-3 joints
+    np.testing.assert_allclose(s.bar_lengths, math.sqrt(2), atol=1e-15)
+    np.testing.assert_allclose(s.N[:, [0, 4]], [[-1, 1], [0, 0], [0, 0]], atol=0)
+    assert st.force_densities(s).min() >= 1.0 - 1e-9
+    assert st.equilibrium_residual(s) < 1e-8
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_tkd1_counts_formula(k, dim):
+    s = P.build("tkd1", {"k": k, "dim": dim})
+    m = 2 if dim == 2 else 3
+    D, T = 2**k, 2**k - 1
+    nodes = 2**k * (2 * m + 1) + 1 - m
+    strings = T * (2 * m + (3 if dim == 3 else 0)) + D * (1 + (1 if dim == 2 else 3))
+    assert (s.n, s.beta, s.alpha, s.class_k) == (nodes, m * T + 2 * m * D, strings, 3 * m)
+    assert P.tkd1_counts(k, dim) == {"nodes": s.n, "bars": s.beta, "strings": s.alpha, "class": s.class_k}
+    L = 2**k * 2 * math.cos(math.radians(30))  # derived span, ell_D = 1, alpha_D = 30 deg
+    assert s.N[0].max() == pytest.approx(L, abs=1e-12) and s.N[0].min() == pytest.approx(0.0, abs=1e-15)
+    # D-bar bars all ell_D = 1; radial bars of stage i: (L / 2^i) tan 45 deg
+    radial = sorted({round(L / 2**i, 9) for i in range(1, k + 1)})
+    lengths = np.round(s.bar_lengths, 9)
+    assert sorted(set(lengths.tolist())) == sorted({1.0, *radial})
+    assert np.count_nonzero(np.isclose(s.bar_lengths, 1.0, atol=1e-12)) >= 2 * m * D
+    assert st.equilibrium_residual(s) < 1e-8
+    assert st.force_densities(s).min() >= 1.0 - 1e-8  # all strings taut at gamma_min = 1
+    assert s.meta["prestress"]["all_taut"] is True
+
+
+def test_tkd1_params():
+    s = P.build("tkd1", {"k": "2", "dim": "3", "alpha_T": "30,40", "alpha_D": "45", "ell_D": "2",
+                         "tip_phase_deg": 0, "gamma_min": "0.5"})
+    assert s.meta["params"]["alpha_T"] == [30.0, 40.0] and s.meta["params"]["k"] == 2
+    L = 4 * 2 * 2 * math.cos(math.radians(45))
+    assert s.meta["span_m"] == pytest.approx(L, abs=1e-12)
+    np.testing.assert_allclose(s.meta["radial_m"], [L / 2 * math.tan(math.radians(30)),
+                                                    L / 4 * math.tan(math.radians(40))], atol=1e-12)
+    assert st.force_densities(s).min() >= 0.5 - 1e-9
+    r = P.build("tkd1", {"k": 2, "radial_length": 0.7})
+    assert r.meta["params"]["radial_length"] == [0.7, 0.7]
+    assert np.count_nonzero(np.isclose(r.bar_lengths, 0.7, atol=1e-12)) == 2 * 3  # 3 T-bars, 2 radial bars each
+
+
+def test_arm_geometry():
+    s = P.build("t2d1-arm")
+    N = s.N
+    assert s.pinned == (0, 26, 27, 28)
+    for label in (2, 9, 16, 20):  # D-bar nodes in the y = 0, z > 0 half-plane
+        assert abs(N[1, label - 1]) < 1e-12 and N[2, label - 1] == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(N[0, [0, 4, 11, 18, 22]], [0, 0.25, 0.5, 0.75, 1.0], atol=1e-12)  # n1 n5 n12 n19 n23
+    np.testing.assert_allclose(N[1:, [0, 4, 11, 18, 22]], 0.0, atol=1e-12)
+    B = N @ s.Cb.T
+    radial = np.isclose(s.bar_lengths, 1.0, atol=1e-12)
+    assert np.count_nonzero(radial) == 9
+    np.testing.assert_allclose(B[0, radial], 0.0, atol=1e-12)  # perpendicular to x
+    dbar = np.isclose(s.bar_lengths, math.sqrt(0.875**2 + 0.5**2), atol=1e-12)
+    assert np.count_nonzero(dbar) == 24
+    np.testing.assert_allclose(N[0, 26:], 0.0, atol=0)
+    np.testing.assert_allclose(np.hypot(N[1, 26:], N[2, 26:]), 1.0, atol=1e-12)
+    np.testing.assert_allclose(N[1:, 26:], N[1:, 5:8], atol=1e-12)  # base under the tips n6-n8
+    d = P.build("t2d1-arm", {"deployed": "yes"})
+    assert d.N[0, 22] == pytest.approx(7.0, abs=1e-12)
+    for label in (2, 9, 16, 20):
+        assert abs(d.N[1, label - 1]) < 1e-12 and d.N[2, label - 1] == pytest.approx(0.5, abs=1e-12)
+    np.testing.assert_allclose(d.bar_lengths, s.bar_lengths, atol=1e-12)
+
+
+def test_arm_deployment_keeps_bar_lengths():
+    ref = P.build("t2d1-arm")
+    x_end = []
+    for frac in np.linspace(0.0, 1.0, 7):
+        N = P.t2d1_arm_geometry(frac)
+        moved = ref.with_nodes(N)
+        np.testing.assert_allclose(moved.bar_lengths, ref.bar_lengths, atol=1e-12, rtol=0)
+        np.testing.assert_allclose(N[:, list(ref.pinned)], ref.N[:, list(ref.pinned)], atol=1e-15)
+        x_end.append(N[0, 22])
+    assert x_end[0] == pytest.approx(1.0, abs=1e-12) and x_end[-1] == pytest.approx(7.0, abs=1e-12)
+    assert np.all(np.diff(x_end) > 0)
+    with pytest.raises(StructureError, match="deployment fraction"):
+        P.t2d1_arm_geometry(1.5)
+
+
+@pytest.mark.parametrize("name, params", [
+    ("tbar", {"dim": 3}), ("dbar", {"dim": 3}), ("tkd1", {"dim": 2}), ("tkd1", {"dim": 3}),
+    ("t2d1-arm", {}), ("t2d1-arm", {"deployed": True}),
+])
+def test_prestressed_presets_in_equilibrium(name, params):
+    s = P.build(name, params)
+    assert st.equilibrium_residual(s) < 1e-8
+    gamma = st.force_densities(s)
+    assert gamma.min() >= 1.0 - 1e-8 and gamma.max() < 100.0
+    assert s.meta["prestress"]["all_taut"] is True and s.meta["prestress"]["slack"] == []
+
+
+@pytest.mark.parametrize("name, params, match", [
+    ("tkd1", {"k": 0}, r"preset tkd1: param 'k' must be an integer in \[1, 8\], got 0"),
+    ("tkd1", {"k": "two"}, r"param 'k' must be an integer"),
+    ("tkd1", {"k": 2.5}, r"param 'k'"),
+    ("tkd1", {"alpha_T": "30,40,50"}, r"param 'alpha_T' needs 1 or k = 2 values, got 3"),
+    ("tkd1", {"alpha_T": 90}, r"param 'alpha_T' must be a number or a list of numbers in \(0, 90\)"),
+    ("tkd1", {"dim": 4}, r"param 'dim' must be one of 2, 3"),
+    ("tkd1", {"tip_phase_deg": 10}, r"param 'tip_phase_deg' applies only with dim=3"),
+    ("tkd1", {"ell_D": -1}, r"param 'ell_D' must be a number > 0, got -1"),
+    ("tkd1", {"bogus": 1}, r"preset tkd1: unknown param 'bogus'"),
+    ("tbar", {"numbering": "upside"}, r"param 'numbering' must be one of 'thesis', 'rotated'"),
+    ("tbar", {"length": 3}, r"param 'length' applies only with dim=3"),
+    ("tbar", {"stiffness": "stiff"}, r"param 'stiffness' must be a number >= 0"),
+    ("dbar", {"pinned": "7"}, r"preset dbar: param 'pinned' node 7 is out of range"),
+    ("dbar", {"extra_strings": "0-2"}, r"param 'extra_strings' pair 0 \(0, 2\) duplicates"),
+    ("dbar", {"extra_strings": "0-1-2"}, r"param 'extra_strings' must be a list of node pairs"),
+    ("dbar", {"extra_strings": "0-4"}, r"param 'extra_strings' pair 0 \(0, 4\) must join two nodes in 0..3"),
+    ("dbar", {"anchors": "1,2,3,4"}, r"param 'anchors' must be a list of points"),
+    ("dbar", {"anchors": "1,2,3"}, r"param 'anchors' must lie in the z = 0 plane"),
+    ("t2d1-arm", {"deployed": "maybe"}, r"param 'deployed' must be true or false"),
+    ("double-pendulum", {"mass": 0}, r"param 'mass' must be a number > 0"),
+    ("nonesuch", {}, r"preset: unknown preset 'nonesuch'"),
+])
+def test_bad_params(name, params, match):
+    with pytest.raises(StructureError, match=match):
+        P.build(name, params)
+
+
+def test_describe_and_meta():
+    listing = P.describe()
+    assert [d["name"] for d in listing] == ["tbar", "dbar", "double-pendulum", "tkd1", "t2d1-arm"]
+    tk = next(d for d in listing if d["name"] == "tkd1")
+    k = next(p for p in tk["params"] if p["name"] == "k")
+    assert (k["default"], k["type"]) == (2, "int")
+    stiff = next(p for p in tk["params"] if p["name"] == "stiffness")
+    assert (stiff["default"], stiff["unit"]) == (100.0, "N/m")
+    s = P.build("tkd1", {"k": "1", "dim": "3"})
+    assert s.meta["params"]["k"] == 1 and s.meta["params"]["dim"] == 3
+    assert s.meta["params"]["alpha_T"] == [45.0] and s.meta["params"]["tip_phase_deg"] == 60.0
+    assert "numbering" not in P.build("tbar", {"dim": 3}).meta["params"]  # dim-3 params only
