@@ -165,6 +165,16 @@ def _cluster_matrix(N, e0, e1, bars, g_blk, nb_c):
 
 
 @nb.njit(**_JIT)
+def _solve(A, r):
+    """Solve the (symmetric positive definite) cluster system A x = r; closed form for a single bar."""
+    if A.shape[0] == 1:
+        x = np.empty(1)
+        x[0] = r[0] / A[0, 0]
+        return x
+    return np.linalg.solve(A, r)
+
+
+@nb.njit(**_JIT)
 def _apply_bar_forces(N, e0, e1, bars, lam, h_blk, nodes, nb_c, nn_c, out):
     """out[:, nodes] += (B_c diag(lam)) H_c: the motion the bar forces lam cause (Eqs. 2.39a, 2.39c)."""
     for p in range(nb_c):
@@ -228,7 +238,7 @@ def _accel(N, Nd, gamma, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, 
                 bd = Nd[d, b] - Nd[d, a]
                 acc -= bd * bd + (N[d, b] - N[d, a]) * (Ndd[d, b] - Ndd[d, a])
             r[p] = acc
-        lam = np.linalg.solve(A, r)
+        lam = _solve(A, r)
         for p in range(nb_c):
             lam_out[bars[p]] = lam[p]
         _apply_bar_forces(N, e0, e1, bars, lam, ch[chp[c]:chp[c + 1]], nodes, nb_c, nn_c, Ndd)

@@ -17,7 +17,7 @@ import numba as nb
 import numpy as np
 from scipy.integrate import DOP853
 
-from .dynamics import Dynamics, _accel, _apply_bar_forces, _cluster_matrix, _string_gamma
+from .dynamics import Dynamics, _accel, _apply_bar_forces, _cluster_matrix, _solve, _string_gamma
 
 __all__ = ["project_state", "rk4", "dop853", "StepResult", "DIVERGED_BAR_ERROR"]
 
@@ -59,7 +59,7 @@ def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_it
             if err <= tol:
                 break
             A = _cluster_matrix(N, e0, e1, bars, g_blk, nb_c)
-            mu = np.linalg.solve(A, rhs)
+            mu = _solve(A, rhs)
             _apply_bar_forces(N.copy(), e0, e1, bars, mu, h_blk, nodes, nb_c, nn_c, N)
         A = _cluster_matrix(N, e0, e1, bars, g_blk, nb_c)
         for p in range(nb_c):
@@ -68,7 +68,7 @@ def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_it
             for d in range(3):
                 acc += (N[d, e1[i]] - N[d, e0[i]]) * (Nd[d, e1[i]] - Nd[d, e0[i]])
             rhs[p] = -acc
-        nu = np.linalg.solve(A, rhs)
+        nu = _solve(A, rhs)
         _apply_bar_forces(N, e0, e1, bars, nu, h_blk, nodes, nb_c, nn_c, Nd)
         for p in range(nb_c):
             i = bars[p]

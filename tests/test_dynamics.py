@@ -335,3 +335,16 @@ def test_redundant_bar_framework_is_refused_with_the_member_named():
     s = Structure.build(N, [(0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3)], [])
     with pytest.raises(StructureError, match=r"bars\[0\]: .*self-stress"):
         Dynamics(s)
+
+
+@pytest.mark.parametrize("name,params", [("t2d1-arm", {}), ("tbar", {"dim": 3}), ("dbar", {"dim": 3}),
+                                         ("tkd1", {"k": 2, "dim": 2}), ("tkd1", {"k": 1, "dim": 3})])
+def test_prestressed_presets_stay_at_rest(name, params):
+    """statics.prestress (Eq. 3.2) and the dynamics agree: a prestressed preset does not move."""
+    from structures import presets
+
+    s = presets.build(name, params)
+    tr = simulate(s, duration=1.0, dt=1e-3)
+    assert tr.ok
+    assert np.abs(tr.N - tr.N[0]).max() <= 1e-12
+    assert tr.gamma.min() >= 1.0 - 1e-9  # every string taut at the prescribed least force density
