@@ -102,46 +102,36 @@ def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
     n = N.shape[1]
     alpha = s0.shape[0]
     g = gamma_in.copy()
-    k1x = np.empty((3, n)); k1v = np.empty((3, n))
-    k2x = np.empty((3, n)); k2v = np.empty((3, n))
-    k3x = np.empty((3, n)); k3v = np.empty((3, n))
-    k4v = np.empty((3, n))
-    Nt = np.empty((3, n)); Ndt = np.empty((3, n))
+    kx = np.empty((4, 3, n))  # stage slopes of N (velocities) and of N' (accelerations)
+    kv = np.empty((4, 3, n))
+    Nt = np.empty((3, n))
+    Ndt = np.empty((3, n))
+    advance = (0.5, 0.5, 1.0)  # classical RK4: stages at t + dt/2, t + dt/2, t + dt
     pinned = np.ones(n, dtype=np.bool_)
     for j in cn:
         pinned[j] = False
     written = 0
     for step in range(nsteps):
-        _rhs_gamma(N, Nd, g, use_strings, s0, s1, k, z, rho)
-        _accel(N, Nd, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, k1v, lam_scratch)
-        for d in range(3):
-            for j in range(n):
-                k1x[d, j] = Nd[d, j]
-                Nt[d, j] = N[d, j] + 0.5 * dt * Nd[d, j]
-                Ndt[d, j] = Nd[d, j] + 0.5 * dt * k1v[d, j]
-        _rhs_gamma(Nt, Ndt, g, use_strings, s0, s1, k, z, rho)
-        _accel(Nt, Ndt, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, k2v, lam_scratch)
-        for d in range(3):
-            for j in range(n):
-                k2x[d, j] = Ndt[d, j]
-                Nt[d, j] = N[d, j] + 0.5 * dt * Ndt[d, j]
-                Ndt[d, j] = Nd[d, j] + 0.5 * dt * k2v[d, j]
-        _rhs_gamma(Nt, Ndt, g, use_strings, s0, s1, k, z, rho)
-        _accel(Nt, Ndt, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, k3v, lam_scratch)
-        for d in range(3):
-            for j in range(n):
-                k3x[d, j] = Ndt[d, j]
-                Nt[d, j] = N[d, j] + dt * Ndt[d, j]
-                Ndt[d, j] = Nd[d, j] + dt * k3v[d, j]
-        _rhs_gamma(Nt, Ndt, g, use_strings, s0, s1, k, z, rho)
-        _accel(Nt, Ndt, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, k4v, lam_scratch)
+        Nt[:, :] = N
+        Ndt[:, :] = Nd
+        for stage in range(4):
+            _rhs_gamma(Nt, Ndt, g, use_strings, s0, s1, k, z, rho)
+            _accel(Nt, Ndt, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, kv[stage],
+                   lam_scratch)
+            kx[stage] = Ndt
+            if stage < 3:
+                c = advance[stage] * dt
+                for d in range(3):
+                    for j in range(n):
+                        Nt[d, j] = N[d, j] + c * kx[stage, d, j]
+                        Ndt[d, j] = Nd[d, j] + c * kv[stage, d, j]
         finite = True
         for d in range(3):
             for j in range(n):
                 if pinned[j]:
                     continue
-                N[d, j] += dt / 6.0 * (k1x[d, j] + 2.0 * k2x[d, j] + 2.0 * k3x[d, j] + Ndt[d, j])
-                Nd[d, j] += dt / 6.0 * (k1v[d, j] + 2.0 * k2v[d, j] + 2.0 * k3v[d, j] + k4v[d, j])
+                N[d, j] += dt / 6.0 * (kx[0, d, j] + 2.0 * kx[1, d, j] + 2.0 * kx[2, d, j] + kx[3, d, j])
+                Nd[d, j] += dt / 6.0 * (kv[0, d, j] + 2.0 * kv[1, d, j] + 2.0 * kv[2, d, j] + kv[3, d, j])
                 if not (np.isfinite(N[d, j]) and np.isfinite(Nd[d, j])):
                     finite = False
         if not finite:
