@@ -297,10 +297,14 @@ class Dynamics:
                     "(redundant length constraints); the bar forces are not unique")
 
     # -- pieces of the model -------------------------------------------------------------------------
-    def string_force_densities(self, N: np.ndarray, Nd: np.ndarray) -> np.ndarray:
-        """(alpha,) force densities of the elastic strings, N/m (Eq. A.2; slack strings 0)."""
+    def string_force_densities(self, N: np.ndarray, Nd: np.ndarray,
+                               rest_length: np.ndarray | None = None) -> np.ndarray:
+        """(alpha,) force densities of the elastic strings, N/m (Eq. A.2; slack strings 0), with the
+        structure's rest lengths or the (alpha,) ``rest_length`` given, m."""
         gamma = np.empty(self.structure.alpha)
-        _string_gamma(np.ascontiguousarray(N, float), np.ascontiguousarray(Nd, float), *self.string_args, gamma)
+        args = self.string_args if rest_length is None else (
+            *self.string_args[:4], np.ascontiguousarray(rest_length, dtype=float))
+        _string_gamma(np.ascontiguousarray(N, float), np.ascontiguousarray(Nd, float), *args, gamma)
         return gamma
 
     def tensions(self, N: np.ndarray, gamma: np.ndarray) -> np.ndarray:

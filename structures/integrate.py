@@ -189,12 +189,13 @@ _STATUS = {1: "diverged: the state became non-finite", 2: "diverged: bar-length 
 
 
 def rk4(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, dt: float, nsteps: int, *, t0: float = 0.0,
-        gamma: np.ndarray | None = None, out_every: int = 1, project: bool = True, tol: float = 1e-15,
-        bar_error_limit: float = DIVERGED_BAR_ERROR) -> StepResult:
+        gamma: np.ndarray | None = None, rest_length: np.ndarray | None = None, out_every: int = 1,
+        project: bool = True, tol: float = 1e-15, bar_error_limit: float = DIVERGED_BAR_ERROR) -> StepResult:
     """nsteps classical RK4 steps of size dt, s (compiled loop), recording every out_every steps.
 
     gamma: (alpha,) force densities held over the steps (the control input), N/m; None uses the strings'
-    elastic law (Eq. A.2) at every stage. project: correct onto the constraints after each step.
+    elastic law (Eq. A.2) at every stage, with the structure's rest lengths or the (alpha,) ``rest_length``
+    commands given (m). project: correct onto the constraints after each step.
     """
     s = dyn.structure
     N = np.array(N, dtype=float)
@@ -205,9 +206,11 @@ def rk4(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, dt: float, nsteps: int, *,
     g_out = np.empty((m, s.alpha))
     use_strings = gamma is None
     g = np.zeros(s.alpha) if gamma is None else np.ascontiguousarray(gamma, float)
+    strings = dyn.string_args if rest_length is None else (
+        *dyn.string_args[:4], np.ascontiguousarray(rest_length, dtype=float))
     taken, written, status = _rk4_steps(
         N, Nd, g, use_strings, dyn.W, float(dt), int(nsteps), bool(project), float(tol),
-        *dyn.bar_args, *dyn.string_args, *dyn.cluster_args, int(out_every), N_out, Nd_out, g_out,
+        *dyn.bar_args, *strings, *dyn.cluster_args, int(out_every), N_out, Nd_out, g_out,
         np.zeros(s.beta), float(bar_error_limit))
     t = t0 + dt * out_every * np.arange(1, written + 1)
     return StepResult(N, Nd, t, N_out[:written], Nd_out[:written], g_out[:written],

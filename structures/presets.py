@@ -66,6 +66,8 @@ __all__ = [
     "ARM_DBAR_LENGTH",
     "ARM_RADIAL_LENGTH",
     "ARM_PINNED",
+    "DeploymentBasis",
+    "deployment_basis",
 ]
 
 
@@ -539,6 +541,81 @@ def _arm_members() -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
     tips_n5 = [5, 6, 7]  # n6-n8
     strings = [(new[a], new[b]) for a, b in lay.strings] + [(26 + i, tips_n5[i]) for i in range(3)]
     return bars, strings
+
+
+# ----------------------------------------------------------------------------------- deployment basis
+@dataclasses.dataclass(frozen=True)
+class DeploymentBasis:
+    """The T_kD_1 / T2D1 node matrix as an explicit function of the D-bar half-span and middle radius.
+
+    ``N(h, r) = C + h H + r R`` (each (3, n), m), with ``h = ell_D cos(theta)`` the D-bar half-span and
+    ``r = ell_D sin(theta)`` the radius of the D-bar middle nodes, ``theta`` the D-bar angle from the x axis.
+    ``H`` holds every node's x in units of h (node 0 at x = 0; axial node j at 2 j h, middles at (2 j + 1) h,
+    radial tips at their centre's x), ``R`` the middle nodes' unit ring directions and ``C`` the fixed parts
+    (radial tip offsets, the arm's base). Every bar keeps its length for any ``theta``.
+
+    Attributes: ``ell_D`` D-bar bar length, m; ``dbars`` number of D-bars (2^k); ``end_node`` the last axial node
+    (the arm's end effector n23 = 22), x = dbars * 2 h; ``middles`` per D-bar its middle node indices;
+    ``theta`` the D-bar angle of the structure the basis was made from, rad.
+    """
+
+    C: np.ndarray
+    H: np.ndarray
+    R: np.ndarray
+    ell_D: float
+    dbars: int
+    end_node: int
+    middles: tuple[tuple[int, ...], ...]
+    theta: float
+
+
+def deployment_basis(structure: Structure) -> DeploymentBasis:
+    """The :class:`DeploymentBasis` of a structure built by the ``tkd1`` or ``t2d1-arm`` preset.
+
+    Reads ``structure.meta["preset"]`` and ``meta["params"]`` (tkd1: ``k``, ``dim``, ``alpha_D``, ``ell_D``,
+    ``tip_phase_deg`` and the radial lengths ``meta["radial_m"]``). Raises :class:`StructureError` for other
+    structures or when ``structure.N`` is not the preset's geometry (e.g. after ``with_nodes``).
+    """
+    meta = structure.meta or {}
+    preset, p = meta.get("preset"), meta.get("params") or {}
+    if preset == "t2d1-arm":
+        k, dim, phase, ell = 2, 3, ARM_TIP_PHASE_DEG, ARM_DBAR_LENGTH
+        radii = [ARM_RADIAL_LENGTH, ARM_RADIAL_LENGTH]
+        theta = _ARM_DEPLOYED_ANGLE if p.get("deployed") else _ARM_STOWED_ANGLE
+    elif preset == "tkd1":
+        try:
+            k, dim, ell = int(p["k"]), int(p["dim"]), float(p["ell_D"])
+            theta = math.radians(float(p["alpha_D"]))
+            phase = float(p.get("tip_phase_deg", 0.0) or 0.0)
+            radii = [float(x) for x in meta["radial_m"]]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StructureError(f"structure.meta: tkd1 parameters incomplete ({exc})") from None
+    else:
+        raise StructureError(f"structure.meta.preset: a deployment model needs a 'tkd1' or 't2d1-arm' "
+                             f"structure, got {preset!r}")
+    zeros = [0.0] * k
+    lay_h = _tkd1_layout(k, dim, 1.0, 0.0, zeros, phase)
+    lay_r = _tkd1_layout(k, dim, 0.0, 1.0, zeros, phase)
+    lay_c = _tkd1_layout(k, dim, 0.0, 0.0, radii, phase)
+    H, R, C = lay_h.N + 0.0, lay_r.N + 0.0, lay_c.N + 0.0
+    end, middles = lay_h.axial[-1], [tuple(m) for m in lay_h.middles]
+    if preset == "t2d1-arm":
+        _, order = _arm_layout(0.0)
+        new = {old: i for i, old in enumerate(order)}
+        base = _arm_base()
+        H = np.hstack([H[:, order], np.zeros_like(base)])
+        R = np.hstack([R[:, order], np.zeros_like(base)])
+        C = np.hstack([C[:, order], base])
+        end, middles = new[end], [tuple(new[q] for q in m) for m in middles]
+    for a in (C, H, R):
+        a.setflags(write=False)
+    basis = DeploymentBasis(C=C, H=H, R=R, ell_D=ell, dbars=2 ** k, end_node=end, middles=tuple(middles),
+                            theta=theta)
+    N0 = C + ell * math.cos(theta) * H + ell * math.sin(theta) * R
+    if N0.shape != structure.N.shape or not np.allclose(N0, structure.N, rtol=0.0, atol=1e-9):
+        raise StructureError(f"structure.nodes: not the {preset} preset's geometry (moved nodes?), so no "
+                             f"deployment model applies")
+    return basis
 
 
 # ============================================================================================== builders

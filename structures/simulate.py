@@ -12,7 +12,7 @@ import os
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,6 +20,9 @@ from .dynamics import Dynamics
 from .fileio import atomic_write
 from .integrate import StepResult, dop853, project_state, rk4
 from .model import Structure, StructureError
+
+if TYPE_CHECKING:
+    from .control import ControlSpec, Controller
 
 __all__ = ["Trajectory", "simulate", "INTEGRATORS"]
 
@@ -175,8 +178,11 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
              initial_nodes: np.ndarray | None = None, initial_velocities: np.ndarray | None = None,
              gravity: np.ndarray | None = None, W: np.ndarray | None = None, integrator: str = "rk4",
              rtol: float = 1e-10, atol: float = 1e-12, output_dt: float | None = None,
-             progress: Callable[[float, float], None] | None = None) -> Trajectory:
-    """Free response of ``structure`` (strings follow their elastic law, Eq. A.2).
+             progress: Callable[[float, float], None] | None = None,
+             control: "ControlSpec | None" = None) -> Trajectory:
+    """Free response of ``structure`` (strings follow their elastic law, Eq. A.2), or with ``control`` the
+    closed loop: every dt the controller solves Eq. 3.28 at the current state and its gamma is held over
+    the RK4 step (zero-order hold), or converted to rest lengths (actuation "rest_length").
 
     Args:
         duration: simulated time, s. dt: RK4 step (and the default output spacing), s.
@@ -186,6 +192,10 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
         integrator: "rk4" (fixed step, projected) or "dop853" (adaptive, rtol/atol, projected).
         output_dt: spacing of the stored samples, s (a multiple of dt for RK4).
         progress: called as progress(fraction done, simulated time).
+        control: a :class:`~structures.control.ControlSpec`; closed-loop runs need integrator "rk4".
+            The trajectory then also holds, per sample, ``residual`` ||Gamma gamma - mu|| (m/s^2),
+            ``solve_ms``, ``assemble_ms``, ``control_status`` (0 solved, 1 fallback: infeasible, nearest
+            achievable gamma; 2 soft), ``gamma_command`` and ``rest_length_command`` (m).
     """
     s = structure
     if not (np.isfinite(duration) and duration > 0):
@@ -210,8 +220,14 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     nsteps = int(round(duration / dt))
     if abs(nsteps * dt - duration) > 1e-9 * duration:
         warnings.append(f"duration: {duration} s is not a whole number of steps; ran {nsteps * dt:.12g} s")
+    if control is not None and integrator != "rk4":
+        raise StructureError("integrator: closed-loop runs use rk4 (the controller acts once per step)")
     wall0 = time.perf_counter()
-    if integrator == "rk4":
+    if control is not None:
+        from .control import Controller
+
+        res, extra = _run_closed_loop(dyn, Controller(dyn, control), N0, Nd0, dt, nsteps, out_every, progress)
+    elif integrator == "rk4":
         res = _run_rk4(dyn, N0, Nd0, dt, nsteps, out_every, progress)
     else:
         t_out = dt * out_every * np.arange(1, nsteps // out_every + 1)
@@ -221,14 +237,70 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     t = np.concatenate([[0.0], res.t])
     N = np.concatenate([N0[None], res.N_out])
     Nd = np.concatenate([Nd0[None], res.Nd_out])
-    g0 = dyn.string_force_densities(N0, Nd0)
-    gamma = np.concatenate([g0[None], res.gamma_out])
+    if control is None:
+        g0 = dyn.string_force_densities(N0, Nd0)
+        gamma = np.concatenate([g0[None], res.gamma_out])
+        extra = {}
+    else:
+        gamma = res.gamma_out
     traj = _trajectory(dyn, t, N, Nd, gamma)
+    traj.extra = extra
     traj.status, traj.integrator, traj.dt, traj.duration = res.status, integrator, dt, float(duration)
     traj.steps, traj.evaluations, traj.wall_time_s, traj.warnings = res.steps, res.evaluations, wall, warnings
     if progress is not None:
         progress(1.0, float(t[-1]))
     return traj
+
+
+def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.ndarray, dt: float,
+                     nsteps: int, out_every: int, progress: Callable[[float, float], None] | None
+                     ) -> tuple[StepResult, dict[str, np.ndarray]]:
+    """Controller and RK4 step by step; samples (and the controller's answer at them) every out_every.
+
+    Row m of the samples holds the state at t_m and the gamma applied from t_m on, so row 0 is the initial
+    state; the controller is also asked at the final state, to close the record.
+    """
+    s = dyn.structure
+    by_rest = ctrl.spec.actuation == "rest_length"
+    N, Nd = N0, Nd0
+    ts, Ns, Nds, gs, gcmd, rho_cmd, res, solve, assemble, code = ([] for _ in range(10))
+    codes = {"solved": 0, "fallback": 1, "soft": 2}
+    status = "ok"
+    report = max(1, nsteps // 100)
+    steps = 0
+    for k in range(nsteps + 1):
+        cs = ctrl.step(k * dt, N, Nd)
+        rho = ctrl.rest_lengths(N, Nd, cs.gamma) if by_rest else None
+        if k % out_every == 0 or k == nsteps:
+            ts.append(k * dt)
+            Ns.append(N)
+            Nds.append(Nd)
+            gcmd.append(cs.gamma)
+            if by_rest:
+                delivered = dyn.string_force_densities(N, Nd, rest_length=rho)
+            gs.append(delivered if by_rest else cs.gamma)
+            rho_cmd.append(rho if by_rest else ctrl.rest_lengths(N, Nd, cs.gamma))
+            res.append(cs.residual)
+            solve.append(cs.solve_ms)
+            assemble.append(cs.assemble_ms)
+            code.append(codes[cs.status])
+        if k == nsteps:
+            break
+        r = rk4(dyn, N, Nd, dt, 1, gamma=None if by_rest else cs.gamma, rest_length=rho)
+        steps += 1
+        if r.status != "ok":
+            status = r.status
+            break
+        N, Nd = r.N, r.Nd
+        if progress is not None and (k + 1) % report == 0:
+            progress((k + 1) / nsteps, (k + 1) * dt)
+    arr = np.array
+    result = StepResult(N, Nd, arr(ts[1:]), arr(Ns[1:]).reshape(-1, 3, s.n), arr(Nds[1:]).reshape(-1, 3, s.n),
+                        arr(gs).reshape(-1, s.alpha), status, steps, 4 * steps)
+    extra = {"residual": arr(res), "solve_ms": arr(solve), "assemble_ms": arr(assemble),
+             "control_status": arr(code, dtype=np.int8), "gamma_command": arr(gcmd).reshape(-1, s.alpha),
+             "rest_length_command": arr(rho_cmd).reshape(-1, s.alpha)}
+    return result, extra
 
 
 def _run_rk4(dyn: Dynamics, N0: np.ndarray, Nd0: np.ndarray, dt: float, nsteps: int, out_every: int,

@@ -178,3 +178,39 @@ def classk_accelerations(structure: Structure, N: np.ndarray, Nd: np.ndarray, ga
         return Ndd, {"Ndd_split": Ndd_s, "Omega": Omega, "lambda": lam, "NddP": Ndd_s @ P,
                      "direct": (Ws + Omega @ P.T - Ns @ K) @ Minv}
     return Ndd
+
+
+def class1_gamma_mu(structure: Structure, N: np.ndarray, Nd: np.ndarray, L: np.ndarray, R: np.ndarray,
+                    Ybar: np.ndarray, Psi: np.ndarray, Theta: np.ndarray,
+                    W: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Gamma (j h, alpha) and mu (j h,) of Eq. 3.17 for a Class-1 structure without pins (U2 = I, M2 = M,
+    Omega = 0), with Lambda and tau of Eq. 3.10, written literally. Rows: node of interest i, then axis.
+
+    The thesis's system is the negative of ``structures.control``'s (it keeps L N K M^-1 R on the left of
+    Eq. 3.12, we keep L N'' R): the same equations, Gamma_thesis = -Gamma, mu_thesis = -mu. Its error
+    dynamics have no feed-forward terms (Eq. 3.11).
+    """
+    s = structure
+    if s.class_k > 1 or s.pinned:
+        raise ValueError("this literal form of Eq. 3.17 is for Class-1 structures without pins")
+    W = np.zeros_like(N) if W is None else W
+    Cb, Cs = s.Cb, s.Cs
+    B, Bd, S = N @ Cb.T, Nd @ Cb.T, N @ Cs.T
+    l, J = s.bar_lengths, s.J
+    Minv = np.linalg.inv(s.M)
+    beta = s.beta
+    E = np.eye(beta)
+    # Eq. 3.10: lambda = Lambda gamma + tau
+    Lam = np.array([0.5 / l[i] ** 2 * B[:, i] @ S @ np.diag(Cs @ Cb.T @ E[:, i]) for i in range(beta)])
+    tau = np.array([-J[i] / l[i] ** 2 * Bd[:, i] @ Bd[:, i] - 0.5 / l[i] ** 2 * B[:, i] @ W @ Cb.T @ E[:, i]
+                    for i in range(beta)])
+    h = R.shape[1]
+    Gs, mus = [], []
+    for i in range(h):
+        e = np.eye(h)[:, i]
+        cs = np.diag(Cs @ Minv @ R @ e)
+        cb = np.diag(Cb @ Minv @ R @ e)
+        Gs.append(L @ N @ Cs.T @ cs - L @ N @ Cb.T @ cb @ Lam)
+        mus.append((L @ W @ Minv @ R + L @ Nd @ R @ Psi + (L @ N @ R - Ybar) @ Theta) @ e
+                   + L @ N @ Cb.T @ cb @ tau)
+    return np.vstack(Gs), np.concatenate(mus)

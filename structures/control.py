@@ -1,0 +1,525 @@
+"""The force-density shape controller of thesis Chapter 3: objectives -> Gamma gamma = mu -> a convex program.
+
+The accelerations are affine in the string force densities at a given state, N'' = a0 + sum_j gamma_j a_j,
+exactly, with the bar multipliers lambda (and so the joint forces the thesis calls Omega) solved as
+functions of gamma (Eq. 3.10 contains Omega, which itself depends on gamma; taking Omega from the previous
+step, as Eq. 3.17 read literally does, is not exact and makes the D-bar diverge). In the merged-node form of
+``structures.dynamics``:
+
+    Y(gamma)   = (W - S diag(gamma) Cs)_f M^-1 = Y0 + sum_j gamma_j s_j (x) Ds_j,  Ds = -Cs M^-1   (Eq. 2.37)
+    r(gamma)   = r0 + [(B^T S) o (Cb M^-1 Cs^T)] gamma                           (from Eq. 2.17)
+    lambda     = A^-1 r(gamma),  A = (B^T B) o (Cb M^-1 Cb^T)                     (Eq. 3.10, exact)
+    N''        = Y(gamma) + B diag(lambda) Cb M^-1                                (Eq. 2.39a)
+
+An objective selects coordinates L N R (Eq. 3.3) and asks for closed-loop error dynamics
+E'' + E' Psi + E Theta = 0 (Eq. 3.8, position), E_v' + E_v Psi = 0 (Eq. 3.20, velocity) or E_a = 0
+(Eq. 3.24, acceleration); stacking them gives Gamma gamma = mu (Eq. 3.27), solved each step by
+min ||gamma||_2 s.t. Gamma gamma = mu, gamma_min <= gamma <= gamma_max (Eq. 3.28) with Clarabel.
+With ``feedforward`` (default) the reference's derivatives enter the error dynamics (E = L N R - Ybar);
+the thesis drops them (``feedforward=False`` reproduces its form).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import clarabel
+import numpy as np
+import scipy.linalg as sla
+from scipy import sparse
+
+from .dynamics import Dynamics
+from .model import Structure, StructureError
+
+__all__ = ["Objective", "ControlSpec", "Controller", "ControlStep", "AffineMap", "affine_map",
+           "as_gain", "COSTS", "MODES"]
+
+AXES = "xyz"
+KINDS = ("position", "velocity", "acceleration")
+COSTS = ("l2", "l1", "l2-ref", "max")
+MODES = ("exact", "soft")
+ACTUATIONS = ("gamma", "rest_length")
+
+Reference = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def as_gain(value: Any, h: int, field: str) -> np.ndarray:
+    """An (h, h) gain from a scalar, a length-h diagonal or an (h, h) matrix; refuses gains that are not
+    positive definite (x^T G x > 0 for all x, i.e. a positive definite symmetric part; Section 3.3)."""
+    try:
+        G = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise StructureError(f"{field}: expected a number or a matrix, got {value!r}") from None
+    if G.ndim == 0:
+        G = float(G) * np.eye(h)
+    elif G.ndim == 1 and G.shape == (h,):
+        G = np.diag(G)
+    elif G.shape != (h, h):
+        raise StructureError(f"{field}: expected a number, {h} diagonal values or a {h}x{h} matrix, "
+                             f"got shape {G.shape}")
+    if not np.all(np.isfinite(G)):
+        raise StructureError(f"{field}: must be finite numbers")
+    eig = np.linalg.eigvalsh(0.5 * (G + G.T))
+    if eig.min() <= 0:
+        raise StructureError(f"{field}: must be positive definite (Section 3.3); smallest eigenvalue of its "
+                             f"symmetric part is {eig.min():.6g}")
+    return G
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Objective:
+    """One shape objective (Section 3.2): the coordinates L N R of some nodes follow a reference.
+
+    kind: "position" (Eq. 3.3, error dynamics Eq. 3.8), "velocity" (Eq. 3.19, Eq. 3.20) or
+        "acceleration" (Eq. 3.23, Eq. 3.24).
+    nodes: the h nodes of interest (R selects them), user numbering; they must be free.
+    axes: the j axes of interest, e.g. "xy" (L selects them).
+    reference: t -> (Ybar, Ybar', Ybar'') of shape (j, h): positions (m) for a position objective,
+        velocities (m/s) for a velocity objective, accelerations (m/s^2) for an acceleration one.
+    psi, theta: (h, h) gains (Eq. 3.8 right-multiplies E by them): psi the damping, theta the stiffness.
+    weight: row weight in the soft program (mode "soft").
+    """
+
+    kind: str
+    nodes: tuple[int, ...]
+    axes: str
+    reference: Reference
+    psi: np.ndarray
+    theta: np.ndarray
+    weight: float = 1.0
+
+    @classmethod
+    def make(cls, kind: str, nodes: Sequence[int], axes: str, reference: Reference, psi: Any = 1.0,
+             theta: Any = 1.0, weight: float = 1.0, field: str = "objective") -> "Objective":
+        """Validated constructor: scalar or diagonal gains are expanded to (h, h)."""
+        if kind not in KINDS:
+            raise StructureError(f"{field}.kind: unknown '{kind}' (expected one of {', '.join(KINDS)})")
+        nodes = tuple(int(v) for v in nodes)
+        if not nodes:
+            raise StructureError(f"{field}.nodes: needs at least one node")
+        if len(set(nodes)) != len(nodes):
+            raise StructureError(f"{field}.nodes: a node is listed twice")
+        if not axes or any(a not in AXES for a in axes) or len(set(axes)) != len(axes):
+            raise StructureError(f"{field}.axes: expected distinct letters from 'xyz', got {axes!r}")
+        h = len(nodes)
+        psi_m = as_gain(psi, h, f"{field}.psi") if kind != "acceleration" else np.eye(h)
+        theta_m = as_gain(theta, h, f"{field}.theta") if kind == "position" else np.eye(h)
+        if not (np.isfinite(weight) and weight > 0):
+            raise StructureError(f"{field}.weight: must be positive, got {weight}")
+        return cls(kind, nodes, axes, reference, psi_m, theta_m, float(weight))
+
+    @property
+    def L(self) -> np.ndarray:
+        """(j, 3) axis selection."""
+        return np.eye(3)[[AXES.index(a) for a in self.axes]]
+
+    def R(self, n: int) -> np.ndarray:
+        """(n, h) node selection."""
+        R = np.zeros((n, len(self.nodes)))
+        R[list(self.nodes), np.arange(len(self.nodes))] = 1.0
+        return R
+
+    @property
+    def rows(self) -> int:
+        """j * h: the rows this objective adds to Gamma."""
+        return len(self.axes) * len(self.nodes)
+
+    def row_labels(self, labels: Sequence[str]) -> list[str]:
+        """Names of the rows, e.g. "x(n3)", "x'(n3)" for velocity; ordered node by node, axes within."""
+        tick = {"position": "", "velocity": "'", "acceleration": "''"}[self.kind]
+        return [f"{a}{tick}({labels[i]})" for i in self.nodes for a in self.axes]
+
+    def desired(self, t: float, N: np.ndarray, Nd: np.ndarray, feedforward: bool) -> np.ndarray:
+        """(j, h) the L N'' R this objective asks for at time t (Eqs. 3.8, 3.20, 3.24)."""
+        ax = [AXES.index(a) for a in self.axes]
+        idx = list(self.nodes)
+        Y, Yd, Ydd = (np.asarray(v, dtype=float) for v in self.reference(t))
+        if self.kind == "position":
+            E = N[np.ix_(ax, idx)] - Y
+            Ed = Nd[np.ix_(ax, idx)] - (Yd if feedforward else 0.0)
+            return (Ydd if feedforward else 0.0) - Ed @ self.psi - E @ self.theta
+        if self.kind == "velocity":
+            Ev = Nd[np.ix_(ax, idx)] - Y
+            return (Yd if feedforward else 0.0) - Ev @ self.psi
+        return Y
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ControlSpec:
+    """What the controller is asked to do.
+
+    objectives: the shape objectives, stacked in order (Eq. 3.27).
+    gamma_min, gamma_max: (alpha,) or scalar bounds on the force densities, N/m (defaults 0 and none).
+    cost: "l2" (Eq. 3.28, Clarabel directly), or through cvxpy: "l1", "l2-ref" (||gamma - gamma_ref||_2),
+        "max" (the largest gamma).
+    feedforward: include the reference's derivatives in the error dynamics (the thesis drops them).
+    mode: "exact" (Gamma gamma = mu as constraints, falling back to least squares when infeasible) or
+        "soft" (always min sum_rows w ||Gamma gamma - mu||^2 + epsilon ||gamma||^2 within the bounds).
+    epsilon: the soft program's (and the fallback's) regularisation, (N/m)^-2 scaled.
+    actuation: "gamma" (the strings deliver the commanded force densities) or "rest_length" (the commanded
+        gamma is converted to rest lengths by inverting Eq. A.2 and the strings follow their elastic law).
+    """
+
+    objectives: tuple[Objective, ...]
+    gamma_min: Any = 0.0
+    gamma_max: Any = None
+    cost: str = "l2"
+    gamma_ref: Any = None
+    feedforward: bool = True
+    mode: str = "exact"
+    epsilon: float = 1e-9
+    actuation: str = "gamma"
+
+    def __post_init__(self) -> None:
+        if not self.objectives:
+            raise StructureError("control.objectives: needs at least one objective")
+        if self.cost not in COSTS:
+            raise StructureError(f"control.cost: unknown '{self.cost}' (expected one of {', '.join(COSTS)})")
+        if self.mode not in MODES:
+            raise StructureError(f"control.mode: unknown '{self.mode}' (expected one of {', '.join(MODES)})")
+        if self.actuation not in ACTUATIONS:
+            raise StructureError(f"control.actuation: unknown '{self.actuation}' "
+                                 f"(expected one of {', '.join(ACTUATIONS)})")
+        if self.cost == "l2-ref" and self.gamma_ref is None:
+            raise StructureError("control.gamma_ref: required by cost 'l2-ref'")
+        if not (np.isfinite(self.epsilon) and self.epsilon > 0):
+            raise StructureError(f"control.epsilon: must be positive, got {self.epsilon}")
+
+    def bounds(self, alpha: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """(gamma_min (alpha,), gamma_max (alpha,) or None), validated."""
+        lo = np.broadcast_to(np.asarray(self.gamma_min, dtype=float), (alpha,)).copy()
+        hi = None if self.gamma_max is None else np.broadcast_to(np.asarray(self.gamma_max, float), (alpha,)).copy()
+        if not np.all(np.isfinite(lo)):
+            raise StructureError("control.bounds.gamma_min: must be finite")
+        if hi is not None:
+            bad = np.flatnonzero(~(hi >= lo))
+            if len(bad):
+                raise StructureError(f"control.bounds.gamma_max: strings[{bad[0]}]: {hi[bad[0]]} is below "
+                                     f"gamma_min {lo[bad[0]]}")
+        return lo, hi
+
+    @property
+    def rows(self) -> int:
+        return sum(o.rows for o in self.objectives)
+
+
+# ---------------------------------------------------------------------------------------------- affine map
+@dataclasses.dataclass(frozen=True)
+class AffineMap:
+    """N'' = a0 + sum_j gamma_j A[j] at one state, on the nodes ``nodes``.
+
+    a0: (3, h) m/s^2; A: (alpha, 3, h) m/s^2 per N/m; lam0 (beta_a,), Lam (beta_a, alpha): the bar force
+    densities lambda = lam0 + Lam gamma of the active bars (Eq. 3.10 made exact).
+    """
+
+    nodes: np.ndarray
+    a0: np.ndarray
+    A: np.ndarray
+    lam0: np.ndarray
+    Lam: np.ndarray
+
+    def accelerations(self, gamma: np.ndarray) -> np.ndarray:
+        """(3, h) N'' on the nodes for force densities gamma (alpha,)."""
+        return self.a0 + np.einsum("j,jdh->dh", gamma, self.A)
+
+
+class _Operators:
+    """The state-independent matrices of the affine map, made once per structure and load."""
+
+    def __init__(self, dyn: Dynamics):
+        s = dyn.structure
+        free = s.free
+        self.act = s.active_bars
+        Minv = np.zeros((s.n, s.n))
+        if len(free):
+            Minv[np.ix_(free, free)] = np.linalg.inv(s.M[np.ix_(free, free)])
+        self.Minv = Minv
+        Cb = s.Cb[self.act]
+        self.e0, self.e1 = s.bars[self.act, 0], s.bars[self.act, 1]
+        self.s0, self.s1 = s.strings[:, 0], s.strings[:, 1]
+        self.H = Cb @ Minv  # (beta_a, n)   Cb_f M^-1
+        self.G = self.H @ Cb.T  # (beta_a, beta_a)
+        self.Q = self.H @ s.Cs.T  # (beta_a, alpha)  Cb M^-1 Cs^T
+        self.Ds = -s.Cs @ Minv  # (alpha, n)
+        self.Y0 = dyn.W @ Minv  # (3, n) the motion the loads alone cause
+        self.Y0b = self.Y0 @ Cb.T  # (3, beta_a)
+
+
+def affine_map(ops: _Operators, N: np.ndarray, Nd: np.ndarray, nodes: np.ndarray) -> AffineMap:
+    """The exact affine dependence of N'' on gamma at (N, N'), restricted to ``nodes`` (see module doc)."""
+    B = N[:, ops.e1] - N[:, ops.e0]
+    Bd = Nd[:, ops.e1] - Nd[:, ops.e0]
+    S = N[:, ops.s1] - N[:, ops.s0]
+    H = ops.H[:, nodes]
+    if len(ops.act):
+        A = (B.T @ B) * ops.G
+        r0 = -np.sum(Bd * Bd, axis=0) - np.sum(B * ops.Y0b, axis=0)
+        Rg = (B.T @ S) * ops.Q  # (beta_a, alpha)
+        rhs = np.column_stack([r0, Rg])
+        try:
+            sol = sla.cho_solve(sla.cho_factor(A, check_finite=False), rhs, check_finite=False)
+        except np.linalg.LinAlgError:
+            sol = np.linalg.lstsq(A, rhs, rcond=None)[0]
+        lam0, Lam = sol[:, 0], sol[:, 1:]
+        a0 = ops.Y0[:, nodes] + B @ (lam0[:, None] * H)
+        # bar part of a_j on the nodes: sum_i B[:, i] Lam[i, j] H[i, nodes]  -> (alpha, 3, h)
+        Abar = np.stack([(H.T @ (B[d][:, None] * Lam)).T for d in range(3)], axis=1)
+    else:
+        lam0, Lam = np.zeros(0), np.zeros((0, S.shape[1]))
+        a0 = ops.Y0[:, nodes].copy()
+        Abar = 0.0
+    Astr = S.T[:, :, None] * ops.Ds[:, None, nodes]  # (alpha, 3, h): s_j (x) Ds_j
+    return AffineMap(np.asarray(nodes), a0, Astr + Abar, lam0, Lam)
+
+
+# ---------------------------------------------------------------------------------------------- solver
+@dataclasses.dataclass
+class ControlStep:
+    """The controller's answer at one step.
+
+    gamma (alpha,) N/m; residual ||Gamma gamma - mu||_2 (m/s^2); status "solved", "fallback" (the
+    constraints had no solution within the bounds: nearest achievable gamma) or "soft"; solver_status as
+    the solver reported it; assemble_ms, solve_ms wall times.
+    """
+
+    gamma: np.ndarray
+    residual: float
+    status: str
+    solver_status: str
+    assemble_ms: float
+    solve_ms: float
+    Gamma: np.ndarray
+    mu: np.ndarray
+
+    @property
+    def flagged(self) -> bool:
+        return self.status == "fallback"
+
+
+def _dense_csc(rows: int, cols: int, extra: Sequence[tuple[int, int, float]] = ()) -> sparse.csc_matrix:
+    """A csc matrix whose first ``rows`` rows are a dense block (explicit zeros kept, so Clarabel can be
+    updated in place) plus single entries (row, col, value)."""
+    by_col: list[list[tuple[int, float]]] = [[(r, 0.0) for r in range(rows)] for _ in range(cols)]
+    for r, c, v in extra:
+        by_col[c].append((r, v))
+    indptr, indices, data = [0], [], []
+    height = rows
+    for col in by_col:
+        for r, v in col:
+            indices.append(r)
+            data.append(v)
+            height = max(height, r + 1)
+        indptr.append(len(indices))
+    return sparse.csc_matrix((np.array(data), np.array(indices), np.array(indptr)), shape=(height, cols))
+
+
+class _ClarabelQP:
+    """min 1/2 x^T P x + q^T x  s.t.  C x = d (m rows, optional), lo <= x (<= hi), built once, updated.
+
+    P is dense (upper triangle stored) or the identity; C dense. Data updates keep the sparsity pattern,
+    so the factorisation's symbolic part is reused (presolve off, structural zeros kept).
+    """
+
+    def __init__(self, n: int, m: int, lo: np.ndarray, hi: np.ndarray | None, dense_P: bool):
+        self.n, self.m, self.dense_P = n, m, dense_P
+        extra = [(m + j, j, -1.0) for j in range(n)]
+        if hi is not None:
+            extra += [(m + n + j, j, 1.0) for j in range(n)]
+        self.A = _dense_csc(m, n, extra)
+        self.b = np.concatenate([np.zeros(m), -lo] + ([hi] if hi is not None else []))
+        if dense_P:  # the full upper triangle, column by column (csc order)
+            self._pc = np.repeat(np.arange(n), np.arange(1, n + 1))
+            self._pr = np.concatenate([np.arange(c + 1) for c in range(n)])
+            indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
+            self.P = sparse.csc_matrix((np.zeros(len(self._pr)), self._pr, indptr), shape=(n, n))
+        else:
+            self.P = sparse.identity(n, format="csc")
+        cones = ([clarabel.ZeroConeT(m)] if m else []) + [clarabel.NonnegativeConeT(len(self.b) - m)]
+        st = clarabel.DefaultSettings()
+        st.verbose = False
+        st.presolve_enable = False
+        st.input_sparse_dropzeros = False
+        st.tol_feas = 1e-10
+        st.tol_gap_abs = 1e-10
+        st.tol_gap_rel = 1e-10
+        st.max_iter = 100
+        self._cones, self._settings = cones, st
+        self._data_per_col = m + 1 + (1 if hi is not None else 0)
+        self.solver: Any = None
+
+    def solve(self, C: np.ndarray | None, d: np.ndarray | None, P: np.ndarray | None,
+              q: np.ndarray) -> tuple[np.ndarray, str]:
+        n, m = self.n, self.m
+        data = self.A.data.reshape(n, self._data_per_col)
+        if m:
+            data[:, :m] = C.T
+            self.b[:m] = d
+        if self.dense_P:
+            self.P.data[:] = P[self._pr, self._pc]
+        if self.solver is None:
+            self.solver = clarabel.DefaultSolver(self.P, q, self.A, self.b, self._cones, self._settings)
+        else:
+            kw: dict[str, Any] = {"q": q, "A": self.A.data, "b": self.b}
+            if self.dense_P:
+                kw["P"] = self.P.data
+            self.solver.update(**kw)
+        sol = self.solver.solve()
+        return np.array(sol.x), str(sol.status)
+
+
+class Controller:
+    """The per-step convex program of Eq. 3.28 for one structure, spec and load, built once.
+
+    ``step(t, N, Nd)`` assembles Gamma and mu from the exact affine map and returns a :class:`ControlStep`.
+    """
+
+    def __init__(self, dyn: Dynamics, spec: ControlSpec):
+        s = dyn.structure
+        self.dyn, self.spec, self.structure = dyn, spec, s
+        for k, o in enumerate(spec.objectives):
+            for i in o.nodes:
+                if not 0 <= i < s.n:
+                    raise StructureError(f"control.objectives[{k}].nodes: node {i} is out of range "
+                                         f"(structure has {s.n} nodes, 0..{s.n - 1})")
+                if s.pinned_mask[i]:
+                    raise StructureError(f"control.objectives[{k}].nodes: node {i} is pinned and cannot be moved")
+        if s.alpha == 0:
+            raise StructureError("control: the structure has no strings to actuate")
+        self.ops = _Operators(dyn)
+        self.nodes = np.array(sorted({i for o in spec.objectives for i in o.nodes}), dtype=np.int64)
+        self._col = {int(i): c for c, i in enumerate(self.nodes)}
+        self.lo, self.hi = spec.bounds(s.alpha)
+        self.m = spec.rows
+        self.weights = np.concatenate([np.full(o.rows, o.weight) for o in spec.objectives])
+        self._exact = _ClarabelQP(s.alpha, self.m, self.lo, self.hi, dense_P=False)
+        self._soft = _ClarabelQP(s.alpha, 0, self.lo, self.hi, dense_P=True)
+        self._cvx: Any = None
+        if spec.actuation == "rest_length":
+            bad = np.flatnonzero(s.stiffness <= 0)
+            if len(bad):
+                raise StructureError(f"control.actuation: strings[{bad[0]}] has no stiffness, so it cannot be "
+                                     "driven through its rest length")
+
+    def affine(self, N: np.ndarray, Nd: np.ndarray, nodes: np.ndarray | None = None) -> AffineMap:
+        """The exact affine map N'' = a0 + A gamma at (N, N') on ``nodes`` (default: the objectives')."""
+        return affine_map(self.ops, N, Nd, self.nodes if nodes is None else np.asarray(nodes))
+
+    def assemble(self, t: float, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gamma (m, alpha) and mu (m,) of Eq. 3.27 at time t; rows node by node, axes within (Eq. 3.17)."""
+        am = self.affine(N, Nd)
+        Gs, mus = [], []
+        for o in self.spec.objectives:
+            ax = [AXES.index(a) for a in o.axes]
+            cols = [self._col[i] for i in o.nodes]
+            want = o.desired(t, N, Nd, self.spec.feedforward)  # (j, h)
+            # L N'' R = L a0 R + sum_j gamma_j L A_j R  -> rows (node, axis)
+            Gs.append(am.A[:, ax][:, :, cols].transpose(2, 1, 0).reshape(-1, am.A.shape[0]))
+            mus.append((want - am.a0[np.ix_(ax, cols)]).T.reshape(-1))
+        return np.vstack(Gs), np.concatenate(mus)
+
+    def step(self, t: float, N: np.ndarray, Nd: np.ndarray) -> ControlStep:
+        t0 = time.perf_counter()
+        Gamma, mu = self.assemble(t, N, Nd)
+        t1 = time.perf_counter()
+        gamma, status, solver_status = self.solve(Gamma, mu)
+        t2 = time.perf_counter()
+        res = float(np.linalg.norm(Gamma @ gamma - mu))
+        return ControlStep(gamma, res, status, solver_status, (t1 - t0) * 1e3, (t2 - t1) * 1e3, Gamma, mu)
+
+    # -- the programs ----------------------------------------------------------------------------------
+    def solve(self, Gamma: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, str, str]:
+        """gamma for Gamma gamma = mu by the spec's cost and mode; (gamma, status, solver status)."""
+        spec = self.spec
+        if spec.mode == "soft":
+            g, st = self._soft_solve(Gamma, mu)
+            return g, "soft", st
+        if spec.cost == "l2":
+            g, st = self._exact.solve(Gamma, mu, None, np.zeros(len(self.lo)))
+            ok = st == "Solved"
+            if ok:
+                g = self._polish(Gamma, mu, g)
+                ok = np.linalg.norm(Gamma @ g - mu) <= 1e-8 * max(1.0, np.linalg.norm(mu))
+        else:
+            g, st = self._cvxpy_solve(Gamma, mu)
+            ok = st in ("optimal", "optimal_inaccurate") and g is not None
+            if ok:
+                ok = np.linalg.norm(Gamma @ g - mu) <= 1e-6 * max(1.0, np.linalg.norm(mu))
+        if ok:
+            return self._clip(g), "solved", st
+        g, st2 = self._soft_solve(Gamma, mu)
+        return g, "fallback", f"{st}; fallback {st2}"
+
+    def _clip(self, g: np.ndarray) -> np.ndarray:
+        g = np.maximum(g, self.lo)
+        return g if self.hi is None else np.minimum(g, self.hi)
+
+    def _polish(self, Gamma: np.ndarray, mu: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """Refine the interior-point answer on its active set: strings at a bound stay there, the others
+        take the least-norm solution of the equalities (the KKT point of Eq. 3.28 with that active set)."""
+        tol = 1e-7 * max(1.0, float(np.abs(g).max()))
+        at_lo = g - self.lo <= tol
+        at_hi = np.zeros_like(at_lo) if self.hi is None else (self.hi - g <= tol)
+        fixed = at_lo | at_hi
+        gf = np.where(at_lo, self.lo, g)
+        if self.hi is not None:
+            gf = np.where(at_hi, self.hi, gf)
+        free = ~fixed
+        if not free.any():
+            return gf
+        rhs = mu - Gamma[:, fixed] @ gf[fixed]
+        x = np.linalg.lstsq(Gamma[:, free], rhs, rcond=1e-13)[0]
+        out = gf.copy()
+        out[free] = x
+        if np.all(out >= self.lo - 1e-12) and (self.hi is None or np.all(out <= self.hi + 1e-12)) and \
+                np.linalg.norm(Gamma @ out - mu) <= np.linalg.norm(Gamma @ g - mu):
+            return self._clip(out)
+        return g
+
+    def _soft_solve(self, Gamma: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, str]:
+        """min sum w (Gamma gamma - mu)^2 + eps ||gamma||^2 within the bounds (the fallback / soft mode)."""
+        w = self.weights[:, None]
+        scale = max(1.0, float(np.abs(Gamma).max()) ** 2)
+        P = 2.0 * (Gamma.T @ (w * Gamma) + self.spec.epsilon * scale * np.eye(Gamma.shape[1]))
+        q = -2.0 * Gamma.T @ (self.weights * mu)
+        g, st = self._soft.solve(None, None, P, q)
+        if st not in ("Solved", "AlmostSolved"):
+            g = np.linalg.lstsq(Gamma, mu, rcond=None)[0]
+        return self._clip(g), st
+
+    def _cvxpy_solve(self, Gamma: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray | None, str]:
+        """The other costs, through a parameterised cvxpy problem built once (DPP)."""
+        import cvxpy as cp
+
+        if self._cvx is None:
+            a = self.structure.alpha
+            x = cp.Variable(a)
+            Gp = cp.Parameter((self.m, a))
+            mp = cp.Parameter(self.m)
+            cost = {"l1": cp.norm1(x), "max": cp.max(x),
+                    "l2-ref": cp.norm2(x - np.broadcast_to(np.asarray(self.spec.gamma_ref, float), (a,)))}
+            cons = [Gp @ x == mp, x >= self.lo]
+            if self.hi is not None:
+                cons.append(x <= self.hi)
+            self._cvx = (cp.Problem(cp.Minimize(cost[self.spec.cost]), cons), x, Gp, mp)
+        prob, x, Gp, mp = self._cvx
+        Gp.value, mp.value = Gamma, mu
+        try:
+            prob.solve(solver="CLARABEL")
+        except Exception as exc:  # noqa: BLE001 - a solver failure is a flagged step, never a crash
+            return None, f"error: {exc}"
+        return (None if x.value is None else np.array(x.value)), str(prob.status)
+
+    # -- actuation --------------------------------------------------------------------------------------
+    def rest_lengths(self, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+        """(alpha,) rest-length commands that make the elastic strings deliver gamma now (Eq. A.2 inverted):
+        rho = |s| (1 - (gamma - z s.s'/|s|^2) / k), m (clamped at 0)."""
+        s = self.structure
+        S = N[:, s.strings[:, 1]] - N[:, s.strings[:, 0]]
+        Sd = Nd[:, s.strings[:, 1]] - Nd[:, s.strings[:, 0]]
+        L2 = np.sum(S * S, axis=0)
+        L = np.sqrt(L2)
+        elastic = gamma - s.damping * np.sum(S * Sd, axis=0) / L2
+        return np.maximum(L * (1.0 - elastic / s.stiffness), 0.0)
