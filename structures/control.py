@@ -410,15 +410,26 @@ class Controller:
     def assemble(self, t: float, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gamma (m, alpha) and mu (m,) of Eq. 3.27 at time t; rows node by node, axes within (Eq. 3.17)."""
         am = self.affine(N, Nd)
-        Gs, mus = [], []
+        return self.columns(am.A), self.desired(t, N, Nd) - self.columns(am.a0[None])[:, 0]
+
+    def columns(self, A: np.ndarray) -> np.ndarray:
+        """(m, k) the objective rows of k acceleration patterns A (k, 3, h) on the objectives' nodes:
+        L A R stacked node by node, axes within."""
+        out = []
         for o in self.spec.objectives:
             ax = [AXES.index(a) for a in o.axes]
             cols = [self._col[i] for i in o.nodes]
-            want = o.desired(t, N, Nd, self.spec.feedforward)  # (j, h)
-            # L N'' R = L a0 R + sum_j gamma_j L A_j R  -> rows (node, axis)
-            Gs.append(am.A[:, ax][:, :, cols].transpose(2, 1, 0).reshape(-1, am.A.shape[0]))
-            mus.append((want - am.a0[np.ix_(ax, cols)]).T.reshape(-1))
-        return np.vstack(Gs), np.concatenate(mus)
+            out.append(A[:, ax][:, :, cols].transpose(2, 1, 0).reshape(-1, A.shape[0]))
+        return np.vstack(out)
+
+    def desired(self, t: float, N: np.ndarray, Nd: np.ndarray) -> np.ndarray:
+        """(m,) the L N'' R the objectives ask for at time t, stacked like :meth:`columns`."""
+        return np.concatenate([o.desired(t, N, Nd, self.spec.feedforward).T.reshape(-1)
+                               for o in self.spec.objectives])
+
+    def row_labels(self) -> list[str]:
+        """(m,) names of the rows of Gamma, e.g. "x(n3)"."""
+        return [lab for o in self.spec.objectives for lab in o.row_labels(self.structure.labels)]
 
     def step(self, t: float, N: np.ndarray, Nd: np.ndarray) -> ControlStep:
         t0 = time.perf_counter()
@@ -513,13 +524,17 @@ class Controller:
         return (None if x.value is None else np.array(x.value)), str(prob.status)
 
     # -- actuation --------------------------------------------------------------------------------------
-    def rest_lengths(self, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray) -> np.ndarray:
-        """(alpha,) rest-length commands that make the elastic strings deliver gamma now (Eq. A.2 inverted):
-        rho = |s| (1 - (gamma - z s.s'/|s|^2) / k), m (clamped at 0)."""
+    def rest_lengths(self, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray, dt: float = 0.0) -> np.ndarray:
+        """(alpha,) rest-length commands, m, that make the elastic strings deliver gamma (Eq. A.2 inverted):
+        rho = L (1 - (gamma - z L'/L) / k), with L the string's length predicted at mid-step,
+        L + dt/2 L', so that the force density held over a step of dt averages to the command (with
+        L = |s| now, stiff strings would deliver a biased gamma while they shorten or stretch).
+        Clamped at 0."""
         s = self.structure
         S = N[:, s.strings[:, 1]] - N[:, s.strings[:, 0]]
         Sd = Nd[:, s.strings[:, 1]] - Nd[:, s.strings[:, 0]]
-        L2 = np.sum(S * S, axis=0)
-        L = np.sqrt(L2)
-        elastic = gamma - s.damping * np.sum(S * Sd, axis=0) / L2
-        return np.maximum(L * (1.0 - elastic / s.stiffness), 0.0)
+        L = np.sqrt(np.sum(S * S, axis=0))
+        Ld = np.sum(S * Sd, axis=0) / L
+        L_mid = L + 0.5 * dt * Ld
+        elastic = gamma - s.damping * Ld / L
+        return np.maximum(L_mid * (1.0 - elastic / s.stiffness), 0.0)

@@ -270,7 +270,7 @@ def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.
     steps = 0
     for k in range(nsteps + 1):
         cs = ctrl.step(k * dt, N, Nd)
-        rho = ctrl.rest_lengths(N, Nd, cs.gamma) if by_rest else None
+        rho = ctrl.rest_lengths(N, Nd, cs.gamma, dt) if by_rest else None
         if k % out_every == 0 or k == nsteps:
             ts.append(k * dt)
             Ns.append(N)
@@ -279,7 +279,7 @@ def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.
             if by_rest:
                 delivered = dyn.string_force_densities(N, Nd, rest_length=rho)
             gs.append(delivered if by_rest else cs.gamma)
-            rho_cmd.append(rho if by_rest else ctrl.rest_lengths(N, Nd, cs.gamma))
+            rho_cmd.append(rho if by_rest else ctrl.rest_lengths(N, Nd, cs.gamma, dt))
             res.append(cs.residual)
             solve.append(cs.solve_ms)
             assemble.append(cs.assemble_ms)

@@ -439,7 +439,8 @@ class Affine(Reference):
         return self.ref.duration
 
     def _eval(self, t: np.ndarray) -> Triple:
-        Y, Yd, Ydd = self.ref._eval(t)
+        pad = (1,) * (len(self.shape) - len(self.ref.shape))  # align ref's axes with the trailing ones
+        Y, Yd, Ydd = (a.reshape(t.shape + pad + self.ref.shape) for a in self.ref._eval(t))
         full = t.shape + self.shape
         return (np.broadcast_to(self.scale * Y + self.offset, full).copy(),
                 np.broadcast_to(self.scale * Yd, full).copy(), np.broadcast_to(self.scale * Ydd, full).copy())

@@ -1,0 +1,195 @@
+"""The shape controller (thesis Ch. 3): exactness, the case studies of Sections 3.7-3.8, bounds, fallback."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from structures import StructureError, presets
+from structures.control import ControlSpec, Controller, Objective
+from structures.diagnostics import diagnose
+from structures.dynamics import Dynamics
+from structures.generators import random_structure
+from structures.integrate import project_state
+from structures.simulate import simulate
+from structures.thesis import class1_gamma_mu
+
+
+def hold(Y):
+    Y = np.asarray(Y, dtype=float)
+    z = np.zeros_like(Y)
+    return lambda t: (Y, z, z)
+
+
+def tbar_spec(**kw) -> ControlSpec:
+    """Section 3.7: n1, n2 to (0.5, 0.5), L = [[1,0,0],[0,1,0]], Psi = 3I, Theta = I."""
+    return ControlSpec((Objective.make("position", [0, 1], "xy", hold([[0.5, 0.5], [0.5, 0.5]]), psi=3,
+                                       theta=1),), **kw)
+
+
+def dbar_controlled():
+    """Section 3.8: n1 pinned at (-1, 0); the two added strings run from n2 and n4 to anchors at (2, -1) and
+    (2, 1), horizontal, to the right of the D-bar (the thesis does not say where they end)."""
+    return presets.build("dbar", {"pinned": [0], "anchors": [[2, -1], [2, 1]], "extra_strings": [[1, 4], [3, 5]]})
+
+
+# ------------------------------------------------------------------------------------ exactness
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_affine_map_is_exact(seed, k):
+    """N'' = a0 + A gamma reproduces the dynamics for any gamma (lambda, i.e. the joint forces, solved as
+    functions of gamma) to 1e-10."""
+    s = random_structure(12, class_k=k, seed=seed, pinned=seed % 2)
+    rng = np.random.default_rng(seed)
+    dyn = Dynamics(s, W=rng.normal(size=(3, s.n)))
+    N, Nd, _ = project_state(dyn, s.N, rng.normal(size=(3, s.n)))
+    ctrl = Controller(dyn, ControlSpec((Objective.make("position", list(s.free[:3]), "xyz", hold(np.zeros((3, 3)))),)))
+    am = ctrl.affine(N, Nd, s.free)
+    for _ in range(3):
+        gamma = rng.uniform(0, 30, s.alpha)
+        ref = dyn.accelerations(N, Nd, gamma)[:, s.free]
+        assert np.abs(am.accelerations(gamma) - ref).max() <= 1e-10 * max(1, np.abs(ref).max())
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_class1_gamma_mu_equal_eq_3_17(seed):
+    """For Class-1 structures Gamma and mu equal Eq. 3.17 (thesis form: no feed-forward) to 1e-10."""
+    s = random_structure(10, class_k=1, seed=seed)
+    rng = np.random.default_rng(seed)
+    dyn = Dynamics(s, W=rng.normal(size=(3, s.n)))
+    N, Nd, _ = project_state(dyn, s.N, rng.normal(size=(3, s.n)))
+    nodes, Y = [1, 4, 7], rng.normal(size=(2, 3))
+    Psi, Theta = np.diag([1.0, 2.0, 3.0]), np.array([[2.0, 0.3, 0], [0.3, 1.0, 0], [0, 0, 1.5]])
+    obj = Objective.make("position", nodes, "xz", hold(Y), psi=Psi, theta=Theta)
+    G, mu = Controller(dyn, ControlSpec((obj,), feedforward=False)).assemble(0.0, N, Nd)
+    G3, mu3 = class1_gamma_mu(s, N, Nd, np.eye(3)[[0, 2]], obj.R(s.n), Y, Psi, Theta, W=dyn.W)
+    assert np.abs(G + G3).max() <= 1e-10 * np.abs(G).max()  # the thesis writes the system negated
+    assert np.abs(mu + mu3).max() <= 1e-10 * max(1, np.abs(mu).max())
+
+
+def test_non_positive_definite_gains_are_refused():
+    with pytest.raises(StructureError, match=r"objective.psi: must be positive definite"):
+        Objective.make("position", [0, 1], "xy", hold(np.zeros((2, 2))), psi=[[1, 0], [0, -1]])
+    with pytest.raises(StructureError, match=r"objective.theta: must be positive definite"):
+        Objective.make("position", [0], "x", hold([[0.0]]), theta=0.0)
+
+
+def test_pinned_objective_node_is_refused():
+    s = dbar_controlled()
+    with pytest.raises(StructureError, match=r"control.objectives\[0\].nodes: node 0 is pinned"):
+        Controller(Dynamics(s), ControlSpec((Objective.make("position", [0], "x", hold([[0.0]])),)))
+
+
+# ------------------------------------------------------------------------------------ case studies
+def test_tbar_position_control_rotated_numbering():
+    """Section 3.7 with the numbering rotated by 180 degrees (n1 = (1,0), n2 = (0,1)): the thesis's figures."""
+    s = presets.build("tbar", {"numbering": "rotated"})
+    tr = simulate(s, duration=10.0, dt=0.01, control=tbar_spec())
+    assert tr.ok
+    after8 = tr.t >= 8.0 - 1e-9
+    assert np.abs(tr.N[after8][:, :2, :2] - 0.5).max() <= 0.05  # within 0.05 m by t = 8 s
+    assert tr.gamma.min() >= -1e-6 and tr.gamma.max() <= 0.5 + 1e-6  # 0 <= gamma <= 0.5 N/m
+    assert np.median(tr.extra["residual"]) <= 1e-12
+    assert not np.any(tr.extra["control_status"])
+
+
+def test_tbar_position_control_printed_numbering_differs():
+    """With Section 2.8's numbering as printed the manoeuvre passes through a collinear pose: it takes two
+    hundred times the force densities and ends further off (shipped for comparison)."""
+    s = presets.build("tbar")
+    tr = simulate(s, duration=10.0, dt=0.01, control=tbar_spec())
+    assert tr.gamma.max() > 10.0
+    assert np.abs(tr.N[-1][:2, :2] - 0.5).max() > 0.03
+
+
+def test_dbar_position_control():
+    """Section 3.8: n3 to (0.5, 0.5) within 5 mm by 10 s; the overshoot (thesis: about 0.1 m in x and y)."""
+    s = dbar_controlled()
+    spec = ControlSpec((Objective.make("position", [2], "xy", hold([[0.5], [0.5]]), psi=1, theta=1),))
+    tr = simulate(s, duration=10.0, dt=0.01, control=spec)
+    assert tr.ok
+    assert np.abs(tr.N[-1][:2, 2] - 0.5).max() <= 5e-3
+    overshoot_x = 0.5 - tr.N[:, 0, 2].min()
+    overshoot_y = tr.N[:, 1, 2].max() - 0.5
+    assert 0.05 < overshoot_x < 0.12 and 0.05 < overshoot_y < 0.12  # 0.082 m each here
+    assert np.median(tr.extra["residual"]) <= 1e-12
+    assert tr.bar_error.max() <= 1e-12
+
+
+def test_dbar_without_added_strings_is_diagnosed_unreachable():
+    s = presets.build("dbar", {"pinned": [0]})
+    d = diagnose(s, ControlSpec((Objective.make("position", [2], "xy", hold([[0.5], [0.5]])),)))
+    assert d.rows == 2 and d.strings == 2 and d.rank == 1
+    assert not d.feasible and d.unmet == ["y(n3)"]
+
+
+def test_tbar_rank_and_self_stress():
+    """The 2D T-bar's Gamma is 4 x 4 of rank 3: uniform gamma is a self-stress."""
+    d = diagnose(presets.build("tbar", {"numbering": "rotated"}), tbar_spec())
+    assert d.rank == 3 and d.rows == 4
+    assert d.self_stresses.shape == (1, 4)
+    np.testing.assert_allclose(d.self_stresses[0], np.ones(4), atol=1e-12)
+    assert d.feasible
+
+
+# ------------------------------------------------------------------------------------ closed-loop law
+@pytest.mark.parametrize("seed", range(3))
+def test_error_dynamics_follow_the_linear_law(seed):
+    """Random reachable targets for n1, n2 of the rotated T-bar: while the program is feasible the error
+    obeys E'' + E' Psi + E Theta = 0. Reachable: Gamma has rank 3 of 4 rows at every state (the uniform
+    self-stress), so only targets that keep the mirror symmetry about y = x of the rotated T-bar
+    (n1 = (a, b), n2 = (b, a)) are met exactly all along.
+    With gamma held over each step (zero-order hold, what a digital controller does) the deviation is
+    first order in dt."""
+    s = presets.build("tbar", {"numbering": "rotated"})
+    a, b = np.random.default_rng(seed).uniform(0.3, 0.7, 2)
+    Y = np.array([[a, b], [b, a]])
+    psi, theta = 3.0, 1.0
+    spec = ControlSpec((Objective.make("position", [0, 1], "xy", hold(Y), psi=psi, theta=theta),))
+    E0 = s.N[:2, :2] - Y
+    devs = []
+    for dt in (0.01, 0.005):
+        tr = simulate(s, duration=6.0, dt=dt, control=spec)
+        assert not np.any(tr.extra["control_status"]) and np.median(tr.extra["residual"]) <= 1e-12
+        # each entry: e'' + psi e' + theta e = 0 from e(0) = E0, e'(0) = 0 (the structure starts at rest)
+        C = np.array([[0.0, 1.0], [-theta, -psi]])
+        phi = np.array([expm(C * t)[0, 0] for t in tr.t])
+        devs.append(np.abs(tr.N[:, :2, :2] - Y - phi[:, None, None] * E0).max())
+    assert devs[1] <= 5e-3 * np.abs(E0).max()
+    assert 1.6 < devs[0] / devs[1] < 2.4  # first order in dt: the hold, not the law
+
+
+def test_bounds_and_fallback():
+    """gamma_max is respected; a target no gamma within the bounds can reach is flagged, not a crash."""
+    s = presets.build("tbar", {"numbering": "rotated"})
+    tr = simulate(s, duration=2.0, dt=0.01, control=tbar_spec(gamma_max=0.2))
+    assert tr.gamma.max() <= 0.2 + 1e-9
+    assert np.any(tr.extra["control_status"] == 1)  # steps the bound made infeasible are flagged
+    assert np.all(np.isfinite(tr.N))
+
+
+@pytest.mark.parametrize("cost", ["l1", "max", "l2-ref"])
+def test_other_costs_meet_the_objectives(cost):
+    s = presets.build("tbar", {"numbering": "rotated"})
+    spec = tbar_spec(cost=cost, gamma_ref=0.1 if cost == "l2-ref" else None)
+    ctrl = Controller(Dynamics(s), spec)
+    step = ctrl.step(0.0, s.N, np.zeros((3, 4)))
+    assert step.status == "solved" and step.residual <= 1e-6
+    assert step.gamma.min() >= -1e-9
+
+
+def test_rest_length_actuation_tracks_the_ideal_run():
+    """Driving the strings through rest lengths (Eq. A.2 inverted at the mid-step length) instead of gamma:
+    the same manoeuvre, 5 cm off the ideal run at worst. A hard case: k = 100 N/m against commands of
+    0.5 N/m, and string s1 (n1-n2) shrinks towards zero length as both nodes go to (0.5, 0.5)."""
+    s = presets.build("tbar", {"numbering": "rotated"})
+    ideal = simulate(s, duration=10.0, dt=0.01, control=tbar_spec())
+    real = simulate(s, duration=10.0, dt=0.01, control=tbar_spec(actuation="rest_length"))
+    assert real.ok
+    gap = np.abs(real.N - ideal.N).max()
+    assert gap <= 0.06  # 0.050 m here (0.15 m when rho is taken from the length at the step's start)
+    assert np.abs(real.N[-1][:2, :2] - 0.5).max() <= 0.05
+    rho = real.extra["rest_length_command"]
+    L = np.linalg.norm(real.N[:, :, s.strings[:, 1]] - real.N[:, :, s.strings[:, 0]], axis=1)
+    assert np.all(rho > 0) and np.all(rho <= 1.05 * L)  # taut: rest lengths just under the lengths
