@@ -38,6 +38,7 @@ __all__ = ["Objective", "ControlSpec", "Controller", "ControlStep", "AffineMap",
            "as_gain", "COSTS", "MODES"]
 
 AXES = "xyz"
+FRAME_AXES = "tr"  # tangential and radial about an objective's axis (velocity/acceleration objectives)
 KINDS = ("position", "velocity", "acceleration")
 COSTS = ("l2", "l1", "l2-ref", "max")
 MODES = ("exact", "soft")
@@ -76,7 +77,10 @@ class Objective:
     kind: "position" (Eq. 3.3, error dynamics Eq. 3.8), "velocity" (Eq. 3.19, Eq. 3.20) or
         "acceleration" (Eq. 3.23, Eq. 3.24).
     nodes: the h nodes of interest (R selects them), user numbering; they must be free.
-    axes: the j axes of interest, e.g. "xy" (L selects them).
+    axes: the j axes of interest, e.g. "xy" (L selects them); velocity and acceleration objectives may also
+        use "t" and "r": the tangential and radial directions of each node about the line through
+        ``axis_point`` along ``axis_dir`` (default: the x axis), taken at the current state. A velocity
+        objective on "t" with target 0 damps twists about the axis that no string torques directly.
     reference: t -> (Ybar, Ybar', Ybar'') of shape (j, h): positions (m) for a position objective,
         velocities (m/s) for a velocity objective, accelerations (m/s^2) for an acceleration one.
     psi, theta: (h, h) gains (Eq. 3.8 right-multiplies E by them): psi the damping, theta the stiffness.
@@ -90,10 +94,13 @@ class Objective:
     psi: np.ndarray
     theta: np.ndarray
     weight: float = 1.0
+    axis_point: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    axis_dir: np.ndarray = dataclasses.field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
 
     @classmethod
     def make(cls, kind: str, nodes: Sequence[int], axes: str, reference: Reference, psi: Any = 1.0,
-             theta: Any = 1.0, weight: float = 1.0, field: str = "objective") -> "Objective":
+             theta: Any = 1.0, weight: float = 1.0, field: str = "objective", axis_point: Any = (0, 0, 0),
+             axis_dir: Any = (1, 0, 0)) -> "Objective":
         """Validated constructor: scalar or diagonal gains are expanded to (h, h)."""
         if kind not in KINDS:
             raise StructureError(f"{field}.kind: unknown '{kind}' (expected one of {', '.join(KINDS)})")
@@ -102,19 +109,42 @@ class Objective:
             raise StructureError(f"{field}.nodes: needs at least one node")
         if len(set(nodes)) != len(nodes):
             raise StructureError(f"{field}.nodes: a node is listed twice")
-        if not axes or any(a not in AXES for a in axes) or len(set(axes)) != len(axes):
-            raise StructureError(f"{field}.axes: expected distinct letters from 'xyz', got {axes!r}")
+        if not axes or any(a not in AXES + FRAME_AXES for a in axes) or len(set(axes)) != len(axes):
+            raise StructureError(f"{field}.axes: expected distinct letters from 'xyz' (or 't', 'r'), got {axes!r}")
+        if kind == "position" and any(a in FRAME_AXES for a in axes):
+            raise StructureError(f"{field}.axes: 't' and 'r' (directions about an axis) are for velocity and "
+                                 "acceleration objectives")
+        p = np.asarray(axis_point, dtype=float).reshape(-1)
+        a = np.asarray(axis_dir, dtype=float).reshape(-1)
+        if p.shape != (3,) or a.shape != (3,) or not np.all(np.isfinite(p)) or not np.all(np.isfinite(a)) \
+                or np.linalg.norm(a) == 0:
+            raise StructureError(f"{field}.axis: expected a point and a nonzero direction, 3 numbers each")
         h = len(nodes)
         psi_m = as_gain(psi, h, f"{field}.psi") if kind != "acceleration" else np.eye(h)
         theta_m = as_gain(theta, h, f"{field}.theta") if kind == "position" else np.eye(h)
         if not (np.isfinite(weight) and weight > 0):
             raise StructureError(f"{field}.weight: must be positive, got {weight}")
-        return cls(kind, nodes, axes, reference, psi_m, theta_m, float(weight))
+        return cls(kind, nodes, axes, reference, psi_m, theta_m, float(weight), p, a / np.linalg.norm(a))
 
     @property
     def L(self) -> np.ndarray:
-        """(j, 3) axis selection."""
+        """(j, 3) axis selection (x, y, z axes only)."""
         return np.eye(3)[[AXES.index(a) for a in self.axes]]
+
+    def directions(self, N: np.ndarray) -> np.ndarray:
+        """(h, j, 3) the unit direction of each row at the state N: a row is d . n_i (or its rates)."""
+        h, j = len(self.nodes), len(self.axes)
+        D = np.zeros((h, j, 3))
+        rel = N[:, list(self.nodes)].T - self.axis_point  # (h, 3)
+        for c, a in enumerate(self.axes):
+            if a in AXES:
+                D[:, c, AXES.index(a)] = 1.0
+                continue
+            radial = rel - np.outer(rel @ self.axis_dir, self.axis_dir)
+            v = np.cross(self.axis_dir, radial) if a == "t" else radial
+            norm = np.linalg.norm(v, axis=1, keepdims=True)
+            D[:, c] = np.divide(v, norm, out=np.zeros_like(v), where=norm > 1e-12)
+        return D
 
     def R(self, n: int) -> np.ndarray:
         """(n, h) node selection."""
@@ -132,17 +162,25 @@ class Objective:
         tick = {"position": "", "velocity": "'", "acceleration": "''"}[self.kind]
         return [f"{a}{tick}({labels[i]})" for i in self.nodes for a in self.axes]
 
-    def desired(self, t: float, N: np.ndarray, Nd: np.ndarray, feedforward: bool) -> np.ndarray:
-        """(j, h) the L N'' R this objective asks for at time t (Eqs. 3.8, 3.20, 3.24)."""
-        ax = [AXES.index(a) for a in self.axes]
+    def desired(self, t: float, N: np.ndarray, Nd: np.ndarray, feedforward: bool,
+                ref: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """(j, h) the L N'' R this objective asks for at time t (Eqs. 3.8, 3.20, 3.24); ``ref`` the
+        reference's (Y, Y', Y'') at t if already evaluated."""
         idx = list(self.nodes)
-        Y, Yd, Ydd = (np.asarray(v, dtype=float) for v in self.reference(t))
+        Y, Yd, Ydd = ref if ref is not None else (np.asarray(v, dtype=float) for v in self.reference(t))
+        if all(a in AXES for a in self.axes):
+            ax = [AXES.index(a) for a in self.axes]
+            pos, vel = N[np.ix_(ax, idx)], Nd[np.ix_(ax, idx)]
+        else:
+            D = self.directions(N)  # (h, j, 3)
+            pos = np.einsum("hjd,dh->jh", D, N[:, idx])
+            vel = np.einsum("hjd,dh->jh", D, Nd[:, idx])
         if self.kind == "position":
-            E = N[np.ix_(ax, idx)] - Y
-            Ed = Nd[np.ix_(ax, idx)] - (Yd if feedforward else 0.0)
+            E = pos - Y
+            Ed = vel - (Yd if feedforward else 0.0)
             return (Ydd if feedforward else 0.0) - Ed @ self.psi - E @ self.theta
         if self.kind == "velocity":
-            Ev = Nd[np.ix_(ax, idx)] - Y
+            Ev = vel - Y
             return (Yd if feedforward else 0.0) - Ev @ self.psi
         return Y
 
@@ -370,6 +408,59 @@ class _ClarabelQP:
         return np.array(sol.x), str(sol.status)
 
 
+def _lstsq(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Least-norm least-squares solution (QR with column pivoting, LAPACK gelsy)."""
+    return sla.lstsq(A, b, cond=1e-13, lapack_driver="gelsy", check_finite=False)[0]
+
+
+def active_set_l2(C: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray | None, at_lo: np.ndarray,
+                  at_hi: np.ndarray, tol: float = 1e-9, max_iter: int = 8
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """min 1/2 ||x||^2 s.t. C x = d, lo <= x <= hi (Eq. 3.28) by a warm-started active set.
+
+    With the strings in ``at_lo``/``at_hi`` (bool (alpha,)) held at their bounds, the others take the
+    least-norm solution x_F = C_F^T y of C_F x_F = d - C_W x_W. The answer is returned as optimal only if it
+    satisfies the KKT conditions (which suffice for this convex program): C x = d, lo <= x <= hi, and bound
+    multipliers z_W = x_W - C_W^T y of the right sign. A violated bound is added to the set, a wrong-signed
+    multiplier removed, at most ``max_iter`` times; otherwise ``ok`` is False and the caller falls back to
+    the interior-point solver. Returns (x, at_lo, at_hi, ok).
+    """
+    at_lo, at_hi = at_lo.copy(), at_hi.copy()
+    scale = max(1.0, float(np.abs(d).max(initial=0.0)))
+    x = np.zeros(C.shape[1])
+    for _ in range(max_iter):
+        W = at_lo | at_hi
+        xW = np.where(at_lo, lo, hi if hi is not None else 0.0)
+        F = ~W
+        rhs = d - C[:, W] @ xW[W]
+        CF = C[:, F]
+        x = np.where(W, xW, 0.0)
+        y = np.zeros(len(d))
+        if F.any():
+            x[F] = _lstsq(CF, rhs)  # least norm: x_F = C_F^T y
+            if W.any():
+                y = _lstsq(CF.T, x[F])
+        if np.linalg.norm(C @ x - d) > tol * scale:
+            return x, at_lo, at_hi, False
+        z = x - C.T @ y  # bound multipliers: >= 0 at lower bounds, <= 0 at upper bounds
+        low_viol = np.where(F, lo - x, -np.inf)
+        high_viol = np.where(F, x - hi, -np.inf) if hi is not None else np.full(len(x), -np.inf)
+        z_bad = np.where(at_lo, -z, -np.inf)
+        if hi is not None:
+            z_bad = np.maximum(z_bad, np.where(at_hi, z, -np.inf))
+        worst_x = max(float(low_viol.max(initial=-np.inf)), float(high_viol.max(initial=-np.inf)))
+        worst_z = float(z_bad.max(initial=-np.inf))
+        if worst_x <= tol * scale and worst_z <= tol * scale:
+            return x, at_lo, at_hi, True
+        if worst_x >= worst_z:
+            j = int(np.argmax(np.maximum(low_viol, high_viol)))
+            (at_lo if low_viol[j] >= high_viol[j] else at_hi)[j] = True
+        else:
+            j = int(np.argmax(z_bad))
+            at_lo[j] = at_hi[j] = False
+    return x, at_lo, at_hi, False
+
+
 class Controller:
     """The per-step convex program of Eq. 3.28 for one structure, spec and load, built once.
 
@@ -397,6 +488,10 @@ class Controller:
         self._exact = _ClarabelQP(s.alpha, self.m, self.lo, self.hi, dense_P=False)
         self._soft = _ClarabelQP(s.alpha, 0, self.lo, self.hi, dense_P=True)
         self._cvx: Any = None
+        self._ref_times: np.ndarray | None = None  # references evaluated on the run's grid (precompute)
+        self._ref_cache: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._at_lo = np.zeros(s.alpha, dtype=bool)  # the active set of the last solved step (warm start)
+        self._at_hi = np.zeros(s.alpha, dtype=bool)
         if spec.actuation == "rest_length":
             bad = np.flatnonzero(s.stiffness <= 0)
             if len(bad):
@@ -410,22 +505,48 @@ class Controller:
     def assemble(self, t: float, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gamma (m, alpha) and mu (m,) of Eq. 3.27 at time t; rows node by node, axes within (Eq. 3.17)."""
         am = self.affine(N, Nd)
-        return self.columns(am.A), self.desired(t, N, Nd) - self.columns(am.a0[None])[:, 0]
+        return self.columns(am.A, N), self.desired(t, N, Nd) - self.columns(am.a0[None], N)[:, 0]
 
-    def columns(self, A: np.ndarray) -> np.ndarray:
-        """(m, k) the objective rows of k acceleration patterns A (k, 3, h) on the objectives' nodes:
-        L A R stacked node by node, axes within."""
+    def columns(self, A: np.ndarray, N: np.ndarray) -> np.ndarray:
+        """(m, k) the objective rows of k acceleration patterns A (k, 3, h) on the objectives' nodes at the
+        state N: L A R (or the rows' directions applied to A) stacked node by node, axes within."""
         out = []
         for o in self.spec.objectives:
-            ax = [AXES.index(a) for a in o.axes]
             cols = [self._col[i] for i in o.nodes]
-            out.append(A[:, ax][:, :, cols].transpose(2, 1, 0).reshape(-1, A.shape[0]))
+            if all(a in AXES for a in o.axes):
+                ax = [AXES.index(a) for a in o.axes]
+                out.append(A[:, ax][:, :, cols].transpose(2, 1, 0).reshape(-1, A.shape[0]))
+            else:
+                out.append(np.einsum("hjd,kdh->hjk", o.directions(N), A[:, :, cols]).reshape(-1, A.shape[0]))
         return np.vstack(out)
 
     def desired(self, t: float, N: np.ndarray, Nd: np.ndarray) -> np.ndarray:
         """(m,) the L N'' R the objectives ask for at time t, stacked like :meth:`columns`."""
-        return np.concatenate([o.desired(t, N, Nd, self.spec.feedforward).T.reshape(-1)
-                               for o in self.spec.objectives])
+        return np.concatenate([o.desired(t, N, Nd, self.spec.feedforward, self._reference(k, o, t)).T.reshape(-1)
+                               for k, o in enumerate(self.spec.objectives)])
+
+    def precompute(self, times: np.ndarray) -> None:
+        """Evaluate the references once on the run's time grid (s); later calls at those times look them up.
+        References with a vectorised ``sample(ts)`` (those of structures.trajectories) use it."""
+        times = np.asarray(times, dtype=float)
+        cache = []
+        for o in self.spec.objectives:
+            if hasattr(o.reference, "sample"):
+                Y, Yd, Ydd = (np.asarray(v, dtype=float) for v in o.reference.sample(times))
+            else:
+                vals = [tuple(np.asarray(v, dtype=float) for v in o.reference(t)) for t in times]
+                Y, Yd, Ydd = (np.array([v[i] for v in vals]) for i in range(3))
+            cache.append((Y, Yd, Ydd))
+        self._ref_times, self._ref_cache = times, cache
+
+    def _reference(self, k: int, o: Objective, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        times = self._ref_times
+        if times is not None and len(times):
+            i = int(round((t - times[0]) / (times[1] - times[0]))) if len(times) > 1 else 0
+            if 0 <= i < len(times) and abs(times[i] - t) <= 1e-12 * max(1.0, abs(t)):
+                Y, Yd, Ydd = self._ref_cache[k]
+                return Y[i], Yd[i], Ydd[i]
+        return None
 
     def row_labels(self) -> list[str]:
         """(m,) names of the rows of Gamma, e.g. "x(n3)"."""
@@ -448,11 +569,20 @@ class Controller:
             g, st = self._soft_solve(Gamma, mu)
             return g, "soft", st
         if spec.cost == "l2":
-            g, st = self._exact.solve(Gamma, mu, None, np.zeros(len(self.lo)))
-            ok = st == "Solved"
+            # the warm-started active set first (KKT-certified, so exact); Clarabel when it cannot certify
+            g, at_lo, at_hi, ok = active_set_l2(Gamma, mu, self.lo, self.hi, self._at_lo, self._at_hi)
+            st = "active set"
+            if not ok:
+                g, st = self._exact.solve(Gamma, mu, None, np.zeros(len(self.lo)))
+                ok = st == "Solved"
+                if ok:
+                    g = self._polish(Gamma, mu, g)
+                    ok = np.linalg.norm(Gamma @ g - mu) <= 1e-8 * max(1.0, np.linalg.norm(mu))
+                    tol = 1e-7 * max(1.0, float(np.abs(g).max()))
+                    at_lo = g - self.lo <= tol
+                    at_hi = np.zeros_like(at_lo) if self.hi is None else self.hi - g <= tol
             if ok:
-                g = self._polish(Gamma, mu, g)
-                ok = np.linalg.norm(Gamma @ g - mu) <= 1e-8 * max(1.0, np.linalg.norm(mu))
+                self._at_lo, self._at_hi = at_lo, at_hi
         else:
             g, st = self._cvxpy_solve(Gamma, mu)
             ok = st in ("optimal", "optimal_inaccurate") and g is not None
@@ -538,3 +668,29 @@ class Controller:
         L_mid = L + 0.5 * dt * Ld
         elastic = gamma - s.damping * Ld / L
         return np.maximum(L_mid * (1.0 - elastic / s.stiffness), 0.0)
+
+
+def with_twist_damping(spec: ControlSpec, structure: Structure, *, psi: float = 10.0, weight: float = 0.1,
+                       axis_point: Any = (0.0, 0.0, 0.0), axis_dir: Any = (1.0, 0.0, 0.0),
+                       nodes: Sequence[int] | None = None) -> ControlSpec:
+    """The robust mode: ``spec`` plus velocity objectives that damp the tangential motion about an axis of
+    every free node off it (for the T2D1 arm: the D-bar middle nodes and the T-bar tips — twists no string
+    torques directly), solved as the soft program min sum w ||Gamma gamma - mu||^2 + eps ||gamma||^2 within
+    the bounds, so that steps whose mu leaves the range of Gamma degrade gracefully instead of failing.
+
+    Why: the arm's Gamma (25 x-objectives) has rank 21, so Eq. 3.28 is solvable only while the arm stays
+    exactly symmetric; a 1 degree tilt makes the exact controller (and the soft one without these rows)
+    diverge within a second, while this mode deploys it to within a millimetre.
+    """
+    p = np.asarray(axis_point, dtype=float)
+    a = np.asarray(axis_dir, dtype=float)
+    a = a / np.linalg.norm(a)
+    if nodes is None:
+        rel = structure.N[:, structure.free].T - p
+        radius = np.linalg.norm(rel - np.outer(rel @ a, a), axis=1)
+        nodes = [int(i) for i, r in zip(structure.free, radius) if r > 1e-9]
+    nodes = list(nodes)
+    zero = np.zeros((1, len(nodes)))
+    twist = Objective.make("velocity", nodes, "t", lambda t: (zero, zero, zero), psi=psi, weight=weight,
+                           field="control.robust", axis_point=p, axis_dir=a)
+    return dataclasses.replace(spec, objectives=tuple(spec.objectives) + (twist,), mode="soft")

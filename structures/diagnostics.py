@@ -198,7 +198,7 @@ def _suggest(ctrl: Controller, N: np.ndarray, Nd: np.ndarray, Gamma: np.ndarray,
             r = (B.T @ sv) * (ops.H[:, b] - ops.H[:, a])
             lam = np.linalg.lstsq(A, r, rcond=None)[0]
             col = col + B @ (lam[:, None] * H)
-        G2 = np.column_stack([Gamma, ctrl.columns(col[None])[:, 0]])
+        G2 = np.column_stack([Gamma, ctrl.columns(col[None], N)[:, 0]])
         g, ok = _feasible(G2, mu, lo_ext, hi_ext)
         if ok:
             out.append(Suggestion((a, b), float(np.linalg.norm(G2 @ g - mu)), length))

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .dynamics import Dynamics
 from .fileio import atomic_write
@@ -226,7 +227,11 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     if control is not None:
         from .control import Controller
 
-        res, extra = _run_closed_loop(dyn, Controller(dyn, control), N0, Nd0, dt, nsteps, out_every, progress)
+        # The controller's matrices are small: threaded BLAS only adds hand-offs (and stalls badly when
+        # another process holds the other core), so the loop runs single-threaded.
+        with threadpool_limits(limits=1, user_api="blas"):
+            res, extra = _run_closed_loop(dyn, Controller(dyn, control), N0, Nd0, dt, nsteps, out_every,
+                                          progress)
     elif integrator == "rk4":
         res = _run_rk4(dyn, N0, Nd0, dt, nsteps, out_every, progress)
     else:
@@ -262,6 +267,7 @@ def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.
     """
     s = dyn.structure
     by_rest = ctrl.spec.actuation == "rest_length"
+    ctrl.precompute(dt * np.arange(nsteps + 1))
     N, Nd = N0, Nd0
     ts, Ns, Nds, gs, gcmd, rho_cmd, res, solve, assemble, code = ([] for _ in range(10))
     codes = {"solved": 0, "fallback": 1, "soft": 2}
@@ -279,7 +285,8 @@ def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.
             if by_rest:
                 delivered = dyn.string_force_densities(N, Nd, rest_length=rho)
             gs.append(delivered if by_rest else cs.gamma)
-            rho_cmd.append(rho if by_rest else ctrl.rest_lengths(N, Nd, cs.gamma, dt))
+            if by_rest:
+                rho_cmd.append(rho)
             res.append(cs.residual)
             solve.append(cs.solve_ms)
             assemble.append(cs.assemble_ms)
@@ -297,8 +304,12 @@ def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.
     arr = np.array
     result = StepResult(N, Nd, arr(ts[1:]), arr(Ns[1:]).reshape(-1, 3, s.n), arr(Nds[1:]).reshape(-1, 3, s.n),
                         arr(gs).reshape(-1, s.alpha), status, steps, 4 * steps)
+    gcmd_a = arr(gcmd).reshape(-1, s.alpha)
+    if not by_rest:  # the rest lengths that would deliver the commands: the motor schedule, after the run
+        Ns_a, Nds_a = arr(Ns), arr(Nds)
+        rho_cmd = [ctrl.rest_lengths(Ns_a[i], Nds_a[i], gcmd_a[i], dt) for i in range(len(Ns_a))]
     extra = {"residual": arr(res), "solve_ms": arr(solve), "assemble_ms": arr(assemble),
-             "control_status": arr(code, dtype=np.int8), "gamma_command": arr(gcmd).reshape(-1, s.alpha),
+             "control_status": arr(code, dtype=np.int8), "gamma_command": gcmd_a,
              "rest_length_command": arr(rho_cmd).reshape(-1, s.alpha)}
     return result, extra
 

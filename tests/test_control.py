@@ -193,3 +193,76 @@ def test_rest_length_actuation_tracks_the_ideal_run():
     rho = real.extra["rest_length_command"]
     L = np.linalg.norm(real.N[:, :, s.strings[:, 1]] - real.N[:, :, s.strings[:, 0]], axis=1)
     assert np.all(rho > 0) and np.all(rho <= 1.05 * L)  # taut: rest lengths just under the lengths
+
+
+# ------------------------------------------------------------------------------------ the T2D1 arm
+def arm_case(feedforward=True):
+    """Section 4.3: the x of all 25 free nodes follow the kinematic deployment model while the end
+    effector goes from x = 1 to x = 7 along a half-cosine over 3 s, then holds 2 s; Psi = 20I, Theta = 30I."""
+    from structures.trajectories import arm_deployment_reference
+
+    s = presets.build("t2d1-arm")
+    free = [int(i) for i in s.free]
+    ref = arm_deployment_reference(s, profile="half-cosine", x1=7.0, T=3.0, hold=2.0)
+
+    def xref(t):
+        N, Nd, Ndd = ref(t)
+        return N[[0]][:, free], Nd[[0]][:, free], Ndd[[0]][:, free]
+
+    spec = ControlSpec((Objective.make("position", free, "x", xref, psi=20, theta=30),), feedforward=feedforward)
+    return s, spec
+
+
+def tilted(s, degrees=1.0):
+    """The arm's free nodes turned about the z axis through the base end n1 (bar lengths kept)."""
+    a = np.radians(degrees)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    N = np.array(s.N)
+    N[:, s.free] = Rz @ N[:, s.free]
+    return N
+
+
+def test_arm_deployment_with_feedforward():
+    s, spec = arm_case()
+    tr = simulate(s, duration=5.0, dt=0.01, control=spec)
+    assert tr.ok
+    assert abs(tr.N[-1][0, 22] - 7.0) <= 0.01  # end effector n23 (1e-5 m here)
+    assert tr.extra["residual"].max() <= 1e-8  # every step
+    mids = [1, 8, 15, 19]  # n2, n9, n16, n20: from z = 1 to z = 0.5 in the y = 0 plane (Sec. 4.3)
+    np.testing.assert_allclose(tr.N[-1][2, mids], 0.5, atol=1e-3)
+    assert np.abs(tr.N[:, 1, mids]).max() <= 1e-9
+    assert tr.bar_error.max() <= 1e-12
+
+
+def test_arm_deployment_thesis_form():
+    """Without feed-forward (the thesis's Eq. 3.8 with a moving reference): peak force density near 47 N/m
+    at t = 0.7 s (thesis: about 45 N/m at 1 s), and the end effector misses 1 cm by a few centimetres."""
+    s, spec = arm_case(feedforward=False)
+    tr = simulate(s, duration=5.0, dt=0.01, control=spec)
+    assert tr.ok
+    k, j = np.unravel_index(np.argmax(tr.gamma), tr.gamma.shape)
+    assert 44.0 <= tr.gamma.max() <= 50.0 and 0.5 <= tr.t[k] <= 0.9
+    assert 0.02 <= abs(tr.N[-1][0, 22] - 7.0) <= 0.06  # 0.037 m here
+
+
+def test_arm_trap_rank_21():
+    """Gamma has 25 rows but rank 21: per D-bar, the x-accelerations of its middle nodes sum to 1.5 times
+    those of its two ends."""
+    s, spec = arm_case()
+    d = diagnose(s, spec, suggest=False)
+    assert d.rows == 25 and d.rank == 21 and len(d.redundant) == 4
+    assert "x(n5) - 0.6667 x(n2) - 0.6667 x(n3) - 0.6667 x(n4)" in d.redundant[2] or any(
+        r.startswith("x(n5)") and r.count("0.6667") == 3 for r in d.redundant)
+
+
+def test_arm_tilted_diverges_exact_and_survives_robust():
+    from structures.control import with_twist_damping
+
+    s, spec = arm_case()
+    N0 = tilted(s, 1.0)
+    exact = simulate(s, duration=5.0, dt=0.01, control=spec, initial_nodes=N0)
+    assert exact.status.startswith("diverged") and exact.t[-1] < 1.2
+    robust = simulate(s, duration=5.0, dt=0.01, control=with_twist_damping(spec, s), initial_nodes=N0)
+    assert robust.ok
+    assert np.linalg.norm(robust.N[-1][:, 22] - [7.0, 0.0, 0.0]) <= 0.01  # 3e-4 m here
+    assert robust.bar_error.max() <= 1e-12
