@@ -5,7 +5,9 @@ Two formats, told apart by their ``"format"`` tag:
 - ``tensegrity-structure/1``: what is built (nodes, bars, strings, pins, masses); see :func:`structure_from_dict`.
 - ``tensegrity-scenario/1``: what to do with it (initial state, loads, duration, step, integrator, control);
   see :func:`scenario_from_dict`. Its ``"structure"`` is a path relative to the scenario's folder, an
-  inline structure object, or ``{"preset": NAME, "params": {...}}``.
+  inline structure object, or ``{"preset": NAME, "params": {...}}``. Its ``"control"`` section becomes a
+  :class:`~structures.control.ControlSpec` (see :func:`control_from_dict`); the raw section is kept and
+  written back unchanged.
 
 Files list nodes one per row (n x 3, metres); in memory node matrices are (3, n) as in the thesis.
 Every user mistake raises :class:`StructureError` with one line naming the file, the field and the
@@ -21,7 +23,7 @@ import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,11 +37,14 @@ from .model import (
     StructureError,
 )
 
+if TYPE_CHECKING:
+    from .control import ControlSpec
+
 __all__ = [
     "STRUCTURE_FORMAT", "SCENARIO_FORMAT", "INTEGRATORS", "Scenario",
     "structure_to_dict", "structure_from_dict", "structure_to_json", "save_structure", "load_structure",
     "scenario_to_dict", "scenario_from_dict", "save_scenario", "load_scenario", "load_any",
-    "build_preset", "atomic_write_text",
+    "build_preset", "atomic_write_text", "control_from_dict",
 ]
 
 STRUCTURE_FORMAT = "tensegrity-structure/1"
@@ -66,6 +71,18 @@ SCENARIO_FIELDS = (
     "format", "name", "description", "structure", "initial_nodes", "initial_velocities", "gravity",
     "external_forces", "duration", "dt", "integrator", "rtol", "atol", "output_dt", "control",
 )
+CONTROL_FIELDS = ("objectives", "gains", "bounds", "cost", "gamma_ref", "feedforward", "mode", "epsilon",
+                  "actuation", "robust")
+ROBUST_FIELDS = ("twist_psi", "twist_weight", "axis_point", "axis_dir")
+OBJECTIVE_FIELDS = ("kind", "nodes", "axes", "target", "trajectory", "psi", "theta", "weight")
+GAIN_FIELDS = ("psi", "theta")
+BOUND_FIELDS = ("gamma_min", "gamma_max")
+DEPLOYMENT_FIELDS = ("type", "profile", "x0", "x1", "duration", "hold")
+DEPLOYMENT_PROFILES = ("half-cosine", "quarter-sine")
+#: Trajectory types whose reference comes from their own fields, not from the objective's ``target``.
+UNTARGETED_TRAJECTORIES = ("sine", "keyframes", "deployment")
+#: Closed-loop runs act once per fixed step.
+CONTROL_INTEGRATOR = "rk4"
 
 
 # ====================================================================== small checkers
@@ -481,6 +498,256 @@ def build_preset(name: Any, params: Any = None) -> Structure:
         raise StructureError(f"params: preset {name!r}: {exc}") from None
 
 
+# ====================================================================== control
+
+def _opt(obj: dict, key: str, default: Any = None) -> Any:
+    """``obj[key]``, or ``default`` when the key is absent or null."""
+    value = obj.get(key)
+    return default if value is None else value
+
+
+def _gain(value: Any, where: str) -> float | list:
+    """A gain as written: a number, a list of diagonal values or a list of matrix rows (numbers checked)."""
+    if not isinstance(value, list):
+        return _number(value, where)
+    if value and all(isinstance(row, list) for row in value):
+        rows = [[_number(x, _sub(_sub(where, i), j)) for j, x in enumerate(row)] for i, row in enumerate(value)]
+        if len({len(r) for r in rows}) > 1:
+            _fail(where, f"matrix rows differ in length ({', '.join(str(len(r)) for r in rows)})")
+        return rows
+    return [_number(x, _sub(where, i)) for i, x in enumerate(value)]
+
+
+def _per_string(value: Any, where: str, alpha: int) -> float | np.ndarray:
+    """A force density: one number for every string, or a list of ``alpha`` values (one per string), N/m."""
+    if not isinstance(value, list):
+        return _number(value, where)
+    if len(value) != alpha:
+        _fail(where, f"expected a number or {alpha} values (one per string), got {len(value)} values")
+    return np.array([_number(x, _sub(where, i)) for i, x in enumerate(value)])
+
+
+def _objective_nodes(value: Any, where: str, s: Structure) -> list[int]:
+    """The nodes of interest: a list of free node indices, or ``"free"`` for every free node."""
+    if isinstance(value, str):
+        if value != "free":
+            _fail(where, f'expected a list of node indices or "free", got {_show(value)}')
+        if not len(s.free):
+            _fail(where, '"free": the structure has no free nodes')
+        return [int(i) for i in s.free]
+    items = _list(value, where, 'a list of node indices or "free"')
+    if not items:
+        _fail(where, "needs at least one node")
+    first: dict[int, int] = {}
+    for i, v in enumerate(items):
+        p = _node_in_range(v, _sub(where, i), s.n)
+        if p in first:
+            _fail(_sub(where, i), f"node {p} is listed twice (also {where}[{first[p]}])")
+        if s.pinned_mask[p]:
+            _fail(_sub(where, i), f"node {p} is pinned and cannot be moved")
+        first[p] = i
+    return list(first)
+
+
+def _plural(count: int, word: str) -> str:
+    return f"{count} {word}" + ("" if count == 1 else "s")
+
+
+def _target(value: Any, where: str, h: int, j: int) -> np.ndarray:
+    """``target``: one row per node of its j selected axes -> Ybar (j, h)."""
+    expected = f"expected {_plural(h, 'row')} (one per node) of {_plural(j, 'value')}"
+    if not isinstance(value, list):
+        _fail(where, f"{expected}, got {_show(value)}")
+    if len(value) != h:
+        _fail(where, f"{expected}, got {_plural(len(value), 'row')}")
+    out = np.zeros((j, h))
+    for i, row in enumerate(value):
+        if not isinstance(row, list):
+            _fail(where, f"{expected}, got row {i} = {_show(row)}")
+        if len(row) != j:
+            _fail(where, f"{expected}, got row {i} with {_plural(len(row), 'value')}")
+        for a, x in enumerate(row):
+            out[a, i] = _number(x, _sub(_sub(where, i), a))
+    return out
+
+
+def _deployment_reference(traj: dict, where: str, s: Structure, axes_idx: list[int], nodes: list[int]) -> Any:
+    """``{"type": "deployment", ...}``: L N(t) R of the T_kD_1 kinematic model (Sec. 4.3)."""
+    from . import trajectories
+
+    _object(traj, where, DEPLOYMENT_FIELDS)
+    try:
+        trajectories.DeploymentModel(s)
+    except StructureError as exc:
+        preset = s.meta.get("preset") if isinstance(s.meta, dict) else None
+        if preset in ("tkd1", "t2d1-arm"):
+            _fail(_sub(where, "type"), f"'deployment': {exc}")
+        got = f"preset {preset!r}" if isinstance(preset, str) else "a structure from no preset"
+        _fail(_sub(where, "type"), f"'deployment' needs a structure of the tkd1 or t2d1-arm presets, got {got}")
+    profile = _string(_opt(traj, "profile", "half-cosine"), _sub(where, "profile"))
+    if profile not in DEPLOYMENT_PROFILES:
+        _fail(_sub(where, "profile"), f"unknown profile {profile!r} (known: {', '.join(DEPLOYMENT_PROFILES)})")
+    x0 = None if traj.get("x0") is None else _number(traj["x0"], _sub(where, "x0"))
+    x1 = _number(_opt(traj, "x1", 7.0), _sub(where, "x1"))
+    T = _positive(_opt(traj, "duration", 3.0), _sub(where, "duration"), " s")
+    hold = _number(_opt(traj, "hold", 2.0), _sub(where, "hold"))
+    if hold < 0:
+        _fail(_sub(where, "hold"), f"must not be negative, got {hold!r} s")
+    try:
+        node_ref = trajectories.arm_deployment_reference(s, profile=profile, x0=x0, x1=x1, T=T, hold=hold)
+    except StructureError as exc:
+        key = str(exc).partition(":")[0]
+        if key in DEPLOYMENT_FIELDS:  # "x1: must be in ..." -> "<where>.x1: must be in ..."
+            raise StructureError(f"{where}.{exc}") from None
+        raise _prefixed(where, exc) from None
+    R = np.zeros((s.n, len(nodes)))
+    R[nodes, np.arange(len(nodes))] = 1.0
+    return trajectories.Projected(node_ref, np.eye(3)[axes_idx], R)
+
+
+def _objective(e: Any, where: str, s: Structure, N0: np.ndarray, Nd0: np.ndarray, gains: dict) -> Any:
+    from . import control, trajectories
+
+    o = _object(e, where, OBJECTIVE_FIELDS, 'an object like {"kind": "position", "nodes": [0], "axes": "xy"}')
+    kind = _string(_required(o, "kind", where), _sub(where, "kind"))
+    if kind not in control.KINDS:
+        _fail(_sub(where, "kind"), f"unknown kind {kind!r} (known: {', '.join(control.KINDS)})")
+    nodes = _objective_nodes(_required(o, "nodes", where), _sub(where, "nodes"), s)
+    axes = _string(_required(o, "axes", where), _sub(where, "axes"))
+    if not axes or any(a not in control.AXES for a in axes) or len(set(axes)) != len(axes):
+        _fail(_sub(where, "axes"), f"expected distinct letters from 'xyz', got {axes!r}")
+    h, j = len(nodes), len(axes)
+    ax = [control.AXES.index(a) for a in axes]
+    traj = _raw(_object(_opt(o, "trajectory", {"type": "hold"}), _sub(where, "trajectory"), None,
+                        'an object like {"type": "hold"}'), _sub(where, "trajectory"))
+    tw = _sub(where, "trajectory")
+    ttype = traj.get("type")
+    known = (*trajectories.TRAJECTORY_TYPES, "deployment")
+    if ttype not in known:
+        what = "missing" if ttype is None else f"unknown type {_show(ttype)}"
+        _fail(_sub(tw, "type"), f"{what} (known: {', '.join(known)})")
+    target = None
+    if o.get("target") is not None:
+        if ttype in UNTARGETED_TRAJECTORIES:
+            _fail(_sub(where, "target"), f"not used by trajectory type {ttype!r} (its own fields set the reference)")
+        target = _target(o["target"], _sub(where, "target"), h, j)
+    if ttype == "deployment":
+        if kind != "position":
+            _fail(_sub(tw, "type"), f"'deployment' gives positions; it needs a position objective, not {kind!r}")
+        reference = _deployment_reference(traj, tw, s, ax, nodes)
+    else:
+        # ramps and profiles start from the objective's coordinates now: positions, velocities, or zero
+        base = {"position": N0, "velocity": Nd0}.get(kind, np.zeros_like(N0))
+        reference = trajectories.reference_from_dict(traj, base[np.ix_(ax, nodes)], target, tw)
+    try:
+        reference(0.0)
+    except StructureError as exc:
+        raise _prefixed(tw, exc) from None
+    used = {"psi": kind != "acceleration", "theta": kind == "position"}
+    gain_values: dict[str, Any] = {}
+    for name in GAIN_FIELDS:
+        if o.get(name) is not None:
+            if not used[name]:
+                why = "E_a = 0 has no gains (Eq. 3.24)" if kind == "acceleration" else \
+                    "only position objectives have a stiffness gain (Eq. 3.20 has psi only)"
+                _fail(_sub(where, name), f"not used by a{'n' if kind[0] in 'aeiou' else ''} {kind} objective: {why}")
+            gain_values[name] = _gain(o[name], _sub(where, name))
+        elif used[name] and gains.get(name) is not None:
+            gain_values[name] = _gain(gains[name], f"control.gains.{name}")
+            try:  # a default that does not fit this objective
+                control.as_gain(gain_values[name], h, f"control.gains.{name}")
+            except StructureError as exc:
+                raise StructureError(f"{exc} (the default for {where}, which has {_plural(h, 'node')})") from None
+        else:
+            gain_values[name] = 1.0
+    weight = _positive(_opt(o, "weight", 1.0), _sub(where, "weight"))
+    return control.Objective.make(kind, nodes, axes, reference, psi=gain_values["psi"], theta=gain_values["theta"],
+                                  weight=weight, field=where)
+
+
+def _parse_control(d: Any, s: Structure, N0: np.ndarray, Nd0: np.ndarray) -> "ControlSpec":
+    from . import control
+
+    c = _object(d, "control", CONTROL_FIELDS, 'an object like {"objectives": [...]}')
+    if s.alpha == 0:
+        _fail("control", "the structure has no strings to actuate")
+    gains = _object(_opt(c, "gains", {}), "control.gains", GAIN_FIELDS)
+    entries = _list(_required(c, "objectives", "control"), "control.objectives", "a list of objectives")
+    if not entries:
+        _fail("control.objectives", "needs at least one objective")
+    objectives = tuple(_objective(e, _sub("control.objectives", k), s, N0, Nd0, gains)
+                       for k, e in enumerate(entries))
+    bounds = _object(_opt(c, "bounds", {}), "control.bounds", BOUND_FIELDS)
+    lo = _per_string(_opt(bounds, "gamma_min", 0.0), "control.bounds.gamma_min", s.alpha)
+    lo_all = np.broadcast_to(lo, (s.alpha,))
+    if lo_all.min() < 0:
+        i = int(np.argmin(lo_all))
+        where = "control.bounds.gamma_min" + (f"[{i}]" if np.ndim(lo) else "")
+        _fail(where, f"must not be negative (strings cannot push), got {float(lo_all[i])!r}")
+    hi = None
+    if bounds.get("gamma_max") is not None:
+        hi = _per_string(bounds["gamma_max"], "control.bounds.gamma_max", s.alpha)
+        bad = np.flatnonzero(np.broadcast_to(hi, (s.alpha,)) < lo_all)
+        if len(bad):
+            i = int(bad[0])
+            where = "control.bounds.gamma_max" + (f"[{i}]" if np.ndim(hi) else "")
+            _fail(where, f"must be at least gamma_min ({float(lo_all[i])!r}), got "
+                         f"{float(np.broadcast_to(hi, (s.alpha,))[i])!r}")
+    gamma_ref = None
+    if c.get("gamma_ref") is not None:
+        gamma_ref = _per_string(c["gamma_ref"], "control.gamma_ref", s.alpha)
+    fields: dict[str, Any] = {}
+    for key, default, known in (("cost", "l2", control.COSTS), ("mode", "exact", control.MODES),
+                                ("actuation", "gamma", control.ACTUATIONS)):
+        fields[key] = _string(_opt(c, key, default), _sub("control", key))
+        if fields[key] not in known:
+            _fail(_sub("control", key), f"unknown {key} {fields[key]!r} (known: {', '.join(known)})")
+    feedforward = _opt(c, "feedforward", True)
+    if not isinstance(feedforward, bool):
+        _fail("control.feedforward", f"expected true or false, got {_show(feedforward)}")
+    epsilon = _number(_opt(c, "epsilon", 1e-9), "control.epsilon")
+    if fields["actuation"] == "rest_length":
+        bad = np.flatnonzero(s.stiffness <= 0)
+        if len(bad):
+            _fail("control.actuation", f"strings[{bad[0]}] has no stiffness, so it cannot be driven through its "
+                                       "rest length")
+    spec = control.ControlSpec(objectives, gamma_min=lo, gamma_max=hi, gamma_ref=gamma_ref,
+                               feedforward=feedforward, epsilon=epsilon, **fields)
+    if c.get("robust") is not None:
+        r = _object(c["robust"], "control.robust", ROBUST_FIELDS)
+        psi = _number(_opt(r, "twist_psi", 10.0), "control.robust.twist_psi")
+        weight = _number(_opt(r, "twist_weight", 0.1), "control.robust.twist_weight")
+        point = np.asarray(_opt(r, "axis_point", [0.0, 0.0, 0.0]), dtype=float)
+        axis = np.asarray(_opt(r, "axis_dir", [1.0, 0.0, 0.0]), dtype=float)
+        for name, v in (("axis_point", point), ("axis_dir", axis)):
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                _fail(f"control.robust.{name}", f"expected 3 finite numbers, got {v.tolist()}")
+        if np.linalg.norm(axis) == 0:
+            _fail("control.robust.axis_dir", "must not be zero")
+        if psi <= 0 or weight <= 0:
+            _fail("control.robust", f"twist_psi and twist_weight must be positive, got {psi!r}, {weight!r}")
+        spec = control.with_twist_damping(spec, s, psi=psi, weight=weight, axis_point=point, axis_dir=axis)
+    return spec
+
+
+def control_from_dict(d: Any, structure: Structure, initial_nodes: np.ndarray | None = None,
+                      source: str = "<scenario>", initial_velocities: np.ndarray | None = None) -> "ControlSpec":
+    """A scenario's ``"control"`` section as a :class:`~structures.control.ControlSpec`.
+
+    ``initial_nodes`` (3, n) (default ``structure.N``) and ``initial_velocities`` (default at rest) are where
+    the run starts: references that move (ramp, minjerk, profiles) start from the objective's coordinates
+    there (``L N0 R`` for position objectives, ``L N0' R`` for velocity ones, 0 for acceleration ones).
+    ``target`` lists one row per node of its selected axes, so Ybar = target^T is (j, h). ``"nodes": "free"``
+    means every free node. Raises StructureError ``"<source>: control.<field>: <message>"``.
+    """
+    N0 = np.asarray(structure.N if initial_nodes is None else initial_nodes, dtype=float)
+    Nd0 = np.zeros_like(N0) if initial_velocities is None else np.asarray(initial_velocities, dtype=float)
+    try:
+        return _parse_control(d, structure, N0, Nd0)
+    except StructureError as exc:
+        raise _prefixed(source, exc) from None
+
+
 # ====================================================================== scenarios
 
 def _read_only(a: np.ndarray | None) -> np.ndarray | None:
@@ -506,7 +773,10 @@ class Scenario:
         initial_velocities: (3, n) starting velocities, m/s; None means at rest.
         gravity: (3,) acceleration, m/s^2; None means none.
         external_forces: (3, n) constant external node forces W, N; None means none.
-        control: the raw ``control`` section (validated later by the controller), or None.
+        control: the raw ``control`` section as written (what :func:`save_scenario` writes back), or None.
+        control_spec: the :class:`~structures.control.ControlSpec` parsed from ``control`` at the initial
+            state (:func:`control_from_dict`), or None for an open-loop run. Given explicitly (with or
+            without ``control``), it is kept as is; only ``control`` is ever saved.
         name, description: free text.
         source: the file it came from (used in messages), or ``"<scenario>"``.
         structure_ref: where the structure came from: a path as written, ``"inline"`` or ``"preset NAME"``.
@@ -524,6 +794,7 @@ class Scenario:
     gravity: np.ndarray | None = None
     external_forces: np.ndarray | None = None
     control: Any = None
+    control_spec: "ControlSpec | None" = None
     name: str = ""
     description: str = ""
     source: str = "<scenario>"
@@ -539,6 +810,9 @@ class Scenario:
         for f in ("duration", "dt", "rtol", "atol", "output_dt"):
             if getattr(self, f) is not None:
                 object.__setattr__(self, f, float(getattr(self, f)))
+        if self.control is not None and self.control_spec is None:
+            object.__setattr__(self, "control_spec", control_from_dict(
+                self.control, self.structure, self.start_nodes, self.source, self.initial_velocities))
 
     @property
     def output_step(self) -> float:
@@ -551,15 +825,21 @@ class Scenario:
         return self.structure.N if self.initial_nodes is None else self.initial_nodes
 
     def replace(self, **changes: Any) -> "Scenario":
-        """A copy with some fields replaced, validated again."""
+        """A copy with some fields replaced, validated again. The control section is parsed again when the
+        structure, the initial state or ``control`` change (unless ``control_spec`` is given too)."""
+        if "control_spec" not in changes and (self.control is not None or changes.get("control") is not None) \
+                and changes.keys() & {"structure", "initial_nodes", "initial_velocities", "control"}:
+            changes["control_spec"] = None
         return dataclasses.replace(self, **changes)
 
     def simulate_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments for ``structures.simulate.simulate(structure, **kwargs)``."""
+        """Keyword arguments for ``structures.simulate.simulate(structure, **kwargs)`` (closed loop when the
+        scenario has control)."""
         return {
             "duration": self.duration, "dt": self.dt, "initial_nodes": self.initial_nodes,
             "initial_velocities": self.initial_velocities, "gravity": self.gravity, "W": self.external_forces,
             "integrator": self.integrator, "rtol": self.rtol, "atol": self.atol, "output_dt": self.output_step,
+            "control": self.control_spec,
         }
 
 
@@ -573,6 +853,9 @@ def _check_run(sc: Scenario) -> None:
         _fail("dt", f"must not exceed duration ({duration!r} s), got {dt!r} s")
     if sc.integrator not in INTEGRATORS:
         _fail("integrator", f"unknown integrator {_show(sc.integrator)} (known: {', '.join(INTEGRATORS)})")
+    if (sc.control is not None or sc.control_spec is not None) and sc.integrator != CONTROL_INTEGRATOR:
+        _fail("integrator", f"closed-loop runs (a control section) use {CONTROL_INTEGRATOR}, the controller acting "
+                            f"once per step; got {sc.integrator!r}")
     _positive(sc.rtol, "rtol")
     _positive(sc.atol, "atol")
     if sc.output_dt is not None:

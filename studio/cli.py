@@ -1,18 +1,19 @@
 """The ``tensegrity`` command line.
 
 Subcommands: ``preset`` (list presets, or write one to a file), ``info`` (what a structure or scenario file
-holds, and whether it is in static equilibrium) and ``simulate`` (run a scenario, write the trajectory).
-Room is kept for ``check``, ``export`` and ``studio``.
+holds, and whether it is in static equilibrium), ``simulate`` (run a scenario, open or closed loop, write the
+trajectory) and ``check`` (whether a scenario's control objectives can be met, before running it).
+Room is kept for ``export`` and ``studio``.
 
-Exit status: 0 success; 1 a simulation that diverged (its trajectory up to that point is still written);
-2 a user mistake (bad file, bad option): one line ``tensegrity: error: ...`` on stderr, never a traceback.
+Exit status: 0 success; 1 a simulation that diverged (its trajectory up to that point is still written), or
+``check`` finding the objectives infeasible; 2 a user mistake (bad file, bad option): one line
+``tensegrity: error: ...`` on stderr, never a traceback.
 This is the only module of the package that prints.
 """
 
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import math
 import os
@@ -32,7 +33,9 @@ from structures.formats import (
     save_structure,
     structure_to_json,
 )
+from structures.fileio import atomic_write_text
 from structures.model import Structure, StructureError
+from structures.reports import control_summary
 
 __all__ = ["main", "build_parser", "info_report", "EQUILIBRIUM_TOLERANCE_N"]
 
@@ -91,6 +94,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--integrator", choices=INTEGRATORS, help="override the scenario's integrator")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_cmd_simulate)
+
+    p = sub.add_parser("check", help="check a scenario's control objectives before running it",
+                       description="Diagnose SCENARIO.json's control section at its initial state: whether "
+                                   "Gamma gamma = mu can be met within the bounds, and what to change if not. "
+                                   "Exit 0 when feasible, 1 when not.")
+    p.add_argument("scenario", metavar="SCENARIO.json", help="a tensegrity-scenario/1 file with a control section")
+    p.add_argument("--json", action="store_true", help="print the diagnosis as JSON")
+    p.add_argument("--no-suggest", action="store_true", help="do not suggest changes")
+    p.set_defaults(run=_cmd_check)
     return parser
 
 
@@ -330,12 +342,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         return _error(f"--out {args.out}: cannot create the folder ({exc.strerror or exc})")
     from structures.simulate import simulate  # imported here: the loop pulls in the compiled dynamics
 
-    kwargs = scenario.simulate_kwargs()
-    if scenario.control is not None:
-        if "control" in inspect.signature(simulate).parameters:
-            kwargs["control"] = scenario.control
-        else:
-            _warn(f"{scenario.source}: control: not supported by this version of simulate; running open loop")
+    kwargs = scenario.simulate_kwargs()  # control=scenario.control_spec: closed loop when there is one
     bar, progress = _progress_bar(scenario, quiet=args.quiet)
     try:
         trajectory = simulate(scenario.structure, progress=progress, **kwargs)
@@ -345,9 +352,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.close()
     files = trajectory.save(out)
+    summary = trajectory.summary()
+    if scenario.control_spec is not None:
+        summary = summary | {"control": control_summary(trajectory, scenario.control_spec)}
+        atomic_write_text(files[1], json.dumps(summary, indent=2, allow_nan=False, default=_json_default) + "\n")
     for w in trajectory.warnings:
         _warn(w)
-    print(_run_summary(scenario, trajectory.summary(), files))
+    print(_run_summary(scenario, summary, files))
     if trajectory.status != "ok":
         print(f"{PROG}: the simulation {trajectory.status} (the trajectory up to there was written)",
               file=sys.stderr)
@@ -399,8 +410,81 @@ def _run_summary(scenario: Scenario, summary: dict[str, Any], files: Sequence[Pa
         ("energy_drift_relative", "relative energy drift", "")) if isinstance(g(key), (int, float))]
     if figures:
         lines.append("  " + ", ".join(figures))
+    if isinstance(g("control"), dict):
+        lines += _control_lines(g("control"))
     if isinstance(g("wall_time_s"), (int, float)):
         rt = g("realtime_factor")
         lines.append(f"  wall time {g('wall_time_s'):.3g} s" + (f" ({rt:.3g}x real time)" if rt else ""))
     lines.append("  wrote " + ", ".join(str(f) for f in files))
     return "\n".join(lines)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _figure(x: Any, unit: str = "") -> str:
+    return "n/a" if x is None else f"{x:.3g}{unit}"
+
+
+def _nodes_text(nodes: Sequence[int]) -> str:
+    if len(nodes) > 6:
+        return f"{len(nodes)} nodes"
+    return ("node " if len(nodes) == 1 else "nodes ") + ", ".join(str(i) for i in nodes)
+
+
+def _control_lines(c: dict[str, Any]) -> list[str]:
+    """The closed-loop part of the end summary (see structures.reports.control_summary)."""
+    flagged = f"{c['steps_flagged']} steps flagged (fallback) of {c['calls']} controller calls"
+    if not c.get("every_step"):
+        flagged += " recorded at the stored samples"
+    if c.get("steps_soft"):
+        flagged += f", {c['steps_soft']} soft"
+    lines = [f"  control: {flagged}; residual median {_figure(c['residual_median'])}, "
+             f"max {_figure(c['residual_max'])} m/s^2",
+             f"  controller time per step: solve median {_figure(c['solve_ms_median'], ' ms')}, "
+             f"assemble median {_figure(c['assemble_ms_median'], ' ms')}"]
+    for o in c.get("objectives", []):
+        what = f"{o['kind']} {o['axes']} of {_nodes_text(o['nodes'])}"
+        if "final_error_m" in o:
+            lines.append(f"  objective {o['index']} ({what}): final error {_figure(o['final_error_m'], ' m')}")
+        elif "final_error_m_per_s" in o:
+            lines.append(f"  objective {o['index']} ({what}): final error "
+                         f"{_figure(o['final_error_m_per_s'], ' m/s')}")
+    return lines
+
+
+# ====================================================================== check
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    if scenario.control_spec is None:
+        raise StructureError(f"{scenario.source}: control: the scenario has no control section (nothing to check)")
+    try:
+        from structures.diagnostics import diagnose
+    except ModuleNotFoundError as exc:
+        if exc.name != "structures.diagnostics":
+            raise
+        raise StructureError("check: not available (structures.diagnostics is not installed)") from None
+    try:
+        diagnosis = diagnose(scenario.structure, scenario.control_spec, initial_nodes=scenario.initial_nodes,
+                             initial_velocities=scenario.initial_velocities, W=scenario.external_forces,
+                             gravity=scenario.gravity, suggest=not args.no_suggest)
+    except StructureError as exc:
+        raise StructureError(f"{scenario.source}: {exc}") from None
+    if args.json:
+        print(json.dumps(diagnosis.as_dict(), indent=2, allow_nan=False, default=_json_default))
+    else:
+        print("\n".join(diagnosis.lines()))
+    return 0 if _feasible(diagnosis) else 1
+
+
+def _feasible(diagnosis: Any) -> bool:
+    """``diagnosis.feasible`` (or its ``as_dict()["feasible"]``)."""
+    if hasattr(diagnosis, "feasible"):
+        return bool(diagnosis.feasible)
+    return bool(diagnosis.as_dict().get("feasible"))

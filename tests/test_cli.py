@@ -291,3 +291,117 @@ def test_simulate_user_errors(capsys, tmp_path):
     code, _, err = run(capsys, "simulate", ASSETS / "tbar_free.json", "--out", blocker, "--quiet")
     assert_user_error(code, err, f"--out {blocker}: exists and is not a folder")
     assert not (tmp_path / "o").exists()
+
+
+# ====================================================================== closed loop
+
+def test_simulate_closed_loop_reports_the_controller(capsys, tmp_path):
+    pytest.importorskip("structures.control")
+    out_dir = tmp_path / "out"
+    code, out, err = run(capsys, "simulate", ASSETS / "tbar_control.json", "--out", out_dir, "--duration", "0.5",
+                         "--quiet")
+    assert code == 0, err
+    assert re.search(r"^  control: 0 steps flagged \(fallback\) of 51 controller calls; residual median \S+, "
+                     r"max \S+ m/s\^2$", out, re.M), out
+    assert re.search(r"^  controller time per step: solve median \S+ ms, assemble median \S+ ms$", out, re.M), out
+    assert re.search(r"^  objective 0 \(position xy of nodes 0, 1\): final error \S+ m$", out, re.M), out
+    summary = json.loads((out_dir / "summary.json").read_text())
+    c = summary["control"]
+    assert summary["status"] == "ok" and summary["steps"] == 50
+    assert (c["calls"], c["every_step"], c["steps_flagged"], c["steps_soft"]) == (51, True, 0, 0)
+    assert c["residual_max"] < 1e-9 and c["solve_ms_median"] > 0 and c["assemble_ms_median"] > 0
+    assert (c["mode"], c["cost"], c["feedforward"], c["actuation"]) == ("exact", "l2", True, "gamma")
+    (o,) = c["objectives"]
+    assert (o["kind"], o["nodes"], o["axes"]) == ("position", [0, 1], "xy")
+    with np.load(out_dir / "trajectory.npz") as z:
+        assert z["residual"].shape == (51,) and z["control_status"].shape == (51,)
+        expected = np.abs(z["N"][-1][:2, :2] - 0.5).max()  # nodes 0 and 1 towards (0.5, 0.5)
+    assert o["final_error_m"] == pytest.approx(expected, rel=1e-12)
+    assert c["t_end_s"] == pytest.approx(0.5)
+
+
+def test_control_summary_of_a_velocity_objective():
+    pytest.importorskip("structures.control")
+    from structures.formats import scenario_from_dict
+    from structures.reports import control_summary
+    from structures.simulate import simulate
+
+    sc = scenario_from_dict({"format": "tensegrity-scenario/1", "structure": {"preset": "tbar"}, "duration": 0.05,
+                             "dt": 0.01, "output_dt": 0.02, "control": {"objectives": [
+                                 {"kind": "velocity", "nodes": [1], "axes": "x", "target": [[0.1]]}]}})
+    traj = simulate(sc.structure, **sc.simulate_kwargs())
+    c = control_summary(traj, sc.control_spec)
+    assert c["every_step"] is False and c["calls"] == len(traj.t)
+    (o,) = c["objectives"]
+    assert o["final_error_m_per_s"] == pytest.approx(abs(traj.Nd[-1][0, 1] - 0.1), rel=1e-12)
+    json.dumps(c, allow_nan=False)
+
+
+class _FakeDiagnostics:
+    def __init__(self, feasible: bool):
+        self.feasible = feasible
+
+    def lines(self) -> list[str]:
+        return ["objectives: 4 rows, 4 strings", "feasible" if self.feasible else "INFEASIBLE"]
+
+    def as_dict(self) -> dict:
+        return {"feasible": self.feasible, "rows": 4}
+
+
+def _fake_diagnostics(monkeypatch, feasible: bool) -> list[dict]:
+    import types
+
+    calls: list[dict] = []
+
+    def diagnose(structure, spec, **kwargs):
+        calls.append({"structure": structure, "spec": spec, **kwargs})
+        return _FakeDiagnostics(feasible)
+
+    monkeypatch.setitem(sys.modules, "structures.diagnostics", types.SimpleNamespace(diagnose=diagnose))
+    return calls
+
+
+def test_check_prints_the_diagnosis_and_exits_by_feasibility(capsys, monkeypatch):
+    calls = _fake_diagnostics(monkeypatch, feasible=True)
+    code, out, err = run(capsys, "check", ASSETS / "dbar_control.json")
+    assert code == 0, err
+    assert out.splitlines() == ["objectives: 4 rows, 4 strings", "feasible"]
+    (call,) = calls
+    assert call["suggest"] is True and call["spec"].objectives[0].nodes == (2,)
+    assert call["structure"].pinned == (0, 4, 5)
+    assert call["initial_nodes"] is None and call["gravity"] is None and call["W"] is None
+
+    calls = _fake_diagnostics(monkeypatch, feasible=False)
+    code, out, err = run(capsys, "check", ASSETS / "dbar_control.json", "--json", "--no-suggest")
+    assert code == 1, err
+    assert json.loads(out) == {"feasible": False, "rows": 4}
+    assert calls[0]["suggest"] is False
+
+
+def test_check_user_errors(capsys, monkeypatch, tmp_path):
+    _fake_diagnostics(monkeypatch, feasible=True)
+    code, _, err = run(capsys, "check", ASSETS / "tbar_free.json")
+    assert_user_error(code, err, f"{ASSETS / 'tbar_free.json'}: control: the scenario has no control section "
+                                 "(nothing to check)")
+    bad = tmp_path / "arm.json"
+    d = json.loads((ASSETS / "tbar_control.json").read_text())
+    d["control"]["objectives"][0]["axes"] = "xx"
+    bad.write_text(json.dumps(d))
+    code, _, err = run(capsys, "check", bad)
+    assert_user_error(code, err, f"{bad}: control.objectives[0].axes: expected distinct letters from 'xyz', got 'xx'")
+    code, _, err = run(capsys, "check")
+    assert_user_error(code, err, "the following arguments are required: SCENARIO.json")
+    monkeypatch.setitem(sys.modules, "structures.diagnostics", None)  # not installed
+    code, _, err = run(capsys, "check", ASSETS / "tbar_control.json")
+    assert_user_error(code, err, "check: not available (structures.diagnostics is not installed)")
+
+
+@pytest.mark.parametrize("name", ["tbar_control.json", "dbar_control.json"])
+def test_check_with_the_real_diagnostics(capsys, name):
+    pytest.importorskip("structures.diagnostics")
+    code, out, err = run(capsys, "check", ASSETS / name)
+    assert code in (0, 1), err
+    assert out.strip() and "Traceback" not in err
+    code, out, err = run(capsys, "check", ASSETS / name, "--json", "--no-suggest")
+    assert code in (0, 1), err
+    json.loads(out)

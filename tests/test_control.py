@@ -266,3 +266,16 @@ def test_arm_tilted_diverges_exact_and_survives_robust():
     assert robust.ok
     assert np.linalg.norm(robust.N[-1][:, 22] - [7.0, 0.0, 0.0]) <= 0.01  # 3e-4 m here
     assert robust.bar_error.max() <= 1e-12
+
+
+def test_tilted_arm_scenario_file_survives_in_robust_mode():
+    """assets/t2d1_deploy_tilted.json: the shipped tilted case, through the file format's "robust" section."""
+    from pathlib import Path
+
+    from structures.formats import load_scenario
+
+    sc = load_scenario(Path(__file__).parent.parent / "assets" / "t2d1_deploy_tilted.json")
+    assert sc.control_spec.mode == "soft" and len(sc.control_spec.objectives) == 2
+    tr = simulate(sc.structure, **sc.simulate_kwargs())
+    assert tr.ok
+    assert np.linalg.norm(tr.N[-1][:, 22] - [7.0, 0.0, 0.0]) <= 0.01

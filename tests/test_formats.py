@@ -239,13 +239,14 @@ def test_scenario_fields_are_converted_to_node_matrices(tmp_path):
     sc = scenario_from_dict(run_dict(
         tbar_dict(), initial_velocities=[[0, 0, 0], [0.1, 0, 0], [0, 0, 0], [0.1, 0, 0]],
         external_forces=[[1, 2, 3], [0, 0, 0], [0, 0, 0], [0, 0, 0]], output_dt=0.01, integrator="dop853",
-        rtol=1e-8, atol=1e-9, control={"objectives": [1, 2]}, name="n", description="d"), tmp_path, "run.json")
+        rtol=1e-8, atol=1e-9, name="n", description="d"), tmp_path, "run.json")
     assert sc.initial_velocities.shape == (3, 4) and sc.initial_velocities[:, 1].tolist() == [0.1, 0, 0]
     assert sc.external_forces[:, 0].tolist() == [1, 2, 3]
     assert (sc.output_step, sc.integrator, sc.rtol, sc.atol) == (0.01, "dop853", 1e-8, 1e-9)
-    assert sc.control == {"objectives": [1, 2]}
+    assert sc.control is None and sc.control_spec is None
     kw = sc.simulate_kwargs()
     assert kw["W"] is sc.external_forces and kw["output_dt"] == 0.01 and kw["duration"] == 1.0
+    assert kw["control"] is None
     with pytest.raises(ValueError):
         sc.external_forces[0, 0] = 5.0  # read-only
 
@@ -269,7 +270,7 @@ def test_scenario_round_trip(tmp_path):
     Nd0[:, 0] = [0.1, 1 / 3, 0]
     sc = Scenario(structure=s, duration=2.5, dt=1 / 1024, integrator="dop853", rtol=1e-9, atol=1e-11,
                   output_dt=0.125, initial_nodes=N0, initial_velocities=Nd0, gravity=np.array([0, -9.81, 0]),
-                  external_forces=np.full((3, 5), 0.1), control={"gain": [1, 2.5]}, name="rt", description="x")
+                  external_forces=np.full((3, 5), 0.1), name="rt", description="x")
     save_scenario(sc, tmp_path / "run.json")
     back = load_scenario(tmp_path / "run.json")
     assert_same_structure(s, back.structure)
