@@ -249,15 +249,14 @@ class ControlSpec:
 class AffineMap:
     """N'' = a0 + sum_j gamma_j A[j] at one state, on the nodes ``nodes``.
 
-    a0: (3, h) m/s^2; A: (alpha, 3, h) m/s^2 per N/m; lam0 (beta_a,), Lam (beta_a, alpha): the bar force
-    densities lambda = lam0 + Lam gamma of the active bars (Eq. 3.10 made exact).
+    a0: (3, h) m/s^2; A: (alpha, 3, h) m/s^2 per N/m; lam0 (beta_a,): the bar force densities of the active
+    bars at gamma = 0 (lambda = lam0 + Lambda gamma, Eq. 3.10 made exact).
     """
 
     nodes: np.ndarray
     a0: np.ndarray
     A: np.ndarray
     lam0: np.ndarray
-    Lam: np.ndarray
 
     def accelerations(self, gamma: np.ndarray) -> np.ndarray:
         """(3, h) N'' on the nodes for force densities gamma (alpha,)."""
@@ -284,33 +283,60 @@ class _Operators:
         self.Ds = -s.Cs @ Minv  # (alpha, n)
         self.Y0 = dyn.W @ Minv  # (3, n) the motion the loads alone cause
         self.Y0b = self.Y0 @ Cb.T  # (3, beta_a)
+        self._restricted: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def restricted(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """H (beta_a, h), Ds (alpha, h), Y0 (3, h) on ``nodes``, made once per node set."""
+        key = np.asarray(nodes, dtype=np.int64).tobytes()
+        if key not in self._restricted:
+            idx = np.asarray(nodes, dtype=np.int64)
+            self._restricted[key] = (np.ascontiguousarray(self.H[:, idx]), np.ascontiguousarray(self.Ds[:, idx]),
+                                     np.ascontiguousarray(self.Y0[:, idx]))
+        return self._restricted[key]
 
 
-def affine_map(ops: _Operators, N: np.ndarray, Nd: np.ndarray, nodes: np.ndarray) -> AffineMap:
-    """The exact affine dependence of N'' on gamma at (N, N'), restricted to ``nodes`` (see module doc)."""
+def affine_map(ops: _Operators, N: np.ndarray, Nd: np.ndarray, nodes: np.ndarray,
+               dims: Sequence[int] = (0, 1, 2)) -> AffineMap:
+    """The exact affine dependence of N'' on gamma at (N, N'), restricted to ``nodes`` and to the
+    coordinates ``dims`` (0 = x, 1 = y, 2 = z; the others are left zero) (see the module doc)."""
+    H, Ds, Y0 = ops.restricted(nodes)
     B = N[:, ops.e1] - N[:, ops.e0]
-    Bd = Nd[:, ops.e1] - Nd[:, ops.e0]
     S = N[:, ops.s1] - N[:, ops.s0]
-    H = ops.H[:, nodes]
+    alpha, h = S.shape[1], len(nodes)
+    A_out = np.zeros((alpha, 3, h))
+    for d in dims:
+        A_out[:, d, :] = S[d][:, None] * Ds  # s_j (x) Ds_j: the string's own pull
     if len(ops.act):
+        Bd = Nd[:, ops.e1] - Nd[:, ops.e0]
         A = (B.T @ B) * ops.G
-        r0 = -np.sum(Bd * Bd, axis=0) - np.sum(B * ops.Y0b, axis=0)
-        Rg = (B.T @ S) * ops.Q  # (beta_a, alpha)
-        rhs = np.column_stack([r0, Rg])
+        r0 = -np.einsum("di,di->i", Bd, Bd) - np.einsum("di,di->i", B, ops.Y0b)
+        Rg = (B.T @ S) * ops.Q  # (beta_a, alpha): r(gamma) = r0 + Rg gamma
         try:
-            sol = sla.cho_solve(sla.cho_factor(A, check_finite=False), rhs, check_finite=False)
+            factor = sla.cho_factor(A, check_finite=False)
+
+            def solve(X: np.ndarray) -> np.ndarray:
+                return sla.cho_solve(factor, X, check_finite=False)
         except np.linalg.LinAlgError:
-            sol = np.linalg.lstsq(A, rhs, rcond=None)[0]
-        lam0, Lam = sol[:, 0], sol[:, 1:]
-        a0 = ops.Y0[:, nodes] + B @ (lam0[:, None] * H)
-        # bar part of a_j on the nodes: sum_i B[:, i] Lam[i, j] H[i, nodes]  -> (alpha, 3, h)
-        Abar = np.stack([(H.T @ (B[d][:, None] * Lam)).T for d in range(3)], axis=1)
+            def solve(X: np.ndarray) -> np.ndarray:
+                return np.linalg.lstsq(A, X, rcond=None)[0]
+        # The bar part of a_j on the nodes is sum_i B[d, i] Lam[i, j] H[i, :] with Lam = A^-1 Rg. A is
+        # symmetric, so it is also Rg^T A^-1 (diag(B[d]) H): solve for whichever has fewer columns.
+        BH = [B[d][:, None] * H for d in dims]
+        if len(dims) * h < alpha:
+            sol = solve(np.column_stack([r0] + BH))
+            lam0 = sol[:, 0]
+            for k, d in enumerate(dims):
+                A_out[:, d, :] += Rg.T @ sol[:, 1 + k * h:1 + (k + 1) * h]
+        else:
+            sol = solve(np.column_stack([r0, Rg]))
+            lam0, Lam = sol[:, 0], sol[:, 1:]
+            for k, d in enumerate(dims):
+                A_out[:, d, :] += Lam.T @ BH[k]
+        a0 = Y0 + B @ (lam0[:, None] * H)
     else:
-        lam0, Lam = np.zeros(0), np.zeros((0, S.shape[1]))
-        a0 = ops.Y0[:, nodes].copy()
-        Abar = 0.0
-    Astr = S.T[:, :, None] * ops.Ds[:, None, nodes]  # (alpha, 3, h): s_j (x) Ds_j
-    return AffineMap(np.asarray(nodes), a0, Astr + Abar, lam0, Lam)
+        lam0 = np.zeros(0)
+        a0 = Y0.copy()
+    return AffineMap(np.asarray(nodes), a0, A_out, lam0)
 
 
 # ---------------------------------------------------------------------------------------------- solver
@@ -408,57 +434,98 @@ class _ClarabelQP:
         return np.array(sol.x), str(sol.status)
 
 
-def _lstsq(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Least-norm least-squares solution (QR with column pivoting, LAPACK gelsy)."""
-    return sla.lstsq(A, b, cond=1e-13, lapack_driver="gelsy", check_finite=False)[0]
+def projection_l2(C: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray | None, y: np.ndarray,
+                  tol: float = 1e-10, max_iter: int = 30) -> tuple[np.ndarray, np.ndarray, bool]:
+    """min 1/2 ||x||^2 s.t. C x = d, lo <= x <= hi (Eq. 3.28) by a semismooth Newton method on its dual.
 
-
-def active_set_l2(C: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray | None, at_lo: np.ndarray,
-                  at_hi: np.ndarray, tol: float = 1e-9, max_iter: int = 8
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-    """min 1/2 ||x||^2 s.t. C x = d, lo <= x <= hi (Eq. 3.28) by a warm-started active set.
-
-    With the strings in ``at_lo``/``at_hi`` (bool (alpha,)) held at their bounds, the others take the
-    least-norm solution x_F = C_F^T y of C_F x_F = d - C_W x_W. The answer is returned as optimal only if it
-    satisfies the KKT conditions (which suffice for this convex program): C x = d, lo <= x <= hi, and bound
-    multipliers z_W = x_W - C_W^T y of the right sign. A violated bound is added to the set, a wrong-signed
-    multiplier removed, at most ``max_iter`` times; otherwise ``ok`` is False and the caller falls back to
-    the interior-point solver. Returns (x, at_lo, at_hi, ok).
+    The minimiser is x = clip(C^T y, lo, hi) for the multiplier y (m,) that solves F(y) = C x(y) - d = 0;
+    that x meets the KKT conditions exactly (its bound multipliers x - C^T y have the right signs by
+    construction), so F(y) = 0 certifies optimality. Newton steps use J = C_F C_F^T over the strings
+    strictly inside their bounds (lightly regularised: Gamma may be rank deficient), with backtracking on
+    ||F||. Warm-started from the previous step's y it takes one step or two. Returns (x, y, converged).
     """
-    at_lo, at_hi = at_lo.copy(), at_hi.copy()
     scale = max(1.0, float(np.abs(d).max(initial=0.0)))
-    x = np.zeros(C.shape[1])
+    m = len(d)
+    eye = np.eye(m)
+
+    def primal(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v = C.T @ y
+        return v, (np.maximum(v, lo) if hi is None else np.clip(v, lo, hi))
+
+    v, x = primal(y)
+    F = C @ x - d
+    nF = float(np.linalg.norm(F))
     for _ in range(max_iter):
-        W = at_lo | at_hi
-        xW = np.where(at_lo, lo, hi if hi is not None else 0.0)
-        F = ~W
-        rhs = d - C[:, W] @ xW[W]
-        CF = C[:, F]
-        x = np.where(W, xW, 0.0)
-        y = np.zeros(len(d))
-        if F.any():
-            x[F] = _lstsq(CF, rhs)  # least norm: x_F = C_F^T y
-            if W.any():
-                y = _lstsq(CF.T, x[F])
-        if np.linalg.norm(C @ x - d) > tol * scale:
-            return x, at_lo, at_hi, False
-        z = x - C.T @ y  # bound multipliers: >= 0 at lower bounds, <= 0 at upper bounds
-        low_viol = np.where(F, lo - x, -np.inf)
-        high_viol = np.where(F, x - hi, -np.inf) if hi is not None else np.full(len(x), -np.inf)
-        z_bad = np.where(at_lo, -z, -np.inf)
-        if hi is not None:
-            z_bad = np.maximum(z_bad, np.where(at_hi, z, -np.inf))
-        worst_x = max(float(low_viol.max(initial=-np.inf)), float(high_viol.max(initial=-np.inf)))
-        worst_z = float(z_bad.max(initial=-np.inf))
-        if worst_x <= tol * scale and worst_z <= tol * scale:
-            return x, at_lo, at_hi, True
-        if worst_x >= worst_z:
-            j = int(np.argmax(np.maximum(low_viol, high_viol)))
-            (at_lo if low_viol[j] >= high_viol[j] else at_hi)[j] = True
-        else:
-            j = int(np.argmax(z_bad))
-            at_lo[j] = at_hi[j] = False
-    return x, at_lo, at_hi, False
+        if nF <= tol * scale:
+            return x, y, True
+        free = (v > lo) if hi is None else ((v > lo) & (v < hi))
+        CF = C[:, free]
+        J = CF @ CF.T
+        J += (1e-13 * max(1.0, float(np.trace(J)) / m)) * eye
+        step = np.linalg.solve(J, -F)
+        t = 1.0
+        for _ in range(40):
+            vn, xn = primal(y + t * step)
+            Fn = C @ xn - d
+            nFn = float(np.linalg.norm(Fn))
+            if nFn < (1.0 - 1e-4 * t) * nF:
+                break
+            t *= 0.5
+        y, v, x, F, nF = y + t * step, vn, xn, Fn, nFn
+    return x, y, nF <= tol * scale
+
+
+def bounded_least_squares(C: np.ndarray, d: np.ndarray, w: np.ndarray, eps: float, lo: np.ndarray,
+                          hi: np.ndarray | None, x0: np.ndarray | None = None, tol: float = 1e-10,
+                          max_iter: int = 200) -> tuple[np.ndarray, bool]:
+    """min sum_r w_r (C x - d)_r^2 + eps ||x||^2 s.t. lo <= x <= hi: the soft program, by a primal active-set
+    method warm-started at ``x0`` (clipped into the box; e.g. the previous step's answer).
+
+    Every iterate stays in the box. With the working set held at its bounds, the free strings solve the
+    normal equations, which the push-through identity turns into an m x m system (m rows, usually far fewer
+    than the strings): x_F = C_F^T (W C_F C_F^T + eps I)^-1 W (d - C_A x_A). A step that would leave the box
+    stops at the first bound (which joins the set); at a stationary point the string whose bound multiplier
+    (the gradient lam = C^T W (C x - d) + eps x) has the wrong sign leaves the set. The program is strictly
+    convex, so this ends at its minimiser, certified by the KKT conditions. Returns (x, converged).
+    """
+    m, n = C.shape
+    hi_v = np.full(n, np.inf) if hi is None else hi
+    x = np.clip(np.zeros(n) if x0 is None else x0, lo, hi_v)
+    scale = max(1.0, float(np.abs(C).max(initial=0.0)) ** 2 * max(1.0, float(np.abs(x).max(initial=0.0))),
+                float(np.abs(d).max(initial=0.0)))
+    at_lo = x <= lo
+    at_hi = (x >= hi_v) & ~at_lo
+    for _ in range(max_iter):
+        fixed = at_lo | at_hi
+        free = ~fixed
+        target = x.copy()
+        if free.any():
+            CF = C[:, free]
+            K = w[:, None] * (CF @ CF.T)
+            K[np.diag_indices(m)] += eps
+            target[free] = CF.T @ np.linalg.solve(K, w * (d - C[:, fixed] @ x[fixed]))
+        p = target - x
+        # ratio test: the largest step in [0, 1] keeping lo <= x + t p <= hi
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_lo = np.where(free & (p < 0), (lo - x) / p, np.inf)
+            t_hi = np.where(free & (p > 0), (hi_v - x) / p, np.inf)
+        t_all = np.minimum(t_lo, t_hi)
+        j = int(np.argmin(t_all))
+        if t_all[j] < 1.0:
+            x = x + max(t_all[j], 0.0) * p
+            if t_lo[j] <= t_hi[j]:
+                x[j], at_lo[j] = lo[j], True
+            else:
+                x[j], at_hi[j] = hi_v[j], True
+            continue
+        x = target
+        lam = C.T @ (w * (C @ x - d)) + eps * x
+        wrong = np.where(at_lo, -lam, 0.0) + np.where(at_hi, lam, 0.0)  # > 0: the bound should be released
+        j = int(np.argmax(wrong))
+        if wrong[j] <= tol * scale:
+            return x, True
+        at_lo[j] = at_hi[j] = False
+    return x, False
 
 
 class Controller:
@@ -484,14 +551,16 @@ class Controller:
         self._col = {int(i): c for c, i in enumerate(self.nodes)}
         self.lo, self.hi = spec.bounds(s.alpha)
         self.m = spec.rows
+        letters = {a for o in spec.objectives for a in o.axes}
+        self._dims = (0, 1, 2) if letters & set(FRAME_AXES) else tuple(sorted(AXES.index(a) for a in letters))
         self.weights = np.concatenate([np.full(o.rows, o.weight) for o in spec.objectives])
         self._exact = _ClarabelQP(s.alpha, self.m, self.lo, self.hi, dense_P=False)
         self._soft = _ClarabelQP(s.alpha, 0, self.lo, self.hi, dense_P=True)
         self._cvx: Any = None
         self._ref_times: np.ndarray | None = None  # references evaluated on the run's grid (precompute)
         self._ref_cache: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        self._at_lo = np.zeros(s.alpha, dtype=bool)  # the active set of the last solved step (warm start)
-        self._at_hi = np.zeros(s.alpha, dtype=bool)
+        self._y = np.zeros(0)  # the dual multiplier of the last solved step (warm start)
+        self._soft_x = np.zeros(0)  # the soft program's last answer (warm start)
         if spec.actuation == "rest_length":
             bad = np.flatnonzero(s.stiffness <= 0)
             if len(bad):
@@ -499,8 +568,11 @@ class Controller:
                                      "driven through its rest length")
 
     def affine(self, N: np.ndarray, Nd: np.ndarray, nodes: np.ndarray | None = None) -> AffineMap:
-        """The exact affine map N'' = a0 + A gamma at (N, N') on ``nodes`` (default: the objectives')."""
-        return affine_map(self.ops, N, Nd, self.nodes if nodes is None else np.asarray(nodes))
+        """The exact affine map N'' = a0 + A gamma at (N, N') on ``nodes`` (default: the objectives', on the
+        coordinates they use; given nodes get all three)."""
+        if nodes is None:
+            return affine_map(self.ops, N, Nd, self.nodes, self._dims)
+        return affine_map(self.ops, N, Nd, np.asarray(nodes))
 
     def assemble(self, t: float, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gamma (m, alpha) and mu (m,) of Eq. 3.27 at time t; rows node by node, axes within (Eq. 3.17)."""
@@ -569,20 +641,18 @@ class Controller:
             g, st = self._soft_solve(Gamma, mu)
             return g, "soft", st
         if spec.cost == "l2":
-            # the warm-started active set first (KKT-certified, so exact); Clarabel when it cannot certify
-            g, at_lo, at_hi, ok = active_set_l2(Gamma, mu, self.lo, self.hi, self._at_lo, self._at_hi)
-            st = "active set"
+            # semismooth Newton on the dual, warm-started (its answer is KKT-certified); Clarabel otherwise
+            if len(self._y) != len(mu):  # cold start: the multiplier of the bound-free least-norm solution
+                self._y = np.linalg.lstsq(Gamma @ Gamma.T, mu, rcond=1e-12)[0]
+            g, y, ok = projection_l2(Gamma, mu, self.lo, self.hi, self._y)
+            st = "newton"
+            self._y = y
             if not ok:
                 g, st = self._exact.solve(Gamma, mu, None, np.zeros(len(self.lo)))
                 ok = st == "Solved"
                 if ok:
                     g = self._polish(Gamma, mu, g)
                     ok = np.linalg.norm(Gamma @ g - mu) <= 1e-8 * max(1.0, np.linalg.norm(mu))
-                    tol = 1e-7 * max(1.0, float(np.abs(g).max()))
-                    at_lo = g - self.lo <= tol
-                    at_hi = np.zeros_like(at_lo) if self.hi is None else self.hi - g <= tol
-            if ok:
-                self._at_lo, self._at_hi = at_lo, at_hi
         else:
             g, st = self._cvxpy_solve(Gamma, mu)
             ok = st in ("optimal", "optimal_inaccurate") and g is not None
@@ -620,10 +690,16 @@ class Controller:
         return g
 
     def _soft_solve(self, Gamma: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, str]:
-        """min sum w (Gamma gamma - mu)^2 + eps ||gamma||^2 within the bounds (the fallback / soft mode)."""
+        """min sum w (Gamma gamma - mu)^2 + eps ||gamma||^2 within the bounds (the fallback / soft mode):
+        the warm-started active set first, Clarabel when it cannot certify its answer."""
+        eps = self.spec.epsilon * max(1.0, float(np.abs(Gamma).max()) ** 2)
+        x0 = self._soft_x if len(self._soft_x) == Gamma.shape[1] else None
+        g, ok = bounded_least_squares(Gamma, mu, self.weights, eps, self.lo, self.hi, x0)
+        if ok:
+            self._soft_x = g
+            return self._clip(g), "active set"
         w = self.weights[:, None]
-        scale = max(1.0, float(np.abs(Gamma).max()) ** 2)
-        P = 2.0 * (Gamma.T @ (w * Gamma) + self.spec.epsilon * scale * np.eye(Gamma.shape[1]))
+        P = 2.0 * (Gamma.T @ (w * Gamma) + eps * np.eye(Gamma.shape[1]))
         q = -2.0 * Gamma.T @ (self.weights * mu)
         g, st = self._soft.solve(None, None, P, q)
         if st not in ("Solved", "AlmostSolved"):

@@ -279,3 +279,29 @@ def test_tilted_arm_scenario_file_survives_in_robust_mode():
     tr = simulate(sc.structure, **sc.simulate_kwargs())
     assert tr.ok
     assert np.linalg.norm(tr.N[-1][:, 22] - [7.0, 0.0, 0.0]) <= 0.01
+
+
+# ------------------------------------------------------------------------------------ the fast solvers
+@pytest.mark.parametrize("seed", range(5))
+def test_fast_solvers_agree_with_clarabel(seed):
+    """The warm-started solvers of the hot path (semismooth Newton for Eq. 3.28, a primal-dual active set
+    for the soft program) return Clarabel's minimisers: they certify KKT, and the program is strictly convex."""
+    from structures.control import _ClarabelQP, bounded_least_squares, projection_l2
+
+    rng = np.random.default_rng(seed)
+    m, n = 8, 20
+    C = rng.normal(size=(m, n))
+    C[-1] = C[0] + C[1]  # a redundant row, as the T-bar's and the arm's Gamma have
+    d = C @ np.abs(rng.normal(size=n))  # reachable with gamma >= 0
+    lo, hi = np.zeros(n), np.full(n, 2.0)
+    x, _, ok = projection_l2(C, d, lo, hi, np.linalg.lstsq(C @ C.T, d, rcond=1e-12)[0])
+    ref, st = _ClarabelQP(n, m, lo, hi, dense_P=False).solve(C, d, None, np.zeros(n))
+    assert ok and st == "Solved"
+    assert np.abs(x - ref).max() <= 1e-6 and np.linalg.norm(C @ x - d) <= 1e-9
+    w, eps = rng.uniform(0.5, 2.0, m), 1e-3
+    d2 = rng.normal(size=m) * 5  # generally not reachable: the soft program's job
+    xs, ok = bounded_least_squares(C, d2, w, eps, lo, hi)
+    P = 2 * (C.T @ (w[:, None] * C) + eps * np.eye(n))
+    refs, st = _ClarabelQP(n, 0, lo, hi, dense_P=True).solve(None, None, P, -2 * C.T @ (w * d2))
+    assert ok and st == "Solved"
+    assert np.abs(xs - refs).max() <= 1e-6
