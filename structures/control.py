@@ -552,6 +552,11 @@ class Controller:
         self.lo, self.hi = spec.bounds(s.alpha)
         self.m = spec.rows
         letters = {a for o in spec.objectives for a in o.axes}
+        self._gather: tuple[np.ndarray, np.ndarray] | None = None
+        if not letters & set(FRAME_AXES):
+            dim_idx = [AXES.index(a) for o in spec.objectives for i in o.nodes for a in o.axes]
+            col_idx = [self._col[i] for o in spec.objectives for i in o.nodes for a in o.axes]
+            self._gather = (np.array(dim_idx), np.array(col_idx))
         self._dims = (0, 1, 2) if letters & set(FRAME_AXES) else tuple(sorted(AXES.index(a) for a in letters))
         self.weights = np.concatenate([np.full(o.rows, o.weight) for o in spec.objectives])
         self._exact = _ClarabelQP(s.alpha, self.m, self.lo, self.hi, dense_P=False)
@@ -577,11 +582,14 @@ class Controller:
     def assemble(self, t: float, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gamma (m, alpha) and mu (m,) of Eq. 3.27 at time t; rows node by node, axes within (Eq. 3.17)."""
         am = self.affine(N, Nd)
-        return self.columns(am.A, N), self.desired(t, N, Nd) - self.columns(am.a0[None], N)[:, 0]
+        cols = self.columns(np.concatenate([am.a0[None], am.A]), N)  # a0 and every a_j in one gather
+        return cols[:, 1:], self.desired(t, N, Nd) - cols[:, 0]
 
     def columns(self, A: np.ndarray, N: np.ndarray) -> np.ndarray:
         """(m, k) the objective rows of k acceleration patterns A (k, 3, h) on the objectives' nodes at the
         state N: L A R (or the rows' directions applied to A) stacked node by node, axes within."""
+        if self._gather is not None:  # x/y/z rows only: one fancy index (rows node by node, axes within)
+            return A[:, self._gather[0], self._gather[1]].T
         out = []
         for o in self.spec.objectives:
             cols = [self._col[i] for i in o.nodes]

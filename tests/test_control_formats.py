@@ -268,7 +268,7 @@ ERRORS = [
      'control: expected an object like {"objectives": [...]}, got a list'),
     ("unknown control key", "tbar", ctl(gain=1),
      "unknown field 'gain' in control (known: objectives, gains, bounds, cost, gamma_ref, feedforward, mode, "
-     'epsilon, actuation)'),
+     'epsilon, actuation, robust)'),
     ("missing objectives", "tbar", {"cost": "l2"},
      "missing field 'objectives' in control"),
     ("empty objectives", "tbar", {"objectives": []},
@@ -430,3 +430,28 @@ def test_control_errors(structures, name, key, control, message):
     with pytest.raises(StructureError) as info:
         control_from_dict(control, structures[key], None, "x.json")
     assert str(info.value) == f"x.json: {message}"
+
+
+def test_robust_section_adds_twist_damping(tmp_path):
+    """"robust": {...} adds the tangential velocity objectives (nodes off the x axis) and the soft program."""
+    import json
+    from pathlib import Path
+
+    from structures.formats import load_scenario
+
+    src = Path(__file__).parent.parent / "assets" / "t2d1_deploy.json"
+    d = json.loads(src.read_text())
+    d["structure"] = {"preset": "t2d1-arm"}
+    d["control"]["robust"] = {"twist_psi": 8, "twist_weight": 0.2}
+    p = tmp_path / "robust.json"
+    p.write_text(json.dumps(d))
+    spec = load_scenario(p).control_spec
+    assert spec.mode == "soft" and len(spec.objectives) == 2
+    twist = spec.objectives[1]
+    assert twist.kind == "velocity" and twist.axes == "t" and len(twist.nodes) == 21
+    assert twist.weight == 0.2 and np.allclose(twist.psi, 8 * np.eye(21))
+    d["control"]["robust"] = {"twist_psi": -1}
+    p.write_text(json.dumps(d))
+    with pytest.raises(StructureError, match=r"robust.json: control.robust: twist_psi and twist_weight must be "
+                                             r"positive, got -1.0, 0.1"):
+        load_scenario(p)
