@@ -628,6 +628,18 @@ class Controller:
                 return Y[i], Yd[i], Ydd[i]
         return None
 
+    def reference_nodes(self, t: float) -> np.ndarray:
+        """(3, n) the position objectives' targets Ybar(t) in node-matrix form, m; NaN elsewhere."""
+        out = np.full((3, self.structure.n), np.nan)
+        for k, o in enumerate(self.spec.objectives):
+            if o.kind != "position":
+                continue
+            ref = self._reference(k, o, t)
+            Y = ref[0] if ref is not None else np.asarray(o.reference(t)[0], dtype=float)
+            for c, a in enumerate(o.axes):
+                out[AXES.index(a), list(o.nodes)] = Y[c]
+        return out
+
     def row_labels(self) -> list[str]:
         """(m,) names of the rows of Gamma, e.g. "x(n3)"."""
         return [lab for o in self.spec.objectives for lab in o.row_labels(self.structure.labels)]

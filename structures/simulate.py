@@ -116,7 +116,10 @@ class Trajectory:
         return out
 
     def save(self, directory: str | os.PathLike) -> tuple[Path, Path]:
-        """Write DIR/trajectory.npz and DIR/summary.json, each atomically (temporary file, then rename)."""
+        """Write DIR/trajectory.npz, DIR/summary.json and DIR/structure.json (the structure it ran, so
+        that exports need nothing else), each atomically (temporary file, then rename)."""
+        from .formats import save_structure
+
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         npz = d / "trajectory.npz"
@@ -124,7 +127,50 @@ class Trajectory:
         atomic_write(npz, lambda f: np.savez_compressed(f, **self.arrays()))
         text = json.dumps(self.summary(), indent=2, allow_nan=False, default=_json_default) + "\n"
         atomic_write(summ, lambda f: f.write(text.encode()))
+        save_structure(self.structure, d / "structure.json")
         return npz, summ
+
+    @classmethod
+    def load(cls, directory: str | os.PathLike) -> "Trajectory":
+        """Read a run written by :meth:`save` back (arrays, status and figures from summary.json)."""
+        from .formats import load_structure
+
+        d = Path(directory)
+        for name in ("trajectory.npz", "structure.json"):
+            if not (d / name).is_file():
+                raise StructureError(f"{d}: not a run directory (no {name}; write one with tensegrity simulate)")
+        structure = load_structure(d / "structure.json")
+        try:
+            with np.load(d / "trajectory.npz") as z:
+                arrays = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as exc:
+            raise StructureError(f"{d / 'trajectory.npz'}: cannot be read ({exc})") from None
+        summary: dict[str, Any] = {}
+        if (d / "summary.json").is_file():
+            try:
+                summary = json.loads((d / "summary.json").read_text())
+            except (OSError, ValueError) as exc:
+                raise StructureError(f"{d / 'summary.json'}: cannot be read ({exc})") from None
+        core = ("t", "N", "Nd", "gamma", "tension", "bar_error", "energy", "kinetic", "momentum",
+                "angular_momentum")
+        missing = [k for k in core if k not in arrays]
+        if missing:
+            raise StructureError(f"{d / 'trajectory.npz'}: missing arrays {', '.join(missing)}")
+        T, n = arrays["N"].shape[0], structure.n
+        if arrays["N"].shape != (T, 3, n) or arrays["gamma"].shape != (T, structure.alpha):
+            raise StructureError(f"{d / 'trajectory.npz'}: arrays do not fit structure.json "
+                                 f"({n} nodes, {structure.alpha} strings)")
+        traj = cls(structure=structure, **{k: arrays[k] for k in core})
+        traj.extra = {k: v for k, v in arrays.items() if k not in core}
+        traj.status = summary.get("status", "ok")
+        traj.integrator = summary.get("integrator", "rk4")
+        traj.dt = float(summary.get("dt_s", 0.0))
+        traj.duration = float(summary.get("duration_s", 0.0))
+        traj.steps = int(summary.get("steps", 0))
+        traj.evaluations = int(summary.get("evaluations", 0))
+        traj.wall_time_s = float(summary.get("wall_time_s", 0.0))
+        traj.warnings = list(summary.get("warnings", []))
+        return traj
 
 
 def _json_default(o: Any) -> Any:
@@ -196,7 +242,8 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
         control: a :class:`~structures.control.ControlSpec`; closed-loop runs need integrator "rk4".
             The trajectory then also holds, per sample, ``residual`` ||Gamma gamma - mu|| (m/s^2),
             ``solve_ms``, ``assemble_ms``, ``control_status`` (0 solved, 1 fallback: infeasible, nearest
-            achievable gamma; 2 soft), ``gamma_command`` and ``rest_length_command`` (m).
+            achievable gamma; 2 soft), ``gamma_command``, ``rest_length_command`` (m) and ``reference``
+            (T, 3, n): the position objectives' targets Ybar(t), NaN for coordinates no objective sets.
     """
     s = structure
     if not (np.isfinite(duration) and duration > 0):
@@ -269,7 +316,7 @@ def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.
     by_rest = ctrl.spec.actuation == "rest_length"
     ctrl.precompute(dt * np.arange(nsteps + 1))
     N, Nd = N0, Nd0
-    ts, Ns, Nds, gs, gcmd, rho_cmd, res, solve, assemble, code = ([] for _ in range(10))
+    ts, Ns, Nds, gs, gcmd, rho_cmd, res, solve, assemble, code, refs = ([] for _ in range(11))
     codes = {"solved": 0, "fallback": 1, "soft": 2}
     status = "ok"
     report = max(1, nsteps // 100)
@@ -287,6 +334,7 @@ def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.
             gs.append(delivered if by_rest else cs.gamma)
             if by_rest:
                 rho_cmd.append(rho)
+            refs.append(ctrl.reference_nodes(k * dt))
             res.append(cs.residual)
             solve.append(cs.solve_ms)
             assemble.append(cs.assemble_ms)
@@ -310,7 +358,8 @@ def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.
         rho_cmd = [ctrl.rest_lengths(Ns_a[i], Nds_a[i], gcmd_a[i], dt) for i in range(len(Ns_a))]
     extra = {"residual": arr(res), "solve_ms": arr(solve), "assemble_ms": arr(assemble),
              "control_status": arr(code, dtype=np.int8), "gamma_command": gcmd_a,
-             "rest_length_command": arr(rho_cmd).reshape(-1, s.alpha)}
+             "rest_length_command": arr(rho_cmd).reshape(-1, s.alpha),
+             "reference": arr(refs).reshape(-1, 3, s.n)}
     return result, extra
 
 

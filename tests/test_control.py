@@ -305,3 +305,21 @@ def test_fast_solvers_agree_with_clarabel(seed):
     refs, st = _ClarabelQP(n, 0, lo, hi, dense_P=True).solve(None, None, P, -2 * C.T @ (w * d2))
     assert ok and st == "Solved"
     assert np.abs(xs - refs).max() <= 1e-6
+
+
+def test_run_directory_round_trip(tmp_path):
+    """Trajectory.save writes trajectory.npz, summary.json and structure.json; Trajectory.load reads all
+    back (the closed-loop extras, the reference targets included)."""
+    from structures.simulate import Trajectory
+
+    s = presets.build("tbar", {"numbering": "rotated"})
+    tr = simulate(s, duration=0.5, dt=0.01, control=tbar_spec())
+    tr.save(tmp_path / "run")
+    back = Trajectory.load(tmp_path / "run")
+    assert back.status == "ok" and back.structure.n == 4
+    np.testing.assert_array_equal(back.N, tr.N)
+    np.testing.assert_array_equal(back.extra["residual"], tr.extra["residual"])
+    ref = back.extra["reference"]
+    assert ref.shape == (51, 3, 4) and np.all(ref[:, :2, :2] == 0.5) and np.isnan(ref[:, :, 2:]).all()
+    with pytest.raises(StructureError, match=r"not a run directory \(no trajectory.npz"):
+        Trajectory.load(tmp_path)
