@@ -241,7 +241,7 @@ def test_simulate_tbar_free_response(capsys, tmp_path):
     assert summary["status"] == "ok"
     counts = summary.get("structure", summary)
     assert (counts["nodes"], counts["bars"], counts["strings"]) == (4, 2, 4)
-    assert sorted(os.listdir(out_dir)) == ["summary.json", "trajectory.npz"]
+    assert sorted(os.listdir(out_dir)) == ["structure.json", "summary.json", "trajectory.npz"]
 
 
 def test_simulate_progress_bar_and_overwrite(capsys, tmp_path):
@@ -255,7 +255,7 @@ def test_simulate_progress_bar_and_overwrite(capsys, tmp_path):
     assert "100%" in err and "t = 0.020/0.020 s" in err
     summary = json.loads((out_dir / "summary.json").read_text())
     assert summary["status"] == "ok" and summary["integrator"] == "dop853"
-    assert sorted(os.listdir(out_dir)) == ["summary.json", "trajectory.npz"]
+    assert sorted(os.listdir(out_dir)) == ["structure.json", "summary.json", "trajectory.npz"]
 
 
 def test_simulate_divergence_exits_1(capsys, tmp_path):
