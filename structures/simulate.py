@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .dynamics import Dynamics
 from .fileio import atomic_write
@@ -274,11 +274,7 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     if control is not None:
         from .control import Controller
 
-        # The controller's matrices are small: threaded BLAS only adds hand-offs (and stalls badly when
-        # another process holds the other core), so the loop runs single-threaded.
-        with threadpool_limits(limits=1, user_api="blas"):
-            res, extra = _run_closed_loop(dyn, Controller(dyn, control), N0, Nd0, dt, nsteps, out_every,
-                                          progress)
+        res, extra = _run_closed_loop(dyn, Controller(dyn, control), N0, Nd0, dt, nsteps, out_every, progress)
     elif integrator == "rk4":
         res = _run_rk4(dyn, N0, Nd0, dt, nsteps, out_every, progress)
     else:
@@ -307,60 +303,149 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
 def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.ndarray, dt: float,
                      nsteps: int, out_every: int, progress: Callable[[float, float], None] | None
                      ) -> tuple[StepResult, dict[str, np.ndarray]]:
-    """Controller and RK4 step by step; samples (and the controller's answer at them) every out_every.
-
-    Row m of the samples holds the state at t_m and the gamma applied from t_m on, so row 0 is the initial
-    state; the controller is also asked at the final state, to close the record.
-    """
-    s = dyn.structure
-    by_rest = ctrl.spec.actuation == "rest_length"
-    ctrl.precompute(dt * np.arange(nsteps + 1))
-    N, Nd = N0, Nd0
-    ts, Ns, Nds, gs, gcmd, rho_cmd, res, solve, assemble, code, refs = ([] for _ in range(11))
-    codes = {"solved": 0, "fallback": 1, "soft": 2}
-    status = "ok"
+    """Controller and RK4 step by step (a :class:`LiveRun`), keeping every out_every-th sample."""
+    run = LiveRun(dyn, ctrl, N0, Nd0, dt, horizon=nsteps)
     report = max(1, nsteps // 100)
-    steps = 0
-    for k in range(nsteps + 1):
-        cs = ctrl.step(k * dt, N, Nd)
-        rho = ctrl.rest_lengths(N, Nd, cs.gamma, dt) if by_rest else None
-        if k % out_every == 0 or k == nsteps:
-            ts.append(k * dt)
-            Ns.append(N)
-            Nds.append(Nd)
-            gcmd.append(cs.gamma)
-            if by_rest:
-                delivered = dyn.string_force_densities(N, Nd, rest_length=rho)
-            gs.append(delivered if by_rest else cs.gamma)
-            if by_rest:
-                rho_cmd.append(rho)
-            refs.append(ctrl.reference_nodes(k * dt))
-            res.append(cs.residual)
-            solve.append(cs.solve_ms)
-            assemble.append(cs.assemble_ms)
-            code.append(codes[cs.status])
-        if k == nsteps:
-            break
-        r = rk4(dyn, N, Nd, dt, 1, gamma=None if by_rest else cs.gamma, rest_length=rho)
-        steps += 1
-        if r.status != "ok":
-            status = r.status
-            break
-        N, Nd = r.N, r.Nd
-        if progress is not None and (k + 1) % report == 0:
-            progress((k + 1) / nsteps, (k + 1) * dt)
-    arr = np.array
-    result = StepResult(N, Nd, arr(ts[1:]), arr(Ns[1:]).reshape(-1, 3, s.n), arr(Nds[1:]).reshape(-1, 3, s.n),
-                        arr(gs).reshape(-1, s.alpha), status, steps, 4 * steps)
-    gcmd_a = arr(gcmd).reshape(-1, s.alpha)
-    if not by_rest:  # the rest lengths that would deliver the commands: the motor schedule, after the run
-        Ns_a, Nds_a = arr(Ns), arr(Nds)
-        rho_cmd = [ctrl.rest_lengths(Ns_a[i], Nds_a[i], gcmd_a[i], dt) for i in range(len(Ns_a))]
-    extra = {"residual": arr(res), "solve_ms": arr(solve), "assemble_ms": arr(assemble),
-             "control_status": arr(code, dtype=np.int8), "gamma_command": gcmd_a,
-             "rest_length_command": arr(rho_cmd).reshape(-1, s.alpha),
-             "reference": arr(refs).reshape(-1, 3, s.n)}
+    while run.steps < nsteps and run.status == "ok":
+        run.advance(min(report, nsteps - run.steps))
+        if progress is not None:
+            progress(run.steps / nsteps, run.steps * dt)
+    keep = np.arange(0, len(run.t), out_every)
+    if keep[-1] != len(run.t) - 1:
+        keep = np.append(keep, len(run.t) - 1)
+    arr = run.arrays()
+    result = StepResult(run.N, run.Nd, arr["t"][keep][1:], arr["N"][keep][1:], arr["Nd"][keep][1:],
+                        arr["gamma"][keep], run.status, run.steps, 4 * run.steps)
+    extra = {k: arr[k][keep] for k in ("residual", "solve_ms", "assemble_ms", "control_status",
+                                         "gamma_command", "reference")}
+    extra["rest_length_command"] = arr["rest_length_command"][keep]
     return result, extra
+
+
+_BLAS = ThreadpoolController()
+
+
+def _single_threaded_blas():
+    """The controller's matrices are small: threaded BLAS only adds hand-offs (and stalls badly when another
+    process holds the other core: a 33 x 33 Cholesky solve took 3.6 ms instead of 20 us), so the closed
+    loop runs with one BLAS thread."""
+    return _BLAS.limit(limits=1, user_api="blas")
+
+
+class LiveRun:
+    """A run that grows step by step: the closed loop (or, with ``ctrl`` None, the free response) from
+    (N0, N0'), for callers that watch it as it goes (the studio's simulation thread) and for
+    :func:`simulate`. One thread owns it and calls :meth:`advance`; others may read the sample lists
+    (``t``, ``N_samples`` ...) by index while it runs: they only grow.
+
+    Sample m holds the state at t_m and the gamma applied from t_m on (so sample 0 is the initial state).
+    """
+
+    CODES = {"solved": 0, "fallback": 1, "soft": 2}
+
+    def __init__(self, dyn: Dynamics, ctrl: "Controller | None", N0: np.ndarray, Nd0: np.ndarray, dt: float,
+                 horizon: int | None = None):
+        self.dyn, self.ctrl, self.dt = dyn, ctrl, float(dt)
+        self.N, self.Nd = np.array(N0, dtype=float), np.array(Nd0, dtype=float)
+        self.status = "ok"
+        self.steps = 0
+        self.by_rest = ctrl is not None and ctrl.spec.actuation == "rest_length"
+        if ctrl is not None and horizon is not None:
+            ctrl.precompute(self.dt * np.arange(horizon + 1))
+        self.t: list[float] = []
+        self.N_samples: list[np.ndarray] = []
+        self.Nd_samples: list[np.ndarray] = []
+        self.gamma: list[np.ndarray] = []
+        self.gamma_command: list[np.ndarray] = []
+        self.rest_length_command: list[np.ndarray] = []
+        self.residual: list[float] = []
+        self.solve_ms: list[float] = []
+        self.assemble_ms: list[float] = []
+        self.control_status: list[int] = []
+        self.reference: list[np.ndarray] = []
+        with _single_threaded_blas():
+            self._pending = self._sample()  # the controller's answer for the current state
+
+    def _sample(self):
+        """Record the current state (and, closed loop, the controller's answer there); returns what the
+        next step needs: (gamma or None, rest lengths or None)."""
+        t = self.steps * self.dt
+        N, Nd = self.N, self.Nd
+        self.t.append(t)
+        self.N_samples.append(N)
+        self.Nd_samples.append(Nd)
+        if self.ctrl is None:
+            self.gamma.append(self.dyn.string_force_densities(N, Nd))
+            return None, None
+        ctrl = self.ctrl
+        cs = ctrl.step(t, N, Nd)
+        rho = ctrl.rest_lengths(N, Nd, cs.gamma, self.dt)
+        self.gamma_command.append(cs.gamma)
+        self.rest_length_command.append(rho)
+        self.gamma.append(self.dyn.string_force_densities(N, Nd, rest_length=rho) if self.by_rest else cs.gamma)
+        self.reference.append(ctrl.reference_nodes(t))
+        self.residual.append(cs.residual)
+        self.solve_ms.append(cs.solve_ms)
+        self.assemble_ms.append(cs.assemble_ms)
+        self.control_status.append(self.CODES[cs.status])
+        return (None, rho) if self.by_rest else (cs.gamma, None)
+
+    def advance(self, nsteps: int) -> int:
+        """Take up to nsteps steps (stops early when the run diverges); returns the steps taken."""
+        with _single_threaded_blas():
+            return self._advance(nsteps)
+
+    def _advance(self, nsteps: int) -> int:
+        taken = 0
+        while taken < nsteps and self.status == "ok":
+            if self.ctrl is None:
+                r = rk4(self.dyn, self.N, self.Nd, self.dt, nsteps - taken, t0=self.steps * self.dt)
+                for i in range(len(r.t)):
+                    self.steps += 1
+                    self.t.append(self.steps * self.dt)
+                    self.N_samples.append(r.N_out[i])
+                    self.Nd_samples.append(r.Nd_out[i])
+                    self.gamma.append(r.gamma_out[i])
+                taken += r.steps
+                self.N, self.Nd = r.N, r.Nd
+                self.status = r.status
+                break
+            gamma, rho = self._pending
+            r = rk4(self.dyn, self.N, self.Nd, self.dt, 1, gamma=gamma, rest_length=rho)
+            if r.status != "ok":
+                self.status = r.status
+                break
+            self.N, self.Nd = r.N, r.Nd
+            self.steps += 1
+            taken += 1
+            self._pending = self._sample()
+        return taken
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The samples so far as arrays: t (T,), N, Nd (T, 3, n), gamma (T, alpha) and, closed loop,
+        residual, solve_ms, assemble_ms, control_status, gamma_command, rest_length_command, reference."""
+        s = self.dyn.structure
+        T = len(self.t)
+        out = {"t": np.array(self.t[:T]), "N": np.array(self.N_samples[:T]).reshape(-1, 3, s.n),
+               "Nd": np.array(self.Nd_samples[:T]).reshape(-1, 3, s.n),
+               "gamma": np.array(self.gamma[:T]).reshape(-1, s.alpha)}
+        if self.ctrl is not None:
+            out.update(residual=np.array(self.residual[:T]), solve_ms=np.array(self.solve_ms[:T]),
+                       assemble_ms=np.array(self.assemble_ms[:T]),
+                       control_status=np.array(self.control_status[:T], dtype=np.int8),
+                       gamma_command=np.array(self.gamma_command[:T]).reshape(-1, s.alpha),
+                       rest_length_command=np.array(self.rest_length_command[:T]).reshape(-1, s.alpha),
+                       reference=np.array(self.reference[:T]).reshape(-1, 3, s.n))
+        return out
+
+    def trajectory(self) -> Trajectory:
+        """The run so far as a :class:`Trajectory` (derived figures included)."""
+        arr = self.arrays()
+        traj = _trajectory(self.dyn, arr["t"], arr["N"], arr["Nd"], arr["gamma"])
+        traj.extra = {k: v for k, v in arr.items() if k not in ("t", "N", "Nd", "gamma")}
+        traj.status, traj.dt, traj.steps, traj.evaluations = self.status, self.dt, self.steps, 4 * self.steps
+        traj.duration = self.steps * self.dt
+        return traj
 
 
 def _run_rk4(dyn: Dynamics, N0: np.ndarray, Nd0: np.ndarray, dt: float, nsteps: int, out_every: int,
