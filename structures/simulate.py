@@ -336,7 +336,8 @@ class LiveRun:
     """A run that grows step by step: the closed loop (or, with ``ctrl`` None, the free response) from
     (N0, N0'), for callers that watch it as it goes (the studio's simulation thread) and for
     :func:`simulate`. One thread owns it and calls :meth:`advance`; others may read the sample lists
-    (``t``, ``N_samples`` ...) by index while it runs: they only grow.
+    (``t``, ``N_samples`` ...) by index while it runs: they only grow, and ``t`` grows last, so the first
+    ``len(t)`` entries of every list are complete.
 
     Sample m holds the state at t_m and the gamma applied from t_m on (so sample 0 is the initial state).
     """
@@ -371,11 +372,11 @@ class LiveRun:
         next step needs: (gamma or None, rest lengths or None)."""
         t = self.steps * self.dt
         N, Nd = self.N, self.Nd
-        self.t.append(t)
         self.N_samples.append(N)
         self.Nd_samples.append(Nd)
         if self.ctrl is None:
             self.gamma.append(self.dyn.string_force_densities(N, Nd))
+            self.t.append(t)  # last: readers count the samples by len(t)
             return None, None
         ctrl = self.ctrl
         cs = ctrl.step(t, N, Nd)
@@ -388,6 +389,7 @@ class LiveRun:
         self.solve_ms.append(cs.solve_ms)
         self.assemble_ms.append(cs.assemble_ms)
         self.control_status.append(self.CODES[cs.status])
+        self.t.append(t)  # last: readers count the samples by len(t)
         return (None, rho) if self.by_rest else (cs.gamma, None)
 
     def advance(self, nsteps: int) -> int:
@@ -402,10 +404,10 @@ class LiveRun:
                 r = rk4(self.dyn, self.N, self.Nd, self.dt, nsteps - taken, t0=self.steps * self.dt)
                 for i in range(len(r.t)):
                     self.steps += 1
-                    self.t.append(self.steps * self.dt)
                     self.N_samples.append(r.N_out[i])
                     self.Nd_samples.append(r.Nd_out[i])
                     self.gamma.append(r.gamma_out[i])
+                    self.t.append(self.steps * self.dt)
                 taken += r.steps
                 self.N, self.Nd = r.N, r.Nd
                 self.status = r.status

@@ -1,0 +1,570 @@
+"""MP4 video of a run, rendered headless with OpenCV.
+
+A small perspective renderer: z is up; bars are thick shaded segments (a lighter core line gives a rod a
+3D look), strings are coloured by tension with :func:`structures.export.colors.tension_colors` over
+[0, vmax] (vmax = :func:`~structures.export.colors.tension_range` of the whole run, so a colour means the
+same tension in every frame, and in the meshes), slack strings grey and thin, nodes are dots and pinned
+nodes red with a support triangle. Bars, strings and nodes are drawn far to near (painter's order by
+depth). Each frame carries a time stamp, a tension colour bar with its range in newtons, optional fading
+trails of chosen nodes (the last second) and, for closed-loop runs, the position objectives' targets as
+small orange crosses.
+
+The camera looks at the whole run: it is framed once on the bounding box of every node position over the
+trajectory (and of the targets), so the structure stays in view and the camera does not move.
+
+Colours in :mod:`structures.export.colors` are RGB; OpenCV images (and everything returned here) are BGR.
+
+Public API: :class:`Camera`, :func:`make_camera`, :func:`render_frame`, :func:`frame_times`,
+:func:`write_video`, :func:`bar_width_px`, :func:`bar_core_color`, :data:`VIEWS`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..fileio import _umask
+from ..model import StructureError
+from . import colors
+
+__all__ = ["VIEWS", "Camera", "make_camera", "render_frame", "frame_times", "write_video", "VideoInfo",
+           "bar_core_color", "bar_width_px", "TRAIL", "SUFFIXES"]
+
+#: Camera presets: name -> (azimuth, elevation) in degrees. The camera sits in direction
+#: (cos el cos az, cos el sin az, sin el) from the target and looks back at it; z is up.
+#: "front" looks along +y, "side" along -x, "top" down -z (x to the right, y up on screen), "iso" the
+#: classic isometric direction (camera at +x, -y, +z).
+VIEWS: dict[str, tuple[float, float]] = {
+    "iso": (-45.0, math.degrees(math.atan(1 / math.sqrt(2)))),
+    "front": (-90.0, 0.0),
+    "side": (0.0, 0.0),
+    "top": (-90.0, 90.0),
+}
+
+#: File name endings written (all with the "mp4v" codec).
+SUFFIXES = (".mp4", ".m4v", ".mov")
+
+TRAIL = np.array([31, 119, 180], dtype=np.uint8)  # RGB: node trails, blue (not used by colors.py)
+TRAIL_SECONDS = 1.0  # s of history shown by a trail
+TRAIL_POINTS = 40  # polyline vertices per trail
+FOV_Y_DEG = 30.0  # vertical field of view
+MARGIN = 0.1  # fraction of the half-width / half-height left free around the framed run
+_SHIFT = 4  # fractional bits of the pixel coordinates handed to OpenCV (1/16 px)
+_SCALE = 1 << _SHIFT
+
+
+def _bgr(rgb: np.ndarray) -> tuple[int, int, int]:
+    c = np.asarray(rgb).reshape(3)
+    return int(c[2]), int(c[1]), int(c[0])
+
+
+def bar_core_color() -> np.ndarray:
+    """RGB uint8 (3,) of the lighter core line drawn along each bar: BAR blended 45 % toward white."""
+    return np.round(colors.BAR + 0.45 * (255.0 - colors.BAR)).astype(np.uint8)
+
+
+# ---------------------------------------------------------------------------------------------- camera
+@dataclasses.dataclass(frozen=True)
+class Camera:
+    """A pinhole camera, z up.
+
+    Attributes:
+        eye: (3,) position, m.  right, up, forward: (3,) orthonormal axes (screen right, screen up, viewing
+            direction).  focal: focal length in units of the image height (pixels = focal * height), so a
+            camera framed for one size renders the same view at any size of the same aspect ratio.
+        center: principal point as fractions of (width - 1, height - 1); (0.5, 0.5) is the image centre
+            (:func:`make_camera` shifts it left to keep the structure clear of the colour bar).
+    """
+
+    eye: np.ndarray
+    right: np.ndarray
+    up: np.ndarray
+    forward: np.ndarray
+    focal: float
+    center: tuple[float, float] = (0.5, 0.5)
+
+    def project(self, P: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Project points P (3, m) in m to pixel coordinates (u, v) (m,) each (u right, v down, pixel
+        centres at integers) and depth (m,) along ``forward`` in m (points behind the camera: depth <= 0)."""
+        P = np.asarray(P, dtype=float).reshape(3, -1)
+        d = P - self.eye[:, None]
+        x, y, z = self.right @ d, self.up @ d, self.forward @ d
+        f = self.focal * height
+        zs = np.where(z > 1e-9, z, np.nan)
+        u = self.center[0] * (width - 1) + f * x / zs
+        v = self.center[1] * (height - 1) - f * y / zs
+        return u, v, z
+
+
+def _axes(azimuth_deg: float, elevation_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
+    towards_camera = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    forward = -towards_camera
+    right = np.array([-math.sin(az), math.cos(az), 0.0])  # horizontal, well defined even straight down
+    up = np.cross(right, forward)
+    return right, up / np.linalg.norm(up), forward
+
+
+def _check_view(view: str, azimuth_deg: float | None, elevation_deg: float | None) -> tuple[float, float]:
+    if view not in VIEWS:
+        raise StructureError(f"view: unknown '{view}' (expected one of {', '.join(VIEWS)})")
+    az, el = VIEWS[view]
+    if azimuth_deg is not None:
+        if not (isinstance(azimuth_deg, (int, float)) and math.isfinite(azimuth_deg)):
+            raise StructureError(f"azimuth_deg: must be a finite number of degrees, got {azimuth_deg!r}")
+        az = float(azimuth_deg)
+    if elevation_deg is not None:
+        if not (isinstance(elevation_deg, (int, float)) and math.isfinite(elevation_deg)
+                and -90.0 <= elevation_deg <= 90.0):
+            raise StructureError(f"elevation_deg: must be a number of degrees in [-90, 90], got {elevation_deg!r}")
+        el = float(elevation_deg)
+    return az, el
+
+
+def _framed_points(traj) -> np.ndarray:
+    """(3, m) every node position of the run, m, plus the targets drawn (what the camera must show)."""
+    N = np.asarray(traj.N, dtype=float)
+    pts = [np.moveaxis(N, 1, 0).reshape(3, -1)]
+    ref = _reference(traj)
+    if ref is not None:
+        R = np.where(np.isnan(ref), N, ref)
+        keep = ~np.isnan(ref).all(axis=1)  # (T, n): nodes with a target
+        pts.append(np.moveaxis(R, 1, 0)[:, keep])
+    P = np.concatenate(pts, axis=1)
+    return P[:, np.isfinite(P).all(axis=0)]
+
+
+def make_camera(traj, view: str = "iso", width: int = 1280, height: int = 720, *,
+                azimuth_deg: float | None = None, elevation_deg: float | None = None) -> Camera:
+    """The camera of a preset ``view`` (see :data:`VIEWS`; ``azimuth_deg`` / ``elevation_deg`` in degrees
+    override the preset's), framed so that every node position of the whole trajectory ``traj`` (and every
+    target) fits in a ``width`` x ``height`` pixel image with a margin, centred on their bounding box."""
+    _check_size(width, height)
+    az, el = _check_view(view, azimuth_deg, elevation_deg)
+    right, up, forward = _axes(az, el)
+    P = _framed_points(traj)
+    if P.shape[1] == 0:
+        raise StructureError("trajectory: no finite node positions to frame")
+    pad = float(np.max(traj.structure.bar_radius, initial=0.0))
+    E = np.stack([right, up, forward])  # camera-aligned axes
+    C = E @ P  # (3, m)
+    lo, hi = C.min(axis=1) - pad, C.max(axis=1) + pad
+    extent = float(np.max(hi - lo))
+    if extent <= 0:  # a single point: show a 1 m field
+        extent = 1.0
+    # keep a visible size for a degenerate (flat, edge-on) run
+    half = np.maximum((hi - lo) / 2, 0.02 * extent)
+    mid = (lo + hi) / 2
+    target = E.T @ mid
+    tan_v = math.tan(math.radians(FOV_Y_DEG) / 2) * (1 - MARGIN)
+    view_w = width - _legend_width(traj.structure, width, height)  # px left of the colour bar
+    tan_h = tan_v * view_w / height
+    a = C[0] - mid[0]
+    b = C[1] - mid[1]
+    c = C[2] - mid[2]
+    # a point at (a, b, c) about the target, camera at distance D behind it: |a| / (D + c) <= tan_h, ...
+    D = max(float(np.max((np.abs(a) + pad) / tan_h - c)), float(np.max((np.abs(b) + pad) / tan_v - c)),
+            half[0] / tan_h, half[1] / tan_v, float(np.max(-c)) + 0.05 * extent)
+    eye = target - D * forward
+    # exact fit: the points' normalised image coordinates (x/z, y/z) over the run mapped onto the viewport
+    # with the margin (an off-axis lens: the principal point may leave the image centre)
+    z = D + c
+    xs, ys = a / z, b / z
+    rx = (float(xs.max() - xs.min()) + 2 * pad / float(z.min())) / 2
+    ry = (float(ys.max() - ys.min()) + 2 * pad / float(z.min())) / 2
+    fx = (view_w / 2) * (1 - MARGIN) / max(rx, 1e-9)
+    fy = (height / 2) * (1 - MARGIN) / max(ry, 1e-9)
+    f_max = (height / 2) / math.tan(math.radians(FOV_Y_DEG) / 2) * 4  # no more than 4x zoom on a point
+    f_px = min(fx, fy, f_max)
+    cx = (view_w - 1) / 2 - f_px * float(xs.max() + xs.min()) / 2
+    cy = (height - 1) / 2 + f_px * float(ys.max() + ys.min()) / 2
+    for v in (eye, right, up, forward):
+        v.setflags(write=False)
+    return Camera(eye=eye, right=right, up=up, forward=forward, focal=f_px / height,
+                  center=(cx / (width - 1), cy / (height - 1)))
+
+
+def _legend_width(s, width: int, height: int) -> int:
+    """px kept free at the right for the tension colour bar (none without strings)."""
+    return 0 if s.alpha == 0 else min(int(round(135 * height / 720)), int(0.3 * width))
+
+
+# ---------------------------------------------------------------------------------------------- sampling
+def _reference(traj) -> np.ndarray | None:
+    ref = traj.extra.get("reference") if traj.extra else None
+    if ref is None:
+        return None
+    ref = np.asarray(ref, dtype=float)
+    if ref.shape != np.shape(traj.N):
+        raise StructureError(f"reference: expected shape {np.shape(traj.N)} like N, got {ref.shape}")
+    return ref
+
+
+def _interp(A: np.ndarray, k: float) -> np.ndarray:
+    """A[k] for a fractional sample index k (linear between samples; NaN where either sample is NaN)."""
+    T = len(A)
+    k = min(max(float(k), 0.0), T - 1.0)
+    i = min(int(math.floor(k)), T - 2) if T > 1 else 0
+    f = k - i
+    if f <= 0.0 or T == 1:
+        return np.asarray(A[i], dtype=float)
+    if f >= 1.0:
+        return np.asarray(A[i + 1], dtype=float)
+    return (1.0 - f) * A[i] + f * A[i + 1]
+
+
+def frame_times(traj, fps: float = 30.0, speed: float = 1.0) -> np.ndarray:
+    """(F,) simulated times, s, of the video frames: frame i shows t[0] + i * speed / fps.
+
+    F = round(duration * fps / speed) with duration = t[-1] - t[0] s (halves round up; at least 1), so
+    that the video lasts duration / speed seconds; the final sample appears only if it falls on a frame.
+    """
+    _check_rate(fps, speed)
+    t = np.asarray(traj.t, dtype=float)
+    if len(t) == 0:
+        raise StructureError("trajectory: has no samples")
+    duration = float(t[-1] - t[0])
+    F = max(1, int(math.floor(duration * fps / speed + 0.5 + 1e-9)))
+    return np.minimum(t[0] + np.arange(F) * (speed / fps), t[-1])
+
+
+def bar_width_px(radius: float, depth: float, camera: Camera, height: int) -> int:
+    """Drawn thickness, px, of a bar of ``radius`` m whose midpoint is ``depth`` m in front of ``camera``
+    in an image ``height`` px high: its projected diameter, at least max(4, 6 * height / 720) px (so that
+    thin rods stay visible) and at most height / 6. The lighter core line is max(1, thickness // 4) px."""
+    lo = max(4, int(round(6 * height / 720)))
+    hi = max(lo, height // 6)
+    d = 2 * float(radius) * camera.focal * height / max(float(depth), 1e-9)
+    return int(min(hi, max(lo, round(d))))
+
+
+# ---------------------------------------------------------------------------------------------- renderer
+class _Renderer:
+    """What stays fixed over a video: camera, sizes, colours, the overlay template."""
+
+    def __init__(self, traj, camera: Camera, width: int, height: int, trails: Sequence[int | str] = (),
+                 vmax: float | None = None) -> None:
+        s = traj.structure
+        self.traj, self.s, self.cam, self.w, self.h = traj, s, camera, width, height
+        self.t = np.asarray(traj.t, dtype=float)
+        if len(self.t) == 0:
+            raise StructureError("trajectory: has no samples")
+        self.N = np.asarray(traj.N, dtype=float)
+        self.tension = np.asarray(traj.tension, dtype=float)
+        self.ref = _reference(traj)
+        self.vmax = colors.tension_range(self.tension) if vmax is None else float(vmax)
+        self.trails = _trail_nodes(s, trails)
+        unit = height / 720.0
+        self.unit = unit
+        self.string_w = max(1, int(round(2 * unit)))
+        self.node_r = max(3, int(round(5 * unit)))
+        self.font = 0.6 * max(unit, 0.5)
+        self.text_w = max(1, int(round(1.5 * unit)))
+        self.bar_bgr = _bgr(colors.BAR)
+        self.core_bgr = _bgr(bar_core_color())
+        self.node_bgr = _bgr(colors.NODE)
+        self.pin_bgr = _bgr(colors.PINNED)
+        self.ref_bgr = _bgr(colors.REFERENCE)
+        self.slack_bgr = _bgr(colors.SLACK)
+        self.bg = colors.BACKGROUND[::-1].astype(float)
+        self.pinned = np.zeros(s.n, dtype=bool)
+        self.pinned[list(s.pinned)] = True
+        self.template = self._template()
+
+    # ---- fixed overlay: background and tension colour bar
+    def _template(self) -> np.ndarray:
+        W, H, u = self.w, self.h, self.unit
+        img = np.empty((H, W, 3), dtype=np.uint8)
+        img[:] = colors.BACKGROUND[::-1]
+        if self.s.alpha == 0:
+            return img
+        bw = max(8, int(round(18 * u)))
+        bh = max(32, int(round(0.4 * H)))
+        x1 = W - max(8, int(round(90 * u)))
+        x0 = x1 - bw
+        y0 = max(4, int(round(0.12 * H)))
+        y1 = y0 + bh
+        vals = np.linspace(1.0, 0.0, bh)  # top = vmax
+        ramp = colors.colormap(vals)[:, ::-1]  # (bh, 3) BGR
+        img[y0:y1, x0:x1] = ramp[:, None, :]
+        cv2.rectangle(img, (x0 - 1, y0 - 1), (x1, y1), self.node_bgr, 1, cv2.LINE_AA)
+        font, fs, tw = cv2.FONT_HERSHEY_SIMPLEX, self.font * 0.85, self.text_w
+        tx = x1 + max(4, int(round(6 * u)))
+        cv2.putText(img, f"{self.vmax:.3g} N", (tx, y0 + int(8 * u)), font, fs, self.node_bgr, tw, cv2.LINE_AA)
+        cv2.putText(img, "0 N", (tx, y1), font, fs, self.node_bgr, tw, cv2.LINE_AA)
+        (lw, _lh), _ = cv2.getTextSize("tension", font, fs, tw)
+        cv2.putText(img, "tension", (max(0, (x0 + x1) // 2 - lw // 2), y0 - int(10 * u)), font, fs,
+                    self.node_bgr, tw, cv2.LINE_AA)
+        # slack swatch below the bar
+        sy = y1 + max(8, int(round(16 * u)))
+        cv2.line(img, (x0, sy), (x1, sy), _bgr(colors.SLACK), max(1, self.string_w // 2 + 1), cv2.LINE_AA)
+        cv2.putText(img, "slack", (tx, sy + int(5 * u)), font, fs, self.node_bgr, tw, cv2.LINE_AA)
+        return img
+
+    # ---- one frame
+    def frame(self, k: float) -> np.ndarray:
+        """The frame at fractional sample index k (linear interpolation between samples)."""
+        s, cam, W, H = self.s, self.cam, self.w, self.h
+        img = self.template.copy()
+        N = _interp(self.N, k)  # (3, n)
+        u, v, z = cam.project(N, W, H)
+        ok = np.isfinite(u) & np.isfinite(v)
+        U = np.round(np.clip(np.nan_to_num(u), -1e6, 1e6) * _SCALE).astype(np.int64)
+        V = np.round(np.clip(np.nan_to_num(v), -1e6, 1e6) * _SCALE).astype(np.int64)
+
+        if self.trails:
+            self._draw_trails(img, k)
+
+        # primitives sorted far to near: kind 0 bar, 1 string, 2 node
+        keys, kinds, idx = [], [], []
+        if s.beta:
+            a, b = s.bars[:, 0], s.bars[:, 1]
+            keys.append((z[a] + z[b]) / 2)
+            kinds.append(np.zeros(s.beta, int))
+            idx.append(np.arange(s.beta))
+        if s.alpha:
+            a, b = s.strings[:, 0], s.strings[:, 1]
+            keys.append((z[a] + z[b]) / 2 + 1e-7)  # strings under bars under nodes
+            kinds.append(np.ones(s.alpha, int))
+            idx.append(np.arange(s.alpha))
+        keys.append(z - 2e-7)  # at equal depth (a planar run seen edge-on or from above):
+        kinds.append(np.full(s.n, 2))
+        idx.append(np.arange(s.n))
+        key, kind, ix = np.concatenate(keys), np.concatenate(kinds), np.concatenate(idx)
+        order = np.argsort(-key, kind="stable")
+
+        tension = _interp(self.tension, k) if s.alpha else np.zeros(0)
+        scol = colors.tension_colors(tension, self.vmax)[:, ::-1] if s.alpha else None
+        slack = ~(tension > 0)
+        radius = s.bar_radius
+        line, circle, AA = cv2.line, cv2.circle, cv2.LINE_AA
+        for o in order:
+            kd, i = kind[o], ix[o]
+            if kd == 0:
+                a, b = s.bars[i]
+                if not (ok[a] and ok[b]):
+                    continue
+                w = bar_width_px(radius[i], (z[a] + z[b]) / 2, cam, H)
+                p, q = (int(U[a]), int(V[a])), (int(U[b]), int(V[b]))
+                line(img, p, q, self.bar_bgr, w, AA, _SHIFT)
+                line(img, p, q, self.core_bgr, max(1, w // 4), AA, _SHIFT)
+            elif kd == 1:
+                a, b = s.strings[i]
+                if not (ok[a] and ok[b]):
+                    continue
+                p, q = (int(U[a]), int(V[a])), (int(U[b]), int(V[b]))
+                if slack[i]:
+                    line(img, p, q, self.slack_bgr, 1, AA, _SHIFT)
+                else:
+                    c = scol[i]
+                    line(img, p, q, (int(c[0]), int(c[1]), int(c[2])), self.string_w, AA, _SHIFT)
+            else:
+                if not ok[i]:
+                    continue
+                c = (int(U[i]), int(V[i]))
+                if self.pinned[i]:
+                    r = int(round(self.node_r * 1.4))
+                    tri = np.array([[U[i], V[i]], [U[i] - 1.6 * r * _SCALE, V[i] + 2.4 * r * _SCALE],
+                                    [U[i] + 1.6 * r * _SCALE, V[i] + 2.4 * r * _SCALE]], dtype=np.int32)
+                    cv2.fillConvexPoly(img, tri, self.pin_bgr, AA, _SHIFT)
+                    circle(img, c, r * _SCALE, self.pin_bgr, -1, AA, _SHIFT)
+                else:
+                    circle(img, c, self.node_r * _SCALE, self.node_bgr, -1, AA, _SHIFT)
+
+        if self.ref is not None:
+            self._draw_reference(img, k, N)
+        t_now = float(np.interp(k, np.arange(len(self.t)), self.t)) if len(self.t) > 1 else float(self.t[0])
+        cv2.putText(img, f"t = {t_now:.2f} s", (int(16 * self.unit) + 4, int(36 * self.unit) + 8),
+                    cv2.FONT_HERSHEY_SIMPLEX, self.font * 1.2, self.node_bgr, self.text_w + 1, AA)
+        return img
+
+    def _draw_reference(self, img: np.ndarray, k: float, N: np.ndarray) -> None:
+        # nearest sample: the NaN pattern of a target does not blend
+        ref = self.ref[int(round(min(max(k, 0.0), len(self.ref) - 1.0)))]
+        has = ~np.isnan(ref).all(axis=0)
+        if not has.any():
+            return
+        R = np.where(np.isnan(ref), N, ref)[:, has]
+        u, v, _ = self.cam.project(R, self.w, self.h)
+        arm = max(4, int(round(7 * self.unit))) * _SCALE  # px, half the cross's size
+        th = max(2, int(round(2 * self.unit)))
+        for x, y in zip(u, v):
+            if not (np.isfinite(x) and np.isfinite(y)):
+                continue
+            X, Y = int(round(x * _SCALE)), int(round(y * _SCALE))
+            cv2.line(img, (X - arm, Y - arm), (X + arm, Y + arm), self.ref_bgr, th, cv2.LINE_AA, _SHIFT)
+            cv2.line(img, (X - arm, Y + arm), (X + arm, Y - arm), self.ref_bgr, th, cv2.LINE_AA, _SHIFT)
+
+    def _draw_trails(self, img: np.ndarray, k: float) -> None:
+        t = self.t
+        if len(t) < 2:
+            return
+        t_now = float(np.interp(k, np.arange(len(t)), t))
+        times = t_now - TRAIL_SECONDS * np.linspace(1.0, 0.0, TRAIL_POINTS + 1)
+        times = times[times >= t[0]]
+        if len(times) < 2:
+            return
+        kk = np.interp(times, t, np.arange(len(t)))
+        i0 = np.minimum(np.floor(kk).astype(int), len(t) - 2)
+        f = (kk - i0)[:, None, None]
+        hist = (1 - f) * self.N[i0][:, :, self.trails] + f * self.N[i0 + 1][:, :, self.trails]  # (m, 3, r)
+        age = (t_now - times) / TRAIL_SECONDS  # 1 oldest .. 0 now
+        c_full = TRAIL[::-1].astype(float)
+        th = max(1, int(round(2 * self.unit)))
+        for j in range(len(self.trails)):
+            u, v, _ = self.cam.project(hist[:, :, j].T, self.w, self.h)
+            for m in range(len(times) - 1):
+                if not (np.isfinite(u[m]) and np.isfinite(v[m]) and np.isfinite(u[m + 1]) and np.isfinite(v[m + 1])):
+                    continue
+                fade = 1.0 - 0.5 * (age[m] + age[m + 1])
+                col = self.bg + (c_full - self.bg) * fade
+                cv2.line(img, (int(round(u[m] * _SCALE)), int(round(v[m] * _SCALE))),
+                         (int(round(u[m + 1] * _SCALE)), int(round(v[m + 1] * _SCALE))),
+                         (int(col[0]), int(col[1]), int(col[2])), th, cv2.LINE_AA, _SHIFT)
+
+
+def _trail_nodes(s, trails: Sequence[int | str]) -> list[int]:
+    if isinstance(trails, (str, int)):
+        trails = [trails]
+    out = []
+    for j in trails:
+        if isinstance(j, (int, np.integer)) and not isinstance(j, bool):
+            if not 0 <= int(j) < s.n:
+                raise StructureError(f"trails: node {j} out of range (0 .. {s.n - 1})")
+            out.append(int(j))
+        elif isinstance(j, str) and j in s.labels:
+            out.append(s.labels.index(j))
+        else:
+            raise StructureError(f"trails: unknown node {j!r} (give 0-based indices or labels like "
+                                 f"'{s.labels[0] if s.labels else 'n1'}')")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- checks
+def _check_size(width: int, height: int) -> None:
+    for name, v in (("width", width), ("height", height)):
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 64 or v % 2 or v > 8192:
+            raise StructureError(f"{name}: must be an even whole number of pixels from 64 to 8192, got {v!r}")
+
+
+def _check_rate(fps: float, speed: float) -> None:
+    for name, v in (("fps", fps), ("speed", speed)):
+        if not (isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
+                and math.isfinite(v) and v > 0):
+            raise StructureError(f"{name}: must be a positive number, got {v!r}")
+
+
+# ---------------------------------------------------------------------------------------------- API
+def render_frame(traj, k: float, camera: Camera | str = "iso", width: int = 1280, height: int = 720, *,
+                 trails: Sequence[int | str] = (), vmax: float | None = None) -> np.ndarray:
+    """Render sample ``k`` of ``traj`` (a fractional k interpolates N, tensions linearly between samples)
+    as a (height, width, 3) uint8 BGR image.
+
+    Args:
+        traj: a :class:`~structures.simulate.Trajectory`.
+        camera: a :class:`Camera` (see :func:`make_camera`) or a view name from :data:`VIEWS`.
+        width, height: pixels, even, >= 64.
+        trails: nodes (0-based indices or labels) whose last second is drawn as a fading line.
+        vmax: top of the tension colour scale, N; default ``colors.tension_range(traj.tension)``.
+    """
+    _check_size(width, height)
+    if isinstance(camera, str):
+        camera = make_camera(traj, camera, width, height)
+    T = len(traj.t)
+    if not (isinstance(k, (int, float, np.integer, np.floating)) and 0 <= k <= T - 1):
+        raise StructureError(f"k: sample index must be in [0, {T - 1}], got {k!r}")
+    return _Renderer(traj, camera, width, height, trails, vmax).frame(float(k))
+
+
+@dataclasses.dataclass(frozen=True)
+class VideoInfo:
+    """What :func:`write_video` wrote: path, frames, fps (1/s), size (px) and video duration (s)."""
+
+    path: Path
+    frames: int
+    fps: float
+    width: int
+    height: int
+    duration_s: float
+
+
+def write_video(traj, path: str | os.PathLike, *, view: str = "iso", width: int = 1280, height: int = 720,
+                fps: float = 30, speed: float = 1.0, trails: Sequence[int | str] = (),
+                azimuth_deg: float | None = None, elevation_deg: float | None = None,
+                progress: Callable[[int, int], None] | None = None) -> VideoInfo:
+    """Write ``traj`` as an MP4 video ("mp4v" codec) at ``path`` (ending in .mp4, .m4v or .mov).
+
+    Frames are taken at the playback times of :func:`frame_times` (``speed`` 1.0 plays in real time,
+    2.0 twice as fast), N and tensions linearly interpolated between the trajectory's samples. The camera
+    (:func:`make_camera`) is fixed and framed on the whole run. ``progress(done, total)`` is called with
+    frame counts (0 first, then after each frame). The file is written to a temporary file in the target's
+    folder and renamed over ``path`` at the end: a failure or KeyboardInterrupt leaves no partial file.
+
+    Raises StructureError naming the field for a bad argument (width/height even and >= 64, fps > 0,
+    speed > 0, view, azimuth_deg, elevation_deg, trails, path) or when the video cannot be written.
+    """
+    _check_size(width, height)
+    _check_rate(fps, speed)
+    _check_view(view, azimuth_deg, elevation_deg)
+    target = Path(path)
+    if target.suffix.lower() not in SUFFIXES:
+        raise StructureError(f"path: {target}: a video file must end in {', '.join(SUFFIXES)}")
+    if not target.parent.is_dir():
+        raise StructureError(f"path: {target}: cannot write: folder {str(target.parent)!r} does not exist")
+    if target.is_dir():
+        raise StructureError(f"path: {target}: is a folder")
+    times = frame_times(traj, fps, speed)
+    camera = make_camera(traj, view, width, height, azimuth_deg=azimuth_deg, elevation_deg=elevation_deg)
+    renderer = _Renderer(traj, camera, width, height, trails)
+    t = renderer.t
+    ks = np.interp(times, t, np.arange(len(t))) if len(t) > 1 else np.zeros(len(times))
+    try:
+        mode = target.stat().st_mode & 0o7777
+    except OSError:
+        mode = 0o666 & ~_umask()
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=f".tmp{target.suffix}", dir=target.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise StructureError(f"path: {target}: cannot write ({exc.strerror or exc})") from None
+    writer = None
+    try:
+        writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (width, height))
+        if not writer.isOpened():
+            raise StructureError(f"path: {target}: OpenCV cannot open an 'mp4v' video writer here "
+                                 f"(codec or container not available, or the folder is not writable)")
+        total = len(ks)
+        if progress is not None:
+            progress(0, total)
+        for i, k in enumerate(ks):
+            writer.write(renderer.frame(float(k)))
+            if progress is not None:
+                progress(i + 1, total)
+        writer.release()
+        writer = None
+        size = os.path.getsize(tmp)
+        if size == 0:
+            raise StructureError(f"path: {target}: the video writer produced an empty file")
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, mode)
+        os.replace(tmp, target)
+    except BaseException as exc:
+        if writer is not None:
+            writer.release()
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        if isinstance(exc, OSError):
+            raise StructureError(f"path: {target}: cannot write ({exc.strerror or exc})") from None
+        raise
+    return VideoInfo(path=target, frames=len(ks), fps=float(fps), width=width, height=height,
+                     duration_s=len(ks) / float(fps))

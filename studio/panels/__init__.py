@@ -1,0 +1,20 @@
+"""The studio's GUI panels, one module each; every panel only calls the Session and ``structures``."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+
+@dataclasses.dataclass
+class Context:
+    """What a panel needs: the tab's session, its client (gui, scene, notifications, downloads) and a list
+    of refresh callbacks the app calls a few times a second (from one thread) to update read-outs."""
+
+    session: Any
+    client: Any
+    refreshers: list[Callable[[], None]] = dataclasses.field(default_factory=list)
+
+    @property
+    def gui(self):
+        return self.client.gui

@@ -1,0 +1,78 @@
+"""Simulation panel: closed loop or free response, run / play / pause / stop / restart, playback speed,
+a timeline over what has been computed, the status line and the tension legend."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from structures.export.colors import colormap
+
+from ..session import SPEEDS
+from . import Context
+
+
+def legend_markdown(vmax: float) -> str:
+    """The tension colour scale as a row of coloured blocks with its range in newtons."""
+    cols = colormap(np.linspace(0, 1, 8))
+    blocks = "".join(f'<span style="background:rgb({r},{g},{b});display:inline-block;width:14px;height:10px">'
+                     f"</span>" for r, g, b in cols)
+    return (f"tension 0 {blocks} {vmax:.3g} N · slack strings grey · infeasible steps are counted in the "
+            f"status line")
+
+
+def build(ctx: Context) -> None:
+    gui, session = ctx.gui, ctx.session
+    with gui.add_folder("Simulation"):
+        status = gui.add_markdown(session.status_line())
+        mode = gui.add_dropdown("run", ["closed loop", "free response"],
+                                initial_value="closed loop" if session.run_settings.get("closed_loop", True)
+                                else "free response")
+        duration = gui.add_number("duration (s)", float(session.run_settings["duration"]), min=0.01, step=0.5)
+        dt = gui.add_number("dt (s)", float(session.run_settings["dt"]), min=1e-5, max=0.1, step=0.001)
+        run = gui.add_button("Run (restart)")
+        controls = gui.add_button_group("Playback", ["play", "pause", "stop"])
+        speed = gui.add_dropdown("speed", [f"{v:g}x" for v in SPEEDS], initial_value="1x")
+        timeline = gui.add_slider("time (s)", 0.0, max(0.01, float(session.run_settings["duration"])), 0.01, 0.0)
+        legend = gui.add_markdown(legend_markdown(session.vmax))
+    guard = {"setting": False}
+
+    def settings() -> None:
+        session.run_settings.update(duration=float(duration.value), dt=float(dt.value),
+                                    closed_loop=mode.value == "closed loop")
+
+    for h in (mode, duration, dt):
+        @h.on_update
+        def _(_) -> None:
+            settings()
+
+    @run.on_click
+    def _(_) -> None:
+        settings()
+        timeline.max = max(0.01, float(duration.value))
+        session.start()
+
+    @controls.on_click
+    def _(_) -> None:
+        {"play": session.play, "pause": session.pause, "stop": session.stop}[controls.value]()
+
+    @speed.on_update
+    def _(_) -> None:
+        session.speed = float(speed.value.rstrip("x"))
+
+    @timeline.on_update
+    def _(_) -> None:
+        if not guard["setting"]:
+            session.pause()
+            session.seek(float(timeline.value))
+
+    def refresh() -> None:
+        status.content = session.status_line()
+        legend.content = legend_markdown(session.vmax)
+        guard["setting"] = True
+        try:
+            if abs(timeline.value - session.play_t) > 0.005:
+                timeline.value = round(session.play_t, 2)
+        finally:
+            guard["setting"] = False
+
+    ctx.refreshers.append(refresh)

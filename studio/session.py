@@ -1,0 +1,506 @@
+"""One browser tab's studio: its design (with undo history and autosave), its objectives, its simulation
+thread and its playback. The physics is all in ``structures``; this module holds state and threads.
+
+Threads: GUI callbacks (viser's thread pool) change the design or post commands; one simulation thread
+owns the running :class:`~structures.simulate.LiveRun` and grows it ahead of the playback; one playback
+thread draws the frame at the playback time, 30 times a second. They share state under ``self.lock``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from structures import formats, presets, statics
+from structures.dynamics import Dynamics
+from structures.export.colors import tension_range
+from structures.fileio import atomic_write_text
+from structures.integrate import project_state
+from structures.model import Structure, StructureError
+from structures.simulate import LiveRun, Trajectory
+
+from .scene import StructureView
+
+__all__ = ["Session", "default_design", "AUTOSAVE"]
+
+AUTOSAVE = "autosave.json"
+FPS = 30.0
+SPEEDS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0)
+
+
+def arm_control(x1: float = 7.0, T: float = 3.0, hold: float = 2.0) -> dict[str, Any]:
+    """The Section 4.3 deployment objective, as a scenario's control section."""
+    return {"objectives": [{"kind": "position", "nodes": "free", "axes": "x", "psi": 20, "theta": 30,
+                            "trajectory": {"type": "deployment", "profile": "half-cosine", "x1": x1,
+                                           "duration": T, "hold": hold}}],
+            "feedforward": True}
+
+
+def default_design() -> tuple[Structure, dict[str, Any], dict[str, Any]]:
+    """The T2D1 arm, stowed, with its deployment objective ready to run: (structure, control, run)."""
+    return presets.build("t2d1-arm"), arm_control(), {"duration": 5.0, "dt": 0.01, "closed_loop": True}
+
+
+class Session:
+    """A tab: its design, edits, objectives, simulation and playback (see the module doc).
+
+    ``notify(title, body, error)`` shows a message in the tab; ``on_change()`` is called (from any thread)
+    when the GUI should refresh its read-outs. Both are set by the app.
+    """
+
+    def __init__(self, scene, workspace: Path, structure: Structure | None = None,
+                 control: dict[str, Any] | None = None, run: dict[str, Any] | None = None):
+        s0, c0, r0 = default_design()
+        self.lock = threading.RLock()
+        self.workspace = Path(workspace)
+        self.structure: Structure = structure if structure is not None else s0
+        self.control: dict[str, Any] | None = copy.deepcopy(control if structure is not None else c0)
+        self.run_settings: dict[str, Any] = dict(r0 | (run or {}))
+        self.history: list[tuple[Structure, Any]] = []
+        self.future: list[tuple[Structure, Any]] = []
+        self.selected_nodes: list[int] = []
+        self.selected_bars: list[int] = []
+        self.selected_strings: list[int] = []
+        self.edit_mode = False
+        self.view = StructureView(scene)
+        self.notify: Callable[[str, str, bool], None] = lambda title, body, error: None
+        self.on_change: Callable[[], None] = lambda: None
+        # simulation
+        self.live: LiveRun | None = None
+        self.horizon = 0
+        self.computing = False
+        self.playing = False
+        self.play_t = 0.0
+        self.speed = 1.0
+        self.vmax = 1.0
+        self.sim_status = "idle"
+        self.last_error = ""
+        self._wall_rate = 0.0
+        self._stop = threading.Event()
+        self._sim_thread = threading.Thread(target=self._simulate_loop, name="tensegrity-sim", daemon=True)
+        self._play_thread = threading.Thread(target=self._playback_loop, name="tensegrity-play", daemon=True)
+        self.frame_ms = 0.0  # server-side cost of the last frame update
+        self.draw()
+        self._sim_thread.start()
+        self._play_thread.start()
+
+    # ============================================================================ design and edits
+    def edit(self, change: Callable[[Structure], Structure], what: str) -> bool:
+        """Apply ``change`` to the design through the structure's validation; an invalid edit is refused
+        with a notification that says why and the design stays as it was. Returns whether it applied."""
+        with self.lock:
+            try:
+                new = change(self.structure)
+                if not isinstance(new, Structure):
+                    raise StructureError(f"{what}: the edit gave no structure")
+                Dynamics(new)  # refuse frameworks the dynamics cannot take (self-stressed bar clusters)
+            except StructureError as exc:
+                self.notify(f"{what}: refused", str(exc), True)
+                return False
+            self.history.append((self.structure, copy.deepcopy(self.control)))
+            self.future.clear()
+            self.structure = new
+            self._after_design_change()
+        return True
+
+    def set_design(self, structure: Structure, control: dict[str, Any] | None, what: str) -> None:
+        """Replace the whole design (a preset, a file); undoable."""
+        with self.lock:
+            self.history.append((self.structure, copy.deepcopy(self.control)))
+            self.future.clear()
+            self.structure = structure
+            self.control = copy.deepcopy(control)
+            self.selected_nodes, self.selected_bars, self.selected_strings = [], [], []
+            self._after_design_change()
+
+    def undo(self) -> bool:
+        with self.lock:
+            if not self.history:
+                return False
+            self.future.append((self.structure, copy.deepcopy(self.control)))
+            self.structure, self.control = self.history.pop()
+            self._after_design_change()
+            return True
+
+    def redo(self) -> bool:
+        with self.lock:
+            if not self.future:
+                return False
+            self.history.append((self.structure, copy.deepcopy(self.control)))
+            self.structure, self.control = self.future.pop()
+            self._after_design_change()
+            return True
+
+    def _after_design_change(self) -> None:
+        n = self.structure.n
+        self.selected_nodes = [i for i in self.selected_nodes if i < n]
+        self.selected_bars = [i for i in self.selected_bars if i < self.structure.beta]
+        self.selected_strings = [i for i in self.selected_strings if i < self.structure.alpha]
+        self.stop()
+        self.autosave()
+        self.draw()
+        self.on_change()
+
+    # -- the edits a user makes ----------------------------------------------------------------------------
+    def add_member(self, kind: str) -> bool:
+        """A string or bar between the two selected nodes (string: tension-free at the current length)."""
+        with self.lock:
+            if len(self.selected_nodes) != 2:
+                self.notify(f"add {kind}", "select exactly two nodes first", True)
+                return False
+            a, b = self.selected_nodes
+
+        def change(s: Structure) -> Structure:
+            if kind == "string":
+                L = float(np.linalg.norm(s.N[:, b] - s.N[:, a]))
+                return s.replace(strings=np.vstack([s.strings, [[a, b]]]),
+                                 stiffness=np.append(s.stiffness, s.stiffness.mean() if s.alpha else 100.0),
+                                 damping=np.append(s.damping, 0.0), rest_length=np.append(s.rest_length, L))
+            return s.replace(bars=np.vstack([s.bars, [[a, b]]]),
+                             bar_mass=np.append(s.bar_mass, s.bar_mass.mean() if s.beta else 1.0),
+                             bar_radius=np.append(s.bar_radius, s.bar_radius.mean() if s.beta else 0.0))
+
+        ok = self.edit(change, f"add {kind} {a}-{b}")
+        if ok:
+            with self.lock:
+                self.selected_nodes = []
+                if kind == "string":
+                    self.selected_strings = [self.structure.alpha - 1]
+        return ok
+
+    def delete_selected(self) -> bool:
+        """Delete the selected bars and strings."""
+        with self.lock:
+            bars, strings = set(self.selected_bars), set(self.selected_strings)
+        if not bars and not strings:
+            self.notify("delete", "select bars or strings first (click a bar, or pick a string in the list)", True)
+            return False
+
+        def change(s: Structure) -> Structure:
+            kb = [i for i in range(s.beta) if i not in bars]
+            ks = [j for j in range(s.alpha) if j not in strings]
+            return s.replace(bars=s.bars[kb].reshape(-1, 2), bar_mass=s.bar_mass[kb], bar_radius=s.bar_radius[kb],
+                             strings=s.strings[ks].reshape(-1, 2), stiffness=s.stiffness[ks],
+                             damping=s.damping[ks], rest_length=s.rest_length[ks])
+
+        ok = self.edit(change, f"delete {len(bars)} bar(s), {len(strings)} string(s)")
+        if ok:
+            with self.lock:
+                self.selected_bars, self.selected_strings = [], []
+        return ok
+
+    def toggle_pin(self) -> bool:
+        """Pin the selected nodes that are free, unpin those that are pinned."""
+        with self.lock:
+            nodes = list(self.selected_nodes)
+        if not nodes:
+            self.notify("pin", "select nodes first", True)
+            return False
+
+        def change(s: Structure) -> Structure:
+            pins = set(s.pinned) ^ set(nodes)
+            return s.replace(pinned=tuple(sorted(pins)))
+
+        return self.edit(change, f"pin/unpin {nodes}")
+
+    def move_node(self, i: int, position: np.ndarray) -> bool:
+        """Move node i (edit mode); bar lengths follow the new position."""
+        def change(s: Structure) -> Structure:
+            N = np.array(s.N)
+            N[:, i] = position
+            return s.with_nodes(N)
+
+        return self.edit(change, f"move node {i}")
+
+    def set_member_properties(self, **props: float) -> bool:
+        """Set properties of the selected members: stiffness, damping, rest_length, prestress (a force
+        density, N/m, converted to rest lengths by Eq. A.2), mass, radius."""
+        with self.lock:
+            bars, strings = list(self.selected_bars), list(self.selected_strings)
+        if not bars and not strings:
+            self.notify("properties", "select bars or strings first", True)
+            return False
+
+        def change(s: Structure) -> Structure:
+            kw: dict[str, Any] = {}
+            for key, field, idx in (("stiffness", "stiffness", strings), ("damping", "damping", strings),
+                                    ("rest_length", "rest_length", strings), ("mass", "bar_mass", bars),
+                                    ("radius", "bar_radius", bars)):
+                if key in props and idx:
+                    arr = np.array(getattr(s, field))
+                    arr[idx] = props[key]
+                    kw[field] = arr
+            out = s.replace(**kw) if kw else s
+            if "prestress" in props and strings:
+                gamma = statics.force_densities(out)
+                gamma[strings] = props["prestress"]
+                rho = statics.rest_lengths_from_gamma(out, gamma)
+                arr = np.array(out.rest_length)
+                arr[strings] = rho[strings]
+                out = out.replace(rest_length=arr)
+            return out
+
+        return self.edit(change, "member properties")
+
+    def resolve_prestress(self, gamma_min: float = 1.0) -> bool:
+        """Rest lengths for static equilibrium with every string at least gamma_min (Eq. 3.2, App. A)."""
+        return self.edit(lambda s: statics.prestressed(s, gamma_min=gamma_min), "prestress")
+
+    # -- selection -----------------------------------------------------------------------------------------
+    def click_node(self, i: int) -> None:
+        with self.lock:
+            if i in self.selected_nodes:
+                self.selected_nodes.remove(i)
+            else:
+                self.selected_nodes.append(i)
+        self.draw()
+        self.on_change()
+
+    def click_bar(self, i: int) -> None:
+        with self.lock:
+            if i in self.selected_bars:
+                self.selected_bars.remove(i)
+            else:
+                self.selected_bars.append(i)
+        self.draw()
+        self.on_change()
+
+    def select_strings(self, strings: list[int]) -> None:
+        with self.lock:
+            self.selected_strings = [j for j in strings if 0 <= j < self.structure.alpha]
+        self.draw()
+        self.on_change()
+
+    def clear_selection(self) -> None:
+        with self.lock:
+            self.selected_nodes, self.selected_bars, self.selected_strings = [], [], []
+        self.draw()
+        self.on_change()
+
+    # ============================================================================ objectives and runs
+    def control_spec(self):
+        """The ControlSpec of the current objectives, through the scenario parser (the files' rules)."""
+        if not self.control:
+            return None
+        return formats.control_from_dict(self.control, self.structure, source="studio")
+
+    def set_control(self, control: dict[str, Any] | None, what: str = "objectives") -> bool:
+        """New objectives; refused (with the reason) if the parser or the controller would refuse them."""
+        with self.lock:
+            try:
+                if control:
+                    formats.control_from_dict(control, self.structure, source="studio")
+            except StructureError as exc:
+                self.notify(f"{what}: refused", str(exc), True)
+                return False
+            self.history.append((self.structure, copy.deepcopy(self.control)))
+            self.future.clear()
+            self.control = copy.deepcopy(control)
+            self._after_design_change()
+        return True
+
+    def scenario_dict(self) -> dict[str, Any]:
+        """The design as a tensegrity-scenario/1 object (structure inline)."""
+        with self.lock:
+            d: dict[str, Any] = {"format": "tensegrity-scenario/1", "name": self.structure.name or "studio design",
+                                 "structure": formats.structure_to_dict(self.structure),
+                                 "duration": float(self.run_settings["duration"]),
+                                 "dt": float(self.run_settings["dt"]), "integrator": "rk4"}
+            if self.control and self.run_settings.get("closed_loop", True):
+                d["control"] = copy.deepcopy(self.control)
+            return d
+
+    def start(self) -> bool:
+        """(Re)start the run from the design's configuration at rest; the simulation thread grows it."""
+        with self.lock:
+            s = self.structure
+            try:
+                spec = self.control_spec() if self.run_settings.get("closed_loop", True) else None
+                dt = float(self.run_settings["dt"])
+                duration = float(self.run_settings["duration"])
+                if not (dt > 0 and duration >= dt):
+                    raise StructureError(f"run: dt must be positive and at most the duration, got {dt}")
+                dyn = Dynamics(s)
+                N0, Nd0, _ = project_state(dyn, s.N, np.zeros((3, s.n)))
+                ctrl = None
+                if spec is not None:
+                    from structures.control import Controller
+
+                    ctrl = Controller(dyn, spec)
+                self.horizon = int(round(duration / dt))
+                self.live = LiveRun(dyn, ctrl, N0, Nd0, dt, horizon=self.horizon)
+            except StructureError as exc:
+                self.notify("run: refused", str(exc), True)
+                self.live = None
+                return False
+            self.vmax = max(1.0, float(np.max(self.live.gamma[0] * s.string_lengths)) if s.alpha else 1.0)
+            self.play_t = 0.0
+            self.playing = True
+            self.computing = True
+            self.sim_status = "computing"
+        self.on_change()
+        return True
+
+    def pause(self) -> None:
+        self.playing = False
+        self.on_change()
+
+    def play(self) -> None:
+        if self.live is None:
+            self.start()
+            return
+        if self.play_t >= self.computed_t() - 1e-12 and not self.computing:
+            self.play_t = 0.0
+        self.playing = True
+        self.on_change()
+
+    def stop(self) -> None:
+        """Stop computing and playing; the design is shown at rest."""
+        with self.lock:
+            self.computing = False
+            self.playing = False
+            self.live = None
+            self.play_t = 0.0
+            self.sim_status = "idle"
+        self.draw()
+
+    def seek(self, t: float) -> None:
+        self.play_t = float(min(max(t, 0.0), self.computed_t()))
+        self.draw()
+
+    def computed_t(self) -> float:
+        live = self.live
+        return live.t[-1] if live is not None and live.t else 0.0
+
+    def trajectory(self) -> Trajectory | None:
+        live = self.live
+        return live.trajectory() if live is not None and live.t else None
+
+    def _simulate_loop(self) -> None:
+        """The simulation thread: grows the run ahead of the playback, never blocking the interface."""
+        while not self._stop.is_set():
+            live = self.live
+            if live is None or not self.computing:
+                time.sleep(0.01)
+                continue
+            try:
+                t0 = time.perf_counter()
+                taken = live.advance(min(10, self.horizon - live.steps))
+                wall = time.perf_counter() - t0
+                if taken:
+                    self._wall_rate = taken * live.dt / max(wall, 1e-9)
+                    g = live.gamma[-1]
+                    s = live.dyn.structure
+                    if s.alpha:
+                        L = np.linalg.norm(live.N[:, s.strings[:, 1]] - live.N[:, s.strings[:, 0]], axis=0)
+                        self.vmax = max(self.vmax, float(np.max(g * L)))
+                if live.status != "ok":
+                    self.sim_status = live.status
+                    self.computing = False
+                    self.notify("simulation stopped", live.status, True)
+                elif live.steps >= self.horizon:
+                    self.sim_status = "done"
+                    self.computing = False
+            except Exception as exc:  # noqa: BLE001 - a crashed run must leave the session usable
+                self.computing = False
+                self.sim_status = f"crashed: {exc}"
+                self.last_error = repr(exc)
+                self.notify("simulation crashed", str(exc), True)
+            self.on_change()
+
+    def _playback_loop(self) -> None:
+        """The playback thread: draws the frame at the playback time, 30 frames a second."""
+        last = time.perf_counter()
+        while not self._stop.is_set():
+            time.sleep(1.0 / FPS)
+            now = time.perf_counter()
+            if self.playing and self.live is not None:
+                self.play_t = min(self.play_t + self.speed * (now - last), self.computed_t())
+                if not self.computing and self.play_t >= self.computed_t():
+                    self.playing = False
+                self.draw()
+            last = now
+
+    # ============================================================================ drawing
+    def frame_index(self) -> int:
+        live = self.live
+        if live is None or not live.t:
+            return -1
+        return int(min(len(live.t) - 1, max(0, round(self.play_t / live.dt))))
+
+    def draw(self) -> None:
+        """Draw the design (at rest) or the run's frame at the playback time."""
+        t0 = time.perf_counter()
+        with self.lock:
+            s = self.structure
+            live = self.live
+            k = self.frame_index()
+            if live is not None and k >= 0 and live.dyn.structure is s:
+                N = live.N_samples[k]
+                L = np.linalg.norm(N[:, s.strings[:, 1]] - N[:, s.strings[:, 0]], axis=0) if s.alpha else None
+                tension = live.gamma[k] * L if s.alpha else None
+                ref = live.reference[k] if live.reference else None
+                vmax = self.vmax
+            else:
+                N = s.N
+                gamma = statics.force_densities(s) if s.alpha else np.zeros(0)
+                tension = gamma * s.string_lengths if s.alpha else None
+                ref = None
+                vmax = tension_range(tension) if tension is not None else 1.0
+            self.view.show(s, N, tension, vmax, selected_nodes=self.selected_nodes,
+                           selected_bars=self.selected_bars, selected_strings=self.selected_strings,
+                           reference=ref)
+        self.frame_ms = (time.perf_counter() - t0) * 1e3
+
+    def status_line(self) -> str:
+        """Simulation time, real-time factor and solver status, for the status line."""
+        live = self.live
+        if live is None:
+            return "idle: press Run"
+        k = self.frame_index()
+        flag = ""
+        if live.control_status:
+            flags = int(np.count_nonzero(np.array(live.control_status) == 1))
+            flag = f" · {flags} infeasible step(s)" if flags else " · solver ok"
+            if 0 <= k < len(live.residual):
+                flag += f" · residual {live.residual[k]:.1e}"
+        return (f"t = {self.play_t:.2f} s / computed {self.computed_t():.2f} s of "
+                f"{self.horizon * live.dt:.2f} s · {self.speed:g}x · sim {self._wall_rate:.1f}x real time · "
+                f"{self.sim_status}{flag}")
+
+    # ============================================================================ persistence
+    def autosave(self) -> None:
+        """Write the design to the workspace (temporary file, then rename) after every edit."""
+        try:
+            self.workspace.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(self.workspace / AUTOSAVE, json.dumps(self.scenario_dict(), indent=1) + "\n")
+        except (OSError, StructureError) as exc:
+            self.notify("autosave failed", str(exc), True)
+
+    @staticmethod
+    def read_autosave(workspace: Path) -> tuple[Structure, dict[str, Any] | None, dict[str, Any]] | None:
+        """The autosaved design of the last session, or None (a broken file is ignored)."""
+        path = Path(workspace) / AUTOSAVE
+        if not path.is_file():
+            return None
+        try:
+            sc = formats.load_scenario(path)
+        except StructureError:
+            return None
+        return sc.structure, sc.control, {"duration": sc.duration, "dt": sc.dt, "closed_loop": sc.control is not None}
+
+    def close(self) -> None:
+        """The tab closed: end its simulation and playback."""
+        self._stop.set()
+        self.computing = False
+        self.playing = False
+        for t in (self._sim_thread, self._play_thread):
+            if t.is_alive() and t is not threading.current_thread():
+                t.join(timeout=2.0)
