@@ -2,8 +2,8 @@
 
 Subcommands: ``preset`` (list presets, or write one to a file), ``info`` (what a structure or scenario file
 holds, and whether it is in static equilibrium), ``simulate`` (run a scenario, open or closed loop, write the
-trajectory) and ``check`` (whether a scenario's control objectives can be met, before running it).
-Room is kept for ``export`` and ``studio``.
+trajectory), ``check`` (whether a scenario's control objectives can be met, before running it) and
+``export`` (a run or a structure to meshes, tables, video, a replay page or MJCF). Room is kept for ``studio``.
 
 Exit status: 0 success; 1 a simulation that diverged (its trajectory up to that point is still written), or
 ``check`` finding the objectives infeasible; 2 a user mistake (bad file, bad option): one line
@@ -33,7 +33,7 @@ from structures.formats import (
     save_structure,
     structure_to_json,
 )
-from structures.fileio import atomic_write_text
+from structures.fileio import _umask, atomic_write_text
 from structures.model import Structure, StructureError
 from structures.reports import control_summary
 
@@ -50,6 +50,26 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         self.print_usage(sys.stderr)
         self.exit(2, f"{PROG}: error: {message}\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        x = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if x <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return x
+
+
+def _positive_number(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return x
 
 
 def _positive_seconds(text: str) -> float:
@@ -103,6 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the diagnosis as JSON")
     p.add_argument("--no-suggest", action="store_true", help="do not suggest changes")
     p.set_defaults(run=_cmd_check)
+
+    _add_export_parser(sub)
     return parser
 
 
@@ -488,3 +510,337 @@ def _feasible(diagnosis: Any) -> bool:
     if hasattr(diagnosis, "feasible"):
         return bool(diagnosis.feasible)
     return bool(diagnosis.as_dict().get("feasible"))
+
+
+# ====================================================================== export
+
+MESH_FORMATS = ("glb", "obj", "stl", "ply")
+VIEWS = ("iso", "front", "side", "top")
+_VIDEO_DEFAULTS = {"view": "iso", "width": 1280, "height": 720}
+_PLAYBACK_DEFAULTS = {"fps": 30.0, "speed": 1.0}
+
+_EXPORT_EPILOG = """\
+outputs and names (in --out DIR; default the run folder, or the current folder for a structure file):
+  --mesh FMT   a run: frames_FMT.zip holding frame_0000.FMT, frame_0001.FMT ... (numbered in order) and
+               frames.csv (file, sample, t_s); one selected sample, or a structure file: one mesh file
+               (mesh.FMT for a run, STEM.FMT for STEM.json)
+  --csv        nodes.csv (t_s,node,label,x_m,y_m,z_m) and strings.csv
+               (t_s,string,a,b,gamma_N_per_m,tension_N,rest_length_command_m)
+  --json       trajectory.json (format tensegrity-trajectory/1)
+  --out may name a file instead of a folder when it receives a single output (one mesh file, the frames
+  zip, or the JSON).
+
+conventions: metres; z up, as built, except GLB, which is rotated to glTF's y up ((x, y, z) -> (x, z, -y);
+Blender's glTF importer turns it back to z up). One named object per member: bar_I, string_J, node_K.
+Strings coloured by tension (viridis over [0, largest tension of the exported samples]), slack strings
+grey and thinner, pinned nodes red.
+
+examples:
+  tensegrity export runs/arm --mesh glb --frames 0::10 --csv
+  tensegrity export runs/arm --video arm.mp4 --view iso --speed 0.5
+  tensegrity export assets/tbar.json --mesh obj --out tbar.obj
+Nothing is written unless every option checks out; each file is written atomically."""
+
+
+def _add_export_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "export", help="export a run or a structure: meshes, CSV/JSON tables, video, replay page, MJCF",
+        description="Export RUN_DIR (written by tensegrity simulate) or a structure or scenario file (meshes\n"
+                    "and MJCF only) for Blender, glTF viewers, spreadsheets and papers.",
+        epilog=_EXPORT_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("source", metavar="RUN_DIR|STRUCTURE.json",
+                   help="a run folder (trajectory.npz + structure.json) or a structure or scenario file")
+    p.add_argument("--mesh", choices=MESH_FORMATS, metavar="{glb,obj,stl,ply}",
+                   help="meshes of the selected samples (a zip of numbered frames) or of the structure")
+    p.add_argument("--frames", metavar="START:STOP:STEP",
+                   help="samples for --mesh, --csv and --json, Python slice rules (e.g. 0::10, 100:, or one "
+                        "index K); default every sample; out-of-range START/STOP is an error")
+    p.add_argument("--out", metavar="PATH|DIR",
+                   help="folder for the --mesh/--csv/--json files (created if its parent exists), or a file "
+                        "name when there is a single such output; default the run folder (a structure: .)")
+    p.add_argument("--csv", action="store_true", help="write nodes.csv and strings.csv (a run only)")
+    p.add_argument("--json", action="store_true", help="write trajectory.json (a run only)")
+    p.add_argument("--video", metavar="OUT.mp4", help="render the run to a video file (a run only)")
+    p.add_argument("--view", choices=VIEWS, help="video camera view (default iso)")
+    p.add_argument("--width", type=_positive_int, metavar="PX", help="video width, pixels (default 1280)")
+    p.add_argument("--height", type=_positive_int, metavar="PX", help="video height, pixels (default 720)")
+    p.add_argument("--fps", type=_positive_number, metavar="FPS",
+                   help="frames per second of --video and --html (default 30)")
+    p.add_argument("--speed", type=_positive_number, metavar="X",
+                   help="playback speed of --video and --html, simulated seconds per second (default 1)")
+    p.add_argument("--html", metavar="REPLAY.html", help="write a self-contained replay page (a run only)")
+    p.add_argument("--mjcf", metavar="MODEL.xml", help="write the structure as a MuJoCo MJCF model")
+    p.add_argument("--min-radius", type=_positive_number, default=0.01, metavar="M",
+                   help="smallest radius bars are drawn with in --mesh, m (default 0.01; strings get half)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(run=_cmd_export)
+
+
+def _lazy(module: str, function: str, flag: str) -> Callable[..., Any]:
+    """``structures.export.<module>.<function>``, or StructureError "not available" when it is missing."""
+    import importlib
+
+    name = f"structures.export.{module}"
+    try:
+        mod = importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        if exc.name not in (name, "structures.export"):
+            raise StructureError(f"{flag}: not available ({exc.name} is not installed)") from None
+        raise StructureError(f"{flag}: not available ({name} is not installed)") from None
+    fn = getattr(mod, function, None)
+    if fn is None:
+        raise StructureError(f"{flag}: not available ({name} has no {function})")
+    return fn
+
+
+def _check_target(path: Path, flag: str, will_create: Path | None = None) -> None:
+    """A file about to be written: its folder must exist (or be the --out folder we create), and it must
+    not be a folder."""
+    if path.is_dir():
+        raise StructureError(f"{flag} {path}: is a folder, expected a file name")
+    folder = path.parent
+    if will_create is not None and folder == will_create:
+        return
+    if not folder.is_dir():
+        raise StructureError(f"{flag} {path}: cannot write: folder {str(folder)!r} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise StructureError(f"{flag} {path}: cannot write: folder {str(folder)!r} is not writable")
+
+
+def _write_via_temp(path: Path, flag: str, write: Callable[[Path], Any]) -> None:
+    """Let ``write`` produce a temporary file beside ``path`` (same suffix), then rename it over ``path``; on
+    any failure the temporary file is removed and ``path`` is left as it was (whatever the exporter does).
+    The exporter's error messages name ``path``, not the temporary file."""
+    import tempfile
+
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    except OSError as exc:
+        raise StructureError(f"{flag} {path}: cannot write ({exc.strerror or exc})") from None
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        mode = path.stat().st_mode & 0o7777  # an existing file keeps its permissions
+    except OSError:
+        mode = 0o666 & ~_umask()  # a new one gets the usual ones (mkstemp makes it 0600)
+    try:
+        write(tmp)
+        if not tmp.is_file() or tmp.stat().st_size == 0:
+            raise StructureError(f"{flag} {path}: the exporter wrote nothing")
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    except BaseException as exc:
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, StructureError):
+            message = str(exc).replace(str(tmp), str(path)).replace(tmp.name, path.name)
+            if message.startswith("path: "):
+                message = f"{flag} " + message[len("path: "):]
+            raise StructureError(message) from None
+        if isinstance(exc, OSError):
+            raise StructureError(f"{flag} {path}: cannot write ({exc.strerror or exc})") from None
+        raise
+
+
+def _tqdm(total: float, desc: str, quiet: bool) -> Any:
+    if quiet:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, file=sys.stderr, leave=False, dynamic_ncols=True)
+
+
+def _bar_callback(bar: Any) -> Callable[..., None] | None:
+    """A progress callback for ``bar`` taking ``(done, total)`` counts (the bar's total follows them) or one
+    fraction in [0, 1] (of the bar's total)."""
+    if bar is None:
+        return None
+
+    def progress(done: float, of: float | None = None, *_: Any) -> None:
+        if of:
+            if bar.total != of:
+                bar.total = of
+                bar.refresh()
+            target = min(max(done, 0), of)
+        else:
+            target = min(max(float(done), 0.0), 1.0) * bar.total
+        if target > bar.n:
+            bar.update(target - bar.n)
+
+    return progress
+
+
+def _load_export_source(text: str) -> tuple[Any, Structure, np.ndarray, str]:
+    """(trajectory or None, structure, node matrix for a structure export, name stem)."""
+    path = Path(text)
+    if path.is_dir():
+        from structures.simulate import Trajectory
+
+        traj = Trajectory.load(path)
+        return traj, traj.structure, traj.N[-1], "mesh"
+    if not path.exists():
+        raise StructureError(f"{text}: no such run folder or structure file")
+    obj = load_any(path)
+    if isinstance(obj, Scenario):
+        s = obj.structure
+        N = np.array(s.N) if obj.initial_nodes is None else np.array(obj.initial_nodes)
+        return None, s, N, path.stem
+    return None, obj, np.array(obj.N), path.stem
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    traj, structure, N_struct, stem = _load_export_source(args.source)
+    is_run = traj is not None
+    wants = {"--mesh": args.mesh is not None, "--csv": args.csv, "--json": args.json,
+             "--video": args.video is not None, "--html": args.html is not None, "--mjcf": args.mjcf is not None}
+    if not any(wants.values()):
+        raise StructureError("export: nothing to export: give --mesh, --csv, --json, --video, --html or --mjcf")
+    if not is_run:
+        run_only = [f for f in ("--csv", "--json", "--video", "--html") if wants[f]]
+        if args.frames is not None:
+            run_only.insert(0, "--frames")
+        if run_only:
+            raise StructureError(f"{run_only[0]}: needs a run folder (written by tensegrity simulate); "
+                                 f"{args.source} is a structure file")
+    for flag in _VIDEO_DEFAULTS:
+        if getattr(args, flag) is not None and not wants["--video"]:
+            raise StructureError(f"--{flag}: only applies to --video")
+    for flag in _PLAYBACK_DEFAULTS:
+        if getattr(args, flag) is not None and not (wants["--video"] or wants["--html"]):
+            raise StructureError(f"--{flag}: only applies to --video and --html")
+    if args.frames is not None and not (wants["--mesh"] or wants["--csv"] or wants["--json"]):
+        raise StructureError("--frames: only applies to --mesh, --csv and --json")
+
+    from structures.export import meshes
+
+    frames = meshes.parse_frames(args.frames) if args.frames is not None else None
+    try:
+        idx = meshes.frame_indices(len(traj.t), frames) if is_run else None
+    except StructureError as exc:
+        raise StructureError(f"--frames {args.frames}: {str(exc).removeprefix('frames: ')}") from None
+
+    # ------------------------------------------------ plan the files (nothing is written yet)
+    mesh_zip = is_run and wants["--mesh"] and len(idx) > 1
+    file_outputs: list[tuple[str, str]] = []  # (kind, default name)
+    if wants["--mesh"]:
+        if mesh_zip:
+            file_outputs.append(("mesh", f"frames_{args.mesh}.zip"))
+        else:
+            file_outputs.append(("mesh", f"{stem}.{args.mesh}"))
+    if wants["--csv"]:
+        file_outputs += [("nodes_csv", "nodes.csv"), ("strings_csv", "strings.csv")]
+    if wants["--json"]:
+        file_outputs.append(("json", "trajectory.json"))
+    default_dir = Path(args.source) if is_run else Path(".")
+    create_dir: Path | None = None
+    targets: dict[str, Path] = {}
+    if file_outputs:
+        out = Path(args.out) if args.out is not None else default_dir
+        as_dir = (args.out is None or out.is_dir() or args.out.endswith(("/", os.sep)) or out.suffix == "")
+        if as_dir:
+            if out.exists() and not out.is_dir():
+                raise StructureError(f"--out {args.out}: exists and is not a folder")
+            if not out.exists():
+                if not out.parent.is_dir():
+                    raise StructureError(f"--out {args.out}: cannot create the folder: "
+                                         f"{str(out.parent)!r} does not exist")
+                create_dir = out
+            targets = {kind: out / name for kind, name in file_outputs}
+        else:
+            if len(file_outputs) > 1:
+                what = "--csv writes two files" if wants["--csv"] else "there are several outputs"
+                raise StructureError(f"--out {args.out}: a file name, but {what}; give a folder")
+            kind, name = file_outputs[0]
+            expected = Path(name).suffix
+            if out.suffix.lower() != expected:
+                raise StructureError(f"--out {args.out}: expected a {expected} file name for "
+                                     f"{'the frames zip' if mesh_zip else 'this output'}, or a folder")
+            targets = {kind: out}
+    elif args.out is not None:
+        raise StructureError("--out: only applies to --mesh, --csv and --json (--video, --html and --mjcf "
+                             "take their own file names)")
+    for kind, path in targets.items():
+        _check_target(path, "--out", will_create=create_dir)
+    for flag, value in (("--video", args.video), ("--html", args.html), ("--mjcf", args.mjcf)):
+        if value is not None:
+            targets[flag] = Path(value)
+            _check_target(Path(value), flag)
+    seen: dict[Path, str] = {}
+    for kind, path in targets.items():
+        key = Path(os.path.abspath(path))
+        if key in seen:
+            raise StructureError(f"{path}: given for two outputs ({seen[key]} and {kind})")
+        seen[key] = kind
+    writers: dict[str, Callable[..., Any]] = {}
+    if wants["--video"]:
+        writers["video"] = _lazy("video", "write_video", "--video")
+        suffixes = getattr(sys.modules.get("structures.export.video"), "SUFFIXES", None)
+        if suffixes and targets["--video"].suffix.lower() not in suffixes:
+            raise StructureError(f"--video {args.video}: a video file must end in {', '.join(suffixes)}")
+    if wants["--html"]:
+        writers["html"] = _lazy("replay", "write_replay_html", "--html")
+    if wants["--mjcf"]:
+        writers["mjcf"] = _lazy("mjcf", "write_mjcf", "--mjcf")
+    if wants["--csv"] or wants["--json"]:
+        from structures.export import tables
+
+    # ------------------------------------------------ write
+    if create_dir is not None:
+        try:
+            create_dir.mkdir()
+        except OSError as exc:
+            raise StructureError(f"--out {args.out}: cannot create the folder ({exc.strerror or exc})") from None
+    written: list[str] = []
+    try:
+        # the exporters of other modules first: they check some of their options themselves (video size,
+        # suffix), and a rejection there must come before anything else is written
+        playback = {k: (getattr(args, k) if getattr(args, k) is not None else v)
+                    for k, v in _PLAYBACK_DEFAULTS.items()}
+        if wants["--video"]:
+            video = {k: (getattr(args, k) if getattr(args, k) is not None else v) for k, v in _VIDEO_DEFAULTS.items()}
+            bar = _tqdm(1, "video", args.quiet)
+            try:
+                _write_via_temp(targets["--video"], "--video", lambda tmp: writers["video"](
+                    traj, tmp, **video, **playback, progress=_bar_callback(bar)))
+            finally:
+                if bar is not None:
+                    bar.close()
+            written.append(str(targets["--video"]))
+        if wants["--html"]:
+            _write_via_temp(targets["--html"], "--html", lambda tmp: writers["html"](traj, tmp, **playback))
+            written.append(str(targets["--html"]))
+        if wants["--mjcf"]:
+            _write_via_temp(targets["--mjcf"], "--mjcf", lambda tmp: writers["mjcf"](structure, tmp))
+            written.append(str(targets["--mjcf"]))
+        if wants["--mesh"]:
+            path = targets["mesh"]
+            if mesh_zip:
+                bar = _tqdm(len(idx), f"{args.mesh} frames", args.quiet)
+                try:
+                    names = meshes.write_mesh_frames(traj, path, frames, args.mesh, min_radius=args.min_radius,
+                                                     progress=_bar_callback(bar))
+                finally:
+                    if bar is not None:
+                        bar.close()
+                written.append(f"{path} ({len(names)} frames)")
+            elif is_run:
+                k = int(idx[0])
+                meshes.write_mesh(structure, traj.N[k], path, args.mesh, tension=traj.tension[k],
+                                  min_radius=args.min_radius)
+                written.append(f"{path} (sample {k}, t = {traj.t[k]:g} s)")
+            else:
+                meshes.write_mesh(structure, N_struct, path, args.mesh, min_radius=args.min_radius)
+                written.append(str(path))
+        if wants["--csv"]:
+            tables.write_nodes_csv(traj, targets["nodes_csv"], frames)
+            tables.write_strings_csv(traj, targets["strings_csv"], frames)
+            written += [f"{targets['nodes_csv']} ({len(idx) * structure.n} rows)",
+                        f"{targets['strings_csv']} ({len(idx) * structure.alpha} rows)"]
+        if wants["--json"]:
+            tables.write_json(traj, targets["json"], frames)
+            written.append(str(targets["json"]))
+    finally:
+        if create_dir is not None and create_dir.is_dir() and not any(create_dir.iterdir()):
+            create_dir.rmdir()  # nothing went in: leave no empty folder behind
+    for line in written:
+        print(f"wrote {line}")
+    return 0
