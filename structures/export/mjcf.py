@@ -1,0 +1,238 @@
+"""MuJoCo models (MJCF) of a structure: the same mechanics as :mod:`structures.dynamics`, for cross-checks
+and for use in MuJoCo-based tools.
+
+Encoding (one MJCF element per part of the thesis's model, Sections 2.4-2.6):
+
+- **Bar** i -> body ``bar{i}`` with a ``freejoint``, its frame at the bar centre with +z along
+  ``b_i = n_b - n_a``; a capsule geom (radius ``bar_radius``, or a visible minimum of 1 % of the length when
+  that is 0; collisions off); an explicit ``inertial``: mass ``m`` and ``diaginertia = (I, I, eps I)`` with
+  ``I = m l^2/12 + m r^2/4`` (Eq. 2.12: ``I = J l^2``, the rotational part of ``M = Cb^T J Cb + Cr^T m Cr``)
+  and a tiny axial value ``eps = 1e-6`` (our bars have no spin about their axis; every force on a bar acts
+  at a point of its axis, so no axial torque ever arises and the spin stays zero). A point mass on a bar's
+  node is folded into that bar's inertial (mass, centre of mass and transverse inertia of the rigid
+  composite), which is exactly its ``diag(node_mass)`` term in ``M``.
+- **Nodes** are sites at the bar ends (``pos = 0 0 -+l/2``). Node j is represented by the site ``node{j}``
+  on the first bar that uses it (lowest bar index); every other bar meeting there carries a copy
+  ``node{j}_bar{i}``. Node positions in MuJoCo are therefore ``data.site("node{j}").xpos``
+  (:func:`node_site_names`).
+- **Shared nodes** (Class k > 1): each extra copy is tied to ``node{j}`` by an ``<equality><connect site1
+  site2/>`` constraint. This is the thesis's own split-node form ``N P = D`` (Eq. 2.40): one node copy per
+  bar, held together by joint forces. A kinematic tree of ball joints would make tree joints exact but
+  needs loop closures anyway (the D-bar and the arm are loops), depends on an arbitrary spanning tree and
+  changes the coordinates; the uniform free-body-plus-connect encoding keeps every bar's pose in world
+  coordinates and every joint in one place. The price is MuJoCo's soft constraints: the joints are held to
+  the accuracy ``solref``/``solimp`` allow (see :func:`structure_to_mjcf`).
+- **Pinned nodes**: a world site ``pin{j}`` and a ``connect`` from every bar site at that node to it. A bar
+  pinned at both ends carries no dynamics (as in our solver) and becomes a fixed body (no joint).
+- **Free point masses** (a node on no bar) -> a small sphere body ``mass{j}`` with three slide joints (a
+  point has no rotation) and site ``node{j}``.
+- **String** j -> spatial tendon ``string{j}`` between the two node sites, ``stiffness = k``,
+  ``damping = z`` and ``springlength = "0 rho"``: MuJoCo's two-value spring length is a dead band, zero force
+  for ``0 <= |s| <= rho`` and tension ``k (|s| - rho)`` for ``|s| > rho`` (a string cannot push), as
+  Eq. A.2. One difference remains: MuJoCo's tendon damping ``-z d|s|/dt`` acts at every length, whereas
+  Eq. A.2 clips the whole force density at zero (no damping force while slack, no push while shortening).
+  Undamped strings (``z = 0``) agree exactly.
+
+Gravity is a model option (our ``simulate(..., gravity=g)``); constant node forces ``W`` are not encoded
+(apply them through ``data.xfrc_applied`` / ``qfrc_applied``). Contacts are disabled: bars pass through each
+other in our model too.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from ..fileio import atomic_write_text
+from ..model import Structure, StructureError
+from . import colors
+
+__all__ = ["DEFAULT_SOLIMP", "default_solref", "node_site_names", "structure_to_mjcf", "write_mjcf"]
+
+#: Joint (connect) constraint impedance: 0.9999, the hardest MuJoCo allows (it clamps d to [1e-4, 0.9999]).
+DEFAULT_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+#: Joint reference dynamics in MuJoCo's direct form ``solref = (-stiffness, -damping)`` (per unit effective
+#: mass), scaled with the timestep: stiffness ``0.1 / timestep^2`` (a time constant of ~3.2 steps; at
+#: ``1 / timestep^2`` RK4 runs into its stability edge and the error grows) and damping ratio 0.95. At
+#: timestep 1e-4 that is (-1e7, -6e3): the D-bar's joints stay within ~2e-9 m and its nodes within ~3e-9 m
+#: of ours over 1 s (tests/test_export_mjcf.py); MuJoCo's default "0.02 1" gives 1.5e-5 m.
+SOLREF_STIFFNESS_STEPS = 0.1
+SOLREF_DAMPING_RATIO = 0.95
+
+
+def default_solref(timestep: float) -> tuple[float, float]:
+    """The connect constraints' ``solref`` for ``timestep`` (s): ``(-0.1/dt^2, -2 * 0.95 * sqrt(0.1)/dt)``."""
+    k = SOLREF_STIFFNESS_STEPS / timestep**2
+    return (-k, -2.0 * SOLREF_DAMPING_RATIO * math.sqrt(k))
+
+_AXIAL = 1e-6  # axial inertia relative to the transverse one (no spin about a bar's axis)
+_VISIBLE = 0.01  # capsule radius when the bar's radius is 0, relative to its length
+
+
+def _f(x: float) -> str:
+    """A float as MJCF text, exactly (shortest repr that round-trips)."""
+    x = float(x)
+    if x == 0.0:
+        return "0"
+    return repr(x)
+
+
+def _v(a: Any) -> str:
+    return " ".join(_f(x) for x in np.asarray(a, dtype=float).reshape(-1))
+
+
+def _quat_z_to(u: np.ndarray) -> np.ndarray:
+    """wxyz quaternion of the shortest rotation taking +z to the unit vector u."""
+    u = np.asarray(u, dtype=float)
+    u = u / np.linalg.norm(u)
+    w = 1.0 + u[2]
+    if w < 1e-12:  # u = -z: half turn about x
+        return np.array([0.0, 1.0, 0.0, 0.0])
+    q = np.array([w, -u[1], u[0], 0.0])  # (1 + z.u, z x u)
+    return q / np.linalg.norm(q)
+
+
+def node_site_names(structure: Structure) -> list[str]:
+    """The MJCF site that stands for each node (``node{j}``, or ``pin{j}`` for a pinned node on no bar):
+    ``data.site(name).xpos`` is node j's position, m."""
+    in_bar = np.zeros(structure.n, dtype=bool)
+    in_bar[structure.bars.reshape(-1)] = True
+    return [f"node{j}" if (in_bar[j] or not structure.pinned_mask[j]) else f"pin{j}" for j in range(structure.n)]
+
+
+def structure_to_mjcf(structure: Structure, *, timestep: float = 1e-4, gravity: Any = None,
+                      integrator: str = "RK4", initial_nodes: Any = None,
+                      solref: tuple[float, float] | None = None,
+                      solimp: tuple[float, ...] = DEFAULT_SOLIMP) -> str:
+    """The MJCF text of ``structure`` (see the module docstring for the encoding).
+
+    Args:
+        structure: the structure; its ``N`` (3, n), m, sets the bar lengths and (by default) the pose.
+        timestep: MuJoCo's step, s.
+        gravity: (3,) m/s^2, or None for none (MuJoCo's own default would be -9.81 along z).
+        integrator: MuJoCo integrator: "RK4", "Euler", "implicit" or "implicitfast".
+        initial_nodes: (3, n) m, the configuration the bodies are placed in (``qpos0``); default
+            ``structure.N``. Each bar keeps its reference length; its centre and direction come from here.
+        solref, solimp: of every ``connect`` (shared and pinned nodes); default :func:`default_solref`
+            and :data:`DEFAULT_SOLIMP`. Direct (negative) forms, and time constants below ``2 * timestep``,
+            switch MuJoCo's ``refsafe`` off (it would otherwise raise the time constant to 2 steps).
+
+    Returns: the XML text (UTF-8, LF line ends).
+    """
+    s = structure
+    if integrator not in ("RK4", "Euler", "implicit", "implicitfast"):
+        raise StructureError(f"integrator: unknown MuJoCo integrator {integrator!r} "
+                             "(expected RK4, Euler, implicit or implicitfast)")
+    if not (np.isfinite(timestep) and timestep > 0):
+        raise StructureError(f"timestep: must be a positive number of seconds, got {timestep}")
+    g = np.zeros(3) if gravity is None else np.asarray(gravity, dtype=float).reshape(-1)
+    if g.shape != (3,) or not np.all(np.isfinite(g)):
+        raise StructureError(f"gravity: expected 3 finite numbers, got {np.asarray(gravity).tolist()}")
+    N = np.array(s.N if initial_nodes is None else initial_nodes, dtype=float)
+    if N.shape != (3, s.n) or not np.all(np.isfinite(N)):
+        raise StructureError(f"initial_nodes: expected a finite (3, {s.n}) node matrix, got shape {N.shape}")
+    solref = tuple(float(x) for x in (default_solref(timestep) if solref is None else solref))
+    solimp = tuple(float(x) for x in solimp)
+    refsafe_off = solref[0] < 0 or solref[0] < 2 * timestep
+
+    pm = s.pinned_mask
+    # The bar that represents each node: the lowest-index bar using it.
+    owner = np.full(s.n, -1)
+    for i, (a, b) in enumerate(s.bars):
+        for j in (a, b):
+            if owner[j] < 0:
+                owner[j] = i
+    site_of = node_site_names(s)
+
+    L = s.bar_lengths
+    out: list[str] = []
+    w = out.append
+    name = quoteattr(s.name or "tensegrity")
+    w(f"<mujoco model={name}>")
+    w('  <compiler angle="radian" autolimits="true"/>')
+    flags = '<flag contact="disable"' + (' refsafe="disable"' if refsafe_off else "") + "/>"
+    w(f'  <option timestep="{_f(timestep)}" integrator="{integrator}" gravity="{_v(g)}">')
+    w(f"    {flags}")
+    w("  </option>")
+    bar_rgba = _v(np.append(colors.BAR / 255.0, 1.0))
+    node_rgba = _v(np.append(colors.NODE / 255.0, 1.0))
+    pin_rgba = _v(np.append(colors.PINNED / 255.0, 1.0))
+    str_rgba = _v(np.append(colors.colormap(np.array([0.35]))[0] / 255.0, 1.0))
+    scale = float(L.max()) if s.beta else float(np.ptp(N, axis=1).max() or 1.0)
+    w("  <worldbody>")
+    w(f'    <light pos="0 0 {_f(3 * scale)}" dir="0 0 -1" directional="true"/>')
+    for j in s.pinned:
+        w(f'    <site name="pin{j}" pos="{_v(s.N[:, j])}" size="{_f(0.02 * scale)}" rgba="{pin_rgba}"/>')
+    for i, (a, b) in enumerate(s.bars):
+        l, m, r = float(L[i]), float(s.bar_mass[i]), float(s.bar_radius[i])
+        bvec = N[:, b] - N[:, a]
+        centre = 0.5 * (N[:, a] + N[:, b])
+        q = _quat_z_to(bvec)
+        # point masses on this bar's nodes (only where this bar represents the node)
+        pts = [(-l / 2, float(s.node_mass[a])) if owner[a] == i and not pm[a] else None,
+               (l / 2, float(s.node_mass[b])) if owner[b] == i and not pm[b] else None]
+        pts = [p for p in pts if p is not None and p[1] > 0]
+        mt = m + sum(mp for _, mp in pts)
+        zc = sum(mp * zp for zp, mp in pts) / mt
+        I = m * l * l / 12.0 + m * r * r / 4.0 + m * zc * zc + sum(mp * (zp - zc) ** 2 for zp, mp in pts)
+        rv = r if r > 0 else _VISIBLE * l
+        w(f'    <body name="bar{i}" pos="{_v(centre)}" quat="{_v(q)}">')
+        if not (pm[a] and pm[b]):
+            w(f'      <freejoint name="bar{i}"/>')
+        w(f'      <inertial pos="0 0 {_f(zc)}" mass="{_f(mt)}" diaginertia="{_v([I, I, _AXIAL * I])}"/>')
+        w(f'      <geom name="bar{i}" type="capsule" fromto="0 0 {_f(-l / 2)} 0 0 {_f(l / 2)}" size="{_f(rv)}" '
+          f'contype="0" conaffinity="0" mass="0" rgba="{bar_rgba}"/>')
+        for j, z in ((a, -l / 2), (b, l / 2)):
+            nm = f"node{j}" if owner[j] == i else f"node{j}_bar{i}"
+            w(f'      <site name="{nm}" pos="0 0 {_f(z)}" size="{_f(1.5 * rv)}" rgba="{node_rgba}"/>')
+        w("    </body>")
+    for j in range(s.n):
+        if owner[j] < 0 and not pm[j]:
+            mp = float(s.node_mass[j])
+            rs = 0.02 * scale
+            Ip = 0.4 * mp * rs * rs
+            w(f'    <body name="mass{j}" pos="{_v(N[:, j])}">')
+            for ax, d in zip("xyz", ("1 0 0", "0 1 0", "0 0 1")):
+                w(f'      <joint name="mass{j}_{ax}" type="slide" axis="{d}"/>')
+            w(f'      <inertial pos="0 0 0" mass="{_f(mp)}" diaginertia="{_v([Ip, Ip, Ip])}"/>')
+            w(f'      <geom type="sphere" size="{_f(rs)}" contype="0" conaffinity="0" mass="0" rgba="{node_rgba}"/>')
+            w(f'      <site name="node{j}" pos="0 0 0" size="{_f(rs)}"/>')
+            w("    </body>")
+    w("  </worldbody>")
+    if s.alpha:
+        w("  <tendon>")
+        width = 0.004 * scale
+        for j, (a, b) in enumerate(s.strings):
+            w(f'    <spatial name="string{j}" stiffness="{_f(s.stiffness[j])}" damping="{_f(s.damping[j])}" '
+              f'springlength="0 {_f(s.rest_length[j])}" width="{_f(width)}" rgba="{str_rgba}">')
+            w(f'      <site site="{site_of[a]}"/>')
+            w(f'      <site site="{site_of[b]}"/>')
+            w("    </spatial>")
+        w("  </tendon>")
+    eq = []
+    sr, si = _v(solref), _v(solimp)
+    for i, (a, b) in enumerate(s.bars):
+        if pm[a] and pm[b]:
+            continue
+        for j in (a, b):
+            if pm[j]:
+                here = f"node{j}" if owner[j] == i else f"node{j}_bar{i}"
+                eq.append(f'    <connect name="pin{j}_bar{i}" site1="{here}" site2="pin{j}" solref="{sr}" solimp="{si}"/>')
+            elif owner[j] != i:
+                eq.append(f'    <connect name="node{j}_bar{i}" site1="node{j}_bar{i}" site2="node{j}" '
+                          f'solref="{sr}" solimp="{si}"/>')
+    if eq:
+        w("  <equality>")
+        out.extend(eq)
+        w("  </equality>")
+    w("</mujoco>")
+    return "\n".join(out) + "\n"
+
+
+def write_mjcf(structure: Structure, path: str | os.PathLike, **kw: Any) -> None:
+    """Write :func:`structure_to_mjcf` (``**kw`` passed on) to ``path`` atomically."""
+    atomic_write_text(path, structure_to_mjcf(structure, **kw))

@@ -1,0 +1,141 @@
+"""MJCF export: MuJoCo runs of the exported model follow our own free responses.
+
+Measured on this machine (MuJoCo 4.0.0, RK4 at timestep 1e-4 against ``simulate(..., dt=1e-4)``, 1 s,
+every 10 ms, largest node-coordinate difference):
+
+- T-bar (Class 1, no constraints), perturbed as in assets/tbar_free.json: 3.0e-10 m.
+- D-bar (Class 2, a closed loop of four connects), assets/dbar_free.json: 3.1e-9 m in the plane of motion
+  (joints held to 2.3e-9 m) with the default ``solref`` (-1e7, -6e3) / ``solimp`` 0.9999; MuJoCo's default
+  "0.02 1" gives 1.5e-5 m. Out of the plane the planar D-bar is unstable (its folding mode grows about
+  1e10-fold in 1 s in our model too), so MuJoCo's round-off of ~1e-16 in z shows up as a ~4e-6 m fold
+  at t = 1 s; ours stays exactly planar by symmetry. The test compares x, y and checks that z is that fold.
+- Double pendulum under gravity (Class 2 with a pin, assets/double_pendulum.json): 9.9e-10 m.
+
+The assertions sit a little above these figures.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from structures.export.mjcf import node_site_names, structure_to_mjcf, write_mjcf
+from structures.formats import build_preset, load_scenario
+from structures.model import Structure
+from structures.simulate import simulate
+
+mujoco = pytest.importorskip("mujoco")
+
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
+DT = 1e-4
+SAMPLE = 0.01  # s between compared samples
+
+
+def _compare(scenario: str, duration: float = 1.0):
+    """(ours (T, 3, n), MuJoCo's (T, 3, n)) node positions every SAMPLE s over ``duration``, and the largest
+    joint (connect) violation seen in MuJoCo, m."""
+    sc = load_scenario(ASSETS / scenario)
+    s = sc.structure
+    tr = simulate(s, duration=duration, dt=DT, initial_nodes=sc.initial_nodes, gravity=sc.gravity,
+                  output_dt=SAMPLE)
+    assert tr.ok
+    m = mujoco.MjModel.from_xml_string(structure_to_mjcf(s, timestep=DT, gravity=sc.gravity,
+                                                         initial_nodes=tr.N[0]))
+    d = mujoco.MjData(m)
+    ids = [m.site(name).id for name in node_site_names(s)]
+    mujoco.mj_forward(m, d)
+    out, viol = [], 0.0
+    for k in range(len(tr.t)):
+        if k:
+            mujoco.mj_step(m, d, nstep=int(round(SAMPLE / DT)))
+        out.append(d.site_xpos[ids].T.copy())
+        if d.ne:
+            viol = max(viol, float(np.abs(d.efc_pos[:d.ne]).max()))
+    return tr.N, np.array(out), viol
+
+
+def test_tbar_class1_matches_to_1e8():
+    ours, theirs, _ = _compare("tbar_free.json")
+    err = np.abs(ours - theirs).max()
+    assert err < 1e-8, err  # measured 3.0e-10 m; the brief's bound is 1e-6 m
+
+
+def test_dbar_class2_matches_in_plane():
+    ours, theirs, viol = _compare("dbar_free.json")
+    err = np.abs(ours[:, :2] - theirs[:, :2]).max()
+    assert err < 1e-8, err  # measured 3.1e-9 m
+    assert viol < 1e-8, viol  # measured 2.3e-9 m
+    assert np.all(ours[:, 2] == 0.0)
+    z = theirs[-1, 2]
+    # the out-of-plane departure is the unstable folding mode seeded by round-off: n1, n3 one way, n2, n4
+    # the other, all of one size, still small after 1 s
+    assert np.abs(z).max() < 1e-4
+    assert np.allclose(z, z[0] * np.array([1, -1, 1, -1]), rtol=1e-3, atol=1e-12)
+
+
+def test_double_pendulum_class2_pinned_with_gravity():
+    ours, theirs, viol = _compare("double_pendulum.json")
+    err = np.abs(ours - theirs).max()
+    assert err < 5e-9, err  # measured 9.9e-10 m
+    assert viol < 2e-9, viol
+
+
+def test_string_force_is_one_sided_and_matches_k_times_stretch():
+    """MuJoCo's two-value springlength "0 rho": no force while |s| <= rho, k (|s| - rho) beyond."""
+    s = Structure.from_points([[0, 0, 0], [1.0, 0, 0], [3.0, 0, 0]], bars=[(0, 1)], strings=[(1, 2)],
+                        stiffness=50.0, rest_length=1.5, pinned=[2])
+    m = mujoco.MjModel.from_xml_string(structure_to_mjcf(s))
+    assert np.allclose(m.tendon_lengthspring[0], [0.0, 1.5])
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    assert d.ten_length[0] == pytest.approx(2.0)
+    # passive force on the bar's free joint: +x pull of 50 * (2 - 1.5) = 25 N (no torque about the centre
+    # along z would need an offset; the pull acts at the bar's +x end, giving no moment about x/y either)
+    assert d.qfrc_passive[0] == pytest.approx(25.0)
+    assert np.allclose(d.qfrc_passive[1:3], 0.0)
+    slack = s.replace(rest_length=np.array([2.5]))
+    d2 = mujoco.MjData(m2 := mujoco.MjModel.from_xml_string(structure_to_mjcf(slack)))
+    mujoco.mj_forward(m2, d2)
+    assert np.allclose(d2.qfrc_passive, 0.0)
+
+
+def test_inertia_and_encoding_of_the_arm(tmp_path):
+    """Every bar is a free body with mass m and transverse inertia m l^2/12 + m r^2/4 (Eq. 2.12); every extra
+    bar end at a shared node is one connect; pinned nodes connect to world sites; the file loads."""
+    s = build_preset("t2d1-arm", {"gamma_min": 5.0, "damping": 0.5})
+    s = s.replace(bar_radius=np.full(s.beta, 0.01))
+    path = tmp_path / "arm.xml"
+    write_mjcf(s, path, gravity=[0, 0, -9.81])
+    m = mujoco.MjModel.from_xml_path(str(path))
+    pm = s.pinned_mask
+    active = [i for i, (a, b) in enumerate(s.bars) if not (pm[a] and pm[b])]
+    assert m.njnt == len(active) and m.ntendon == s.alpha
+    for i in range(s.beta):
+        b = m.body(f"bar{i}")
+        l, mass, r = s.bar_lengths[i], s.bar_mass[i], s.bar_radius[i]
+        assert b.mass[0] == pytest.approx(mass)
+        I = mass * l**2 / 12 + mass * r**2 / 4
+        assert np.allclose(b.inertia, [I, I, 1e-6 * I], rtol=1e-12)
+        assert I == pytest.approx(s.J[i] * l**2)
+    ends_free = sum(1 for i in active for j in s.bars[i] if not pm[j])
+    free_nodes_on_bars = len({int(j) for i in active for j in s.bars[i] if not pm[j]})
+    pinned_ends = sum(1 for i in active for j in s.bars[i] if pm[j])
+    assert m.neq == (ends_free - free_nodes_on_bars) + pinned_ends
+    assert np.allclose(m.opt.gravity, [0, 0, -9.81])
+    # sites sit where the nodes are
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    X = np.array([d.site(nm).xpos for nm in node_site_names(s)]).T
+    assert np.abs(X - s.N).max() < 1e-12
+
+
+def test_free_point_mass_node_moves_under_gravity():
+    s = Structure.build([[0, 0, 0], [1.0, 0, 0]], strings=[(0, 1)], node_mass=[0.0, 2.0], pinned=[0],
+                        stiffness=10.0, rest_length=1.0)
+    m = mujoco.MjModel.from_xml_string(structure_to_mjcf(s, gravity=[0, 0, -9.81]))
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d, nstep=1000)  # 0.1 s
+    tr = simulate(s, duration=0.1, dt=1e-4, gravity=[0, 0, -9.81])
+    assert np.abs(d.site("node1").xpos - tr.N[-1][:, 1]).max() < 1e-9
