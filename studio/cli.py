@@ -125,7 +125,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_cmd_check)
 
     _add_export_parser(sub)
+
+    p = sub.add_parser("studio", help="serve the browser design studio",
+                       description="Serve Tensegrity Studio (viser) and print its address. Each browser tab is "
+                                   "its own session. Opens on FILE (a structure or scenario), else on the T2D1 "
+                                   "arm, stowed, with its deployment objective ready to run.")
+    p.add_argument("file", nargs="?", metavar="FILE.json", help="a structure or scenario to open")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only; 0.0.0.0 exposes it)")
+    p.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 picks a free one)")
+    p.add_argument("--workspace", metavar="DIR",
+                   help="where designs autosave (default ~/.tensegrity-studio)")
+    p.set_defaults(run=_cmd_studio)
     return parser
+
+
+def _cmd_studio(args: argparse.Namespace) -> int:
+    from .app import serve
+
+    if not 0 <= args.port <= 65535:
+        raise StructureError(f"--port: must be 0..65535, got {args.port}")
+    try:
+        serve(args.file, host=args.host, port=args.port, workspace=args.workspace)
+    except OSError as exc:
+        raise StructureError(f"cannot listen on {args.host}:{args.port} ({exc.strerror or exc})") from None
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
