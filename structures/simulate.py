@@ -18,7 +18,7 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from .dynamics import Dynamics
-from .fileio import atomic_write
+from .fileio import atomic_write, json_default
 from .integrate import StepResult, dop853, project_state, rk4
 from .model import Structure, StructureError
 
@@ -125,7 +125,7 @@ class Trajectory:
         npz = d / "trajectory.npz"
         summ = d / "summary.json"
         atomic_write(npz, lambda f: np.savez_compressed(f, **self.arrays()))
-        text = json.dumps(self.summary(), indent=2, allow_nan=False, default=_json_default) + "\n"
+        text = json.dumps(self.summary(), indent=2, allow_nan=False, default=json_default) + "\n"
         atomic_write(summ, lambda f: f.write(text.encode()))
         save_structure(self.structure, d / "structure.json")
         return npz, summ
@@ -171,14 +171,6 @@ class Trajectory:
         traj.wall_time_s = float(summary.get("wall_time_s", 0.0))
         traj.warnings = list(summary.get("warnings", []))
         return traj
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def _node_matrix(value: Any, n: int, field: str) -> np.ndarray | None:

@@ -33,7 +33,7 @@ from structures.formats import (
     save_structure,
     structure_to_json,
 )
-from structures.fileio import _umask, atomic_write_text
+from structures.fileio import atomic_path, atomic_write_text, json_default
 from structures.model import Structure, StructureError
 from structures.reports import control_summary
 
@@ -401,7 +401,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     summary = trajectory.summary()
     if scenario.control_spec is not None:
         summary = summary | {"control": control_summary(trajectory, scenario.control_spec)}
-        atomic_write_text(files[1], json.dumps(summary, indent=2, allow_nan=False, default=_json_default) + "\n")
+        atomic_write_text(files[1], json.dumps(summary, indent=2, allow_nan=False, default=json_default) + "\n")
     for w in trajectory.warnings:
         _warn(w)
     print(_run_summary(scenario, summary, files))
@@ -465,14 +465,6 @@ def _run_summary(scenario: Scenario, summary: dict[str, Any], files: Sequence[Pa
     return "\n".join(lines)
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
 def _figure(x: Any, unit: str = "") -> str:
     return "n/a" if x is None else f"{x:.3g}{unit}"
 
@@ -523,7 +515,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
     except StructureError as exc:
         raise StructureError(f"{scenario.source}: {exc}") from None
     if args.json:
-        print(json.dumps(diagnosis.as_dict(), indent=2, allow_nan=False, default=_json_default))
+        print(json.dumps(diagnosis.as_dict(), indent=2, allow_nan=False, default=json_default))
     else:
         print("\n".join(diagnosis.lines()))
     return 0 if _feasible(diagnosis) else 1
@@ -632,37 +624,22 @@ def _check_target(path: Path, flag: str, will_create: Path | None = None) -> Non
 
 
 def _write_via_temp(path: Path, flag: str, write: Callable[[Path], Any]) -> None:
-    """Let ``write`` produce a temporary file beside ``path`` (same suffix), then rename it over ``path``; on
-    any failure the temporary file is removed and ``path`` is left as it was (whatever the exporter does).
-    The exporter's error messages name ``path``, not the temporary file."""
-    import tempfile
-
+    """Let ``write`` produce a temporary file beside ``path`` (same suffix), renamed over ``path`` when it
+    is done (structures.fileio.atomic_path); on any failure ``path`` is left as it was. The exporter's
+    error messages name ``path``, not the temporary file."""
+    tmp: Path | None = None
     try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    except OSError as exc:
-        raise StructureError(f"{flag} {path}: cannot write ({exc.strerror or exc})") from None
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        mode = path.stat().st_mode & 0o7777  # an existing file keeps its permissions
-    except OSError:
-        mode = 0o666 & ~_umask()  # a new one gets the usual ones (mkstemp makes it 0600)
-    try:
-        write(tmp)
-        if not tmp.is_file() or tmp.stat().st_size == 0:
-            raise StructureError(f"{flag} {path}: the exporter wrote nothing")
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException as exc:
-        tmp.unlink(missing_ok=True)
-        if isinstance(exc, StructureError):
-            message = str(exc).replace(str(tmp), str(path)).replace(tmp.name, path.name)
-            if message.startswith("path: "):
-                message = f"{flag} " + message[len("path: "):]
-            raise StructureError(message) from None
-        if isinstance(exc, OSError):
-            raise StructureError(f"{flag} {path}: cannot write ({exc.strerror or exc})") from None
-        raise
+        with atomic_path(path, flag) as tmp:
+            write(tmp)
+            if not tmp.is_file() or tmp.stat().st_size == 0:
+                raise StructureError(f"{flag} {path}: the exporter wrote nothing")
+    except StructureError as exc:
+        message = str(exc)
+        if tmp is not None:
+            message = message.replace(str(tmp), str(path)).replace(tmp.name, path.name)
+        if message.startswith("path: "):
+            message = f"{flag} " + message[len("path: "):]
+        raise StructureError(message) from None
 
 
 def _tqdm(total: float, desc: str, quiet: bool) -> Any:

@@ -12,27 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from studio.cli import main
 from structures.formats import load_structure
+from tests.helpers import assert_user_error, run
 
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = ROOT / "assets"
 PRESET_NAMES = ["tbar", "dbar", "double-pendulum", "tkd1", "t2d1-arm"]
-
-
-def run(capsys, *argv: str) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def assert_user_error(code: int, err: str, *fragments: str) -> None:
-    assert code == 2
-    assert "Traceback" not in err
-    last = err.strip().splitlines()[-1]
-    assert last.startswith("tensegrity: error: "), err
-    for f in fragments:
-        assert f in last, (f, last)
 
 
 def field(out: str, name: str) -> str:

@@ -18,25 +18,11 @@ pytest.importorskip("trimesh")
 
 from structures.simulate import Trajectory
 from studio.cli import main
+from tests.helpers import assert_user_error, run
 
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = ROOT / "assets"
 SPOT = 50  # sample checked value by value: t = 0.05 s
-
-
-def run(capsys, *argv) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def assert_user_error(code: int, err: str, *fragments: str) -> None:
-    assert code == 2
-    assert "Traceback" not in err
-    last = err.strip().splitlines()[-1]
-    assert last.startswith("tensegrity: error: "), err
-    for f in fragments:
-        assert f in last, (f, last)
 
 
 def listing(d: Path) -> set[str]:

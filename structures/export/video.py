@@ -23,14 +23,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from ..fileio import _umask
+from ..fileio import atomic_path
 from ..model import StructureError
 from . import colors
 
@@ -525,46 +524,26 @@ def write_video(traj, path: str | os.PathLike, *, view: str = "iso", width: int 
     renderer = _Renderer(traj, camera, width, height, trails)
     t = renderer.t
     ks = np.interp(times, t, np.arange(len(t))) if len(t) > 1 else np.zeros(len(times))
-    try:
-        mode = target.stat().st_mode & 0o7777
-    except OSError:
-        mode = 0o666 & ~_umask()
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=f".tmp{target.suffix}", dir=target.parent)
-        os.close(fd)
-    except OSError as exc:
-        raise StructureError(f"path: {target}: cannot write ({exc.strerror or exc})") from None
     writer = None
     try:
-        writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (width, height))
-        if not writer.isOpened():
-            raise StructureError(f"path: {target}: OpenCV cannot open an 'mp4v' video writer here "
-                                 f"(codec or container not available, or the folder is not writable)")
-        total = len(ks)
-        if progress is not None:
-            progress(0, total)
-        for i, k in enumerate(ks):
-            writer.write(renderer.frame(float(k)))
+        with atomic_path(target, "path") as tmp:
+            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (width, height))
+            if not writer.isOpened():
+                raise StructureError(f"path: {target}: OpenCV cannot open an 'mp4v' video writer here "
+                                     f"(codec or container not available, or the folder is not writable)")
+            total = len(ks)
             if progress is not None:
-                progress(i + 1, total)
-        writer.release()
-        writer = None
-        size = os.path.getsize(tmp)
-        if size == 0:
-            raise StructureError(f"path: {target}: the video writer produced an empty file")
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.chmod(tmp, mode)
-        os.replace(tmp, target)
-    except BaseException as exc:
+                progress(0, total)
+            for i, k in enumerate(ks):
+                writer.write(renderer.frame(float(k)))
+                if progress is not None:
+                    progress(i + 1, total)
+            writer.release()
+            writer = None
+            if os.path.getsize(tmp) == 0:
+                raise StructureError(f"path: {target}: the video writer produced an empty file")
+    finally:
         if writer is not None:
             writer.release()
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        if isinstance(exc, OSError):
-            raise StructureError(f"path: {target}: cannot write ({exc.strerror or exc})") from None
-        raise
     return VideoInfo(path=target, frames=len(ks), fps=float(fps), width=width, height=height,
                      duration_s=len(ks) / float(fps))
