@@ -12,10 +12,18 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import trimesh
 
-from structures.export.colors import BAR, NODE, PINNED, REFERENCE, SLACK, tension_colors
+from structures.export.colors import (
+    BAR,
+    NODE,
+    PINNED,
+    REFERENCE,
+    SLACK,
+    tension_colors,
+    viser_rgb,
+)
 from structures.model import Structure
 
-__all__ = ["StructureView", "bar_frames", "SELECTED"]
+__all__ = ["StructureView", "bar_frames", "viser_rgb", "SELECTED"]
 
 SELECTED = np.array([255, 196, 0], dtype=np.uint8)  # selected nodes and members: amber
 NODE_RADIUS = 0.035  # m
@@ -81,16 +89,16 @@ class StructureView:
             self.bars = self.scene.add_batched_meshes_simple(
                 f"{self.name}/bars", self._cyl[0], self._cyl[1], batched_wxyzs=q, batched_positions=mid,
                 batched_scales=np.column_stack([r, r, L]).astype(np.float32),
-                batched_colors=np.tile(BAR, (s.beta, 1)), lod="off")
+                batched_colors=viser_rgb(np.tile(BAR, (s.beta, 1))), lod="off")
             self.bars.on_click(lambda e: self._on_bar and self._on_bar(int(e.instance_index)))
         self.nodes = self.scene.add_batched_meshes_simple(
             f"{self.name}/nodes", self._sph[0], self._sph[1],
             batched_wxyzs=np.tile([1.0, 0, 0, 0], (s.n, 1)), batched_positions=N.T,
-            batched_scales=self._node_scales(s), batched_colors=self._node_colors(s, ()), lod="off")
+            batched_scales=self._node_scales(s), batched_colors=viser_rgb(self._node_colors(s, ())), lod="off")
         self.nodes.on_click(lambda e: self._on_node and self._on_node(int(e.instance_index)))
         if s.alpha:
             self.strings = self.scene.add_line_segments(
-                f"{self.name}/strings", self._string_points(s, N), np.tile(SLACK, (s.alpha, 2, 1)),
+                f"{self.name}/strings", self._string_points(s, N), viser_rgb(np.tile(SLACK, (s.alpha, 2, 1))),
                 thickness=STRING_WIDTH, thickness_units="screen")
 
     @staticmethod
@@ -133,15 +141,15 @@ class StructureView:
             c = np.tile(BAR, (s.beta, 1))
             if len(selected_bars):
                 c[list(selected_bars)] = SELECTED
-            self.bars.batched_colors = c
+            self.bars.batched_colors = viser_rgb(c)
         self.nodes.batched_positions = N.T.astype(np.float32)
-        self.nodes.batched_colors = self._node_colors(s, selected_nodes)
+        self.nodes.batched_colors = viser_rgb(self._node_colors(s, selected_nodes))
         if self.strings is not None:
             self.strings.points = self._string_points(s, N)
             cols = tension_colors(np.zeros(s.alpha) if tension is None else tension, vmax)
             if len(selected_strings):
                 cols[list(selected_strings)] = SELECTED
-            self.strings.colors = np.repeat(cols[:, None, :], 2, axis=1)
+            self.strings.colors = np.repeat(viser_rgb(cols)[:, None, :], 2, axis=1)
         self._show_reference(reference, N)
 
     def _show_reference(self, reference: np.ndarray | None, N: np.ndarray) -> None:
@@ -160,7 +168,7 @@ class StructureView:
                 f"{self.name}/targets", self._sph[0], self._sph[1],
                 batched_wxyzs=np.tile([1.0, 0, 0, 0], (len(pts), 1)), batched_positions=pts,
                 batched_scales=np.full(len(pts), 1.4 * NODE_RADIUS, np.float32),
-                batched_colors=np.tile(REFERENCE, (len(pts), 1)), opacity=0.45, lod="off", cast_shadow=False)
+                batched_colors=viser_rgb(np.tile(REFERENCE, (len(pts), 1))), opacity=0.45, lod="off", cast_shadow=False)
             self._ghost_count = np.zeros(len(pts))
         else:
             self.ghost.batched_positions = pts

@@ -87,6 +87,7 @@ class Session:
         self._sim_thread = threading.Thread(target=self._simulate_loop, name="tensegrity-sim", daemon=True)
         self._play_thread = threading.Thread(target=self._playback_loop, name="tensegrity-play", daemon=True)
         self.frame_ms = 0.0  # server-side cost of the last frame update
+        self._rest_ref: tuple[Structure, Any, float, np.ndarray | None] | None = None  # rest_reference's cache
         self.draw()
         self._sim_thread.start()
         self._play_thread.start()
@@ -101,6 +102,8 @@ class Session:
                 if not isinstance(new, Structure):
                     raise StructureError(f"{what}: the edit gave no structure")
                 Dynamics(new)  # refuse frameworks the dynamics cannot take (self-stressed bar clusters)
+                if self.control:  # and edits that would leave the objectives invalid (e.g. pinning a target)
+                    formats.control_from_dict(self.control, new, source="objectives")
             except StructureError as exc:
                 self.notify(f"{what}: refused", str(exc), True)
                 return False
@@ -394,6 +397,8 @@ class Session:
                 t0 = time.perf_counter()
                 taken = live.advance(min(10, self.horizon - live.steps))
                 wall = time.perf_counter() - t0
+                if self.live is not live:  # restarted or stopped meanwhile: this run's news is stale
+                    continue
                 if taken:
                     self._wall_rate = taken * live.dt / max(wall, 1e-9)
                     g = live.gamma[-1]
@@ -452,12 +457,35 @@ class Session:
                 N = s.N
                 gamma = statics.force_densities(s) if s.alpha else np.zeros(0)
                 tension = gamma * s.string_lengths if s.alpha else None
-                ref = None
+                ref = self.rest_reference()
                 vmax = tension_range(tension) if tension is not None else 1.0
             self.view.show(s, N, tension, vmax, selected_nodes=self.selected_nodes,
                            selected_bars=self.selected_bars, selected_strings=self.selected_strings,
                            reference=ref)
         self.frame_ms = (time.perf_counter() - t0) * 1e3
+
+    def rest_reference(self) -> np.ndarray | None:
+        """(3, n) where the position objectives lead (their references at the end of the run), NaN
+        elsewhere: the ghost drawn while the design is at rest, so that a target dragged with the gizmo
+        shows before any run. None without position objectives (or with objectives the parser refuses)."""
+        s, control, t_end = self.structure, self.control, float(self.run_settings["duration"])
+        cached = self._rest_ref
+        if cached is not None and cached[0] is s and cached[1] is control and cached[2] == t_end:
+            return cached[3]
+        ref = None
+        try:
+            spec = self.control_spec()
+            if spec is not None:
+                ref = np.full((3, s.n), np.nan)
+                for o in spec.objectives:
+                    if o.kind == "position":
+                        Y = np.asarray(o.reference(t_end)[0], dtype=float)
+                        for c, a in enumerate(o.axes):
+                            ref["xyz".index(a), list(o.nodes)] = Y[c]
+        except (StructureError, ValueError, KeyError):
+            ref = None
+        self._rest_ref = (s, control, t_end, ref)
+        return ref
 
     def status_line(self) -> str:
         """Simulation time, real-time factor and solver status, for the status line."""

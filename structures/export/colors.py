@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["BAR", "NODE", "PINNED", "SLACK", "REFERENCE", "BACKGROUND", "tension_colors", "tension_range",
-           "colormap"]
+           "colormap", "viser_rgb"]
 
 BAR = np.array([70, 70, 78], dtype=np.uint8)  # bars: dark grey (the thesis draws them grey/black)
 NODE = np.array([30, 30, 34], dtype=np.uint8)
@@ -44,3 +44,17 @@ def tension_colors(tension: np.ndarray, vmax: float) -> np.ndarray:
     out = colormap(t / vmax)
     out[~(t > 0)] = SLACK
     return out
+
+
+def viser_rgb(c: np.ndarray) -> np.ndarray:
+    """sRGB uint8 colours as viser's per-instance and per-vertex colour arrays want them.
+
+    viser (1.1) hands ``batched_colors`` and line-segment ``colors`` to three.js as linear values (v/255 in
+    the working colour space), and three.js then encodes the output to sRGB: sent as they are, the
+    exporters' sRGB colours would show washed out (viridis purple (68, 1, 84) as (141, 13, 155)). Linearise
+    them here, so that the studio shows the colours of :mod:`structures.export.colors` (as the figures and
+    videos do), up to the ACES filmic tone mapping three.js applies to every material (react-three-fiber's
+    default; viser 1.1 has no switch for it), which darkens and desaturates them a little."""
+    u = np.asarray(c, dtype=float) / 255.0
+    lin = np.where(u <= 0.04045, u / 12.92, ((u + 0.055) / 1.055) ** 2.4)
+    return np.round(lin * 255.0).astype(np.uint8)

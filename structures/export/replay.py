@@ -169,7 +169,7 @@ def replay_html(traj: Trajectory, *, fps: float = 30.0, speed: float = 1.0,
             scales = np.stack([radius, radius, s.bar_lengths], axis=1)
             handles["bars"] = sc.add_batched_meshes_simple(
                 SCENE_NODES["bars"], verts, faces, batched_wxyzs=q, batched_positions=c,
-                batched_scales=scales.astype(np.float32), batched_colors=np.tile(colors.BAR, (s.beta, 1)),
+                batched_scales=scales.astype(np.float32), batched_colors=colors.viser_rgb(np.tile(colors.BAR, (s.beta, 1))),
                 lod="off", cast_shadow=False, receive_shadow=False)
         if s.alpha:
             handles["strings"] = sc.add_line_segments(
@@ -181,7 +181,7 @@ def replay_html(traj: Trajectory, *, fps: float = 30.0, speed: float = 1.0,
         handles["nodes"] = sc.add_batched_meshes_simple(
             SCENE_NODES["nodes"], sv, sfaces, batched_wxyzs=np.tile([1.0, 0, 0, 0], (s.n, 1)),
             batched_positions=N[0].T, batched_scales=np.full(s.n, node_r, dtype=np.float32),
-            batched_colors=node_colors, lod="off", cast_shadow=False, receive_shadow=False)
+            batched_colors=colors.viser_rgb(node_colors), lod="off", cast_shadow=False, receive_shadow=False)
 
         rec = server.get_scene_serializer()
         for k in range(1, len(tf)):
@@ -206,7 +206,7 @@ def _segments(N: np.ndarray, strings: np.ndarray) -> np.ndarray:
 
 
 def _string_colors(tension: np.ndarray, vmax: float) -> np.ndarray:
-    c = colors.tension_colors(tension, vmax)
+    c = colors.viser_rgb(colors.tension_colors(tension, vmax))  # viser takes linear colour values
     return np.repeat(c[:, None, :], 2, axis=1)
 
 

@@ -93,9 +93,10 @@ def build(ctx: Context) -> None:
                                                      position=tuple(session.structure.N[:, want]))
         gizmo["handle"] = h
 
-        @h.on_drag_end
+        @h.on_update
         def _(event) -> None:  # the node moves when the drag ends: one validated, undoable edit
-            session.move_node(want, np.asarray(h.position, dtype=float))
+            if event.phase == "end":
+                session.move_node(want, np.asarray(event.target.position, dtype=float))
 
     def refresh() -> None:
         s = session.structure

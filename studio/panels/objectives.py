@@ -87,9 +87,11 @@ def build(ctx: Context) -> None:
                                                      position=tuple(origin))
         state["gizmo"] = h
 
-        @h.on_drag_end
-        def _(event) -> None:  # the target shape follows the gizmo; the ghost shows it
-            apply(np.asarray(h.position, dtype=float) - state["origin"])
+        @h.on_update
+        def _(event) -> None:  # at the drag's end the target follows the gizmo; the ghost shows it
+            if event.phase != "end":
+                return
+            apply(np.asarray(event.target.position, dtype=float) - state["origin"])
             run_check()
 
     @clear.on_click

@@ -20,6 +20,25 @@ def legend_markdown(vmax: float) -> str:
             f"status line")
 
 
+def flagged_marks(session, most: int = 12) -> tuple:
+    """Timeline marks at the steps whose program was infeasible (the fallback's nearest gamma), at most
+    ``most`` of them (the first of each cluster), labelled "!"."""
+    live = session.live
+    if live is None or not live.control_status:
+        return ()
+    n = len(live.t)
+    codes = np.array(live.control_status[:n])
+    t = np.array(live.t[:n])[codes == 1]
+    if not len(t):
+        return ()
+    keep = [t[0]]
+    span = max(float(live.t[n - 1]), 1e-9) / (4 * most)
+    for v in t[1:]:
+        if v - keep[-1] > span and len(keep) < most:
+            keep.append(v)
+    return tuple((round(float(v), 2), "!") for v in keep)
+
+
 def build(ctx: Context) -> None:
     gui, session = ctx.gui, ctx.session
     with gui.add_folder("Simulation"):
@@ -68,6 +87,10 @@ def build(ctx: Context) -> None:
     def refresh() -> None:
         status.content = session.status_line()
         legend.content = legend_markdown(session.vmax)
+        marks = flagged_marks(session)
+        if marks != guard.get("marks"):
+            guard["marks"] = marks
+            timeline.marks = marks
         guard["setting"] = True
         try:
             if abs(timeline.value - session.play_t) > 0.005:

@@ -29,13 +29,14 @@ def asset_files() -> list[str]:
     return sorted(p.name for p in ASSETS.glob("*.json")) if ASSETS.is_dir() else []
 
 
-_READOUT: dict[int, str] = {}
+_READOUT: dict[int, tuple[object, str]] = {}  # id -> (structure, text): the structure is kept so its id is not reused
 
 
 def readout(session) -> str:
     s = session.structure
-    if id(s) in _READOUT:
-        return _READOUT[id(s)]
+    hit = _READOUT.get(id(s))
+    if hit is not None and hit[0] is s:
+        return hit[1]
     if len(_READOUT) > 64:
         _READOUT.clear()
     try:
@@ -43,10 +44,11 @@ def readout(session) -> str:
         eq = f"in equilibrium (residual {res:.1e} N)" if res < 1e-6 else f"**not** in equilibrium ({res:.3g} N)"
     except StructureError as exc:
         eq = f"equilibrium unknown ({exc})"
-    _READOUT[id(s)] = (f"**{s.name or 'design'}** — {s.n} nodes, {s.beta} bars, {s.alpha} strings, {len(s.pinned)} pinned  \n"
+    text = (f"**{s.name or 'design'}** — {s.n} nodes, {s.beta} bars, {s.alpha} strings, {len(s.pinned)} pinned  \n"
             f"class {s.class_k} · DOF {s.dof} (mechanism {s.mechanism_dof}) · mass {s.total_mass:.3g} kg  \n"
             f"{eq}")
-    return _READOUT[id(s)]
+    _READOUT[id(s)] = (s, text)
+    return text
 
 
 def build(ctx: Context) -> None:

@@ -1,0 +1,221 @@
+"""Fixtures for the studio's real-browser tests: headless Debian Chromium driven by playwright, one
+:class:`~studio.app.Studio` per test (port 0, a temporary workspace, the software-rendering friendly
+scene), and helpers to read what the page holds and to click scene objects.
+
+The tests skip only when ``/usr/bin/chromium`` (``$STUDIO_CHROMIUM`` if set) or playwright is missing *and*
+the ``CI`` environment variable is unset; in CI a missing browser is an error. Never ``playwright install`` here: the Debian
+browser is launched by path.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+CHROMIUM = Path(os.environ.get("STUDIO_CHROMIUM", "/usr/bin/chromium"))  # the Debian package's browser
+LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+               "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+VIEWPORT = {"width": 1280, "height": 900}  # >= 1000 px: below that viser switches to its mobile layout
+
+
+def _unavailable() -> str | None:
+    if not CHROMIUM.exists():
+        return f"{CHROMIUM} is not installed"
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "playwright is not installed"
+    return None
+
+
+@pytest.fixture(scope="session")
+def browser():
+    why = _unavailable()
+    if why is not None:
+        if os.environ.get("CI"):
+            pytest.fail(f"browser tests must run in CI, but {why}")
+        pytest.skip(why)
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=LAUNCH_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def studio(tmp_path):
+    from studio.app import Studio
+
+    app = Studio(port=0, workspace=tmp_path / "workspace", light=True)
+    yield app
+    app.stop()
+
+
+# ============================================================================ colours on screen
+_ACES_IN = np.array([[0.59719, 0.07600, 0.02840], [0.35458, 0.90834, 0.13383], [0.04823, 0.01566, 0.83777]]).T
+_ACES_OUT = np.array([[1.60475, -0.10208, -0.00327], [-0.53108, 1.10813, -0.07276], [-0.07367, -0.00605, 1.07602]]).T
+
+
+def on_screen(rgb: np.ndarray) -> np.ndarray:
+    """The sRGB colour (k, 3) the page shows for an unlit object (a line) the studio colours ``rgb`` (k, 3):
+    the studio sends linearised values (``studio.scene.viser_rgb``), three.js (react-three-fiber's
+    default) applies ACES filmic tone mapping at exposure 1 and encodes to sRGB."""
+    u = np.asarray(rgb, dtype=float) / 255.0
+    lin = np.round(np.where(u <= 0.04045, u / 12.92, ((u + 0.055) / 1.055) ** 2.4) * 255.0) / 255.0  # uint8 sent
+    c = lin / 0.6 @ _ACES_IN.T
+    c = (c * (c + 0.0245786) - 0.000090537) / (c * (0.983729 * c + 0.4329510) + 0.238081)
+    u = np.clip(c @ _ACES_OUT.T, 0.0, 1.0)
+    return np.round(np.where(u <= 0.0031308, u * 12.92, 1.055 * u ** (1 / 2.4) - 0.055) * 255).astype(int)
+
+
+# ============================================================================ waiting and reading
+def wait_until(cond: Callable[[], Any], timeout: float = 10.0, interval: float = 0.05, what: str = "") -> Any:
+    """Poll ``cond`` until it returns something truthy (returned); fail after ``timeout`` seconds."""
+    end = time.monotonic() + timeout
+    while True:
+        v = cond()
+        if v:
+            return v
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what or cond}")
+        time.sleep(interval)
+
+
+_PROPS_JS = """([name, keys]) => {
+    const node = window.__viserSceneTree.getState()[name];
+    if (!node || !node.message) return null;
+    const out = {};
+    for (const k of keys) {
+        const v = node.message.props[k];
+        out[k] = (v && ArrayBuffer.isView(v)) ? Array.from(v) : v;
+    }
+    return out;
+}"""
+
+_PROJECT_JS = """([name, pts]) => {
+    const m = window.__viserMutable;
+    const obj = m.nodeRefFromName[name];
+    const cam = m.camera;
+    const r = m.canvas.getBoundingClientRect();
+    const V = cam.position.constructor;
+    obj.updateWorldMatrix(true, false);
+    return pts.map(([x, y, z]) => {
+        const v = obj.localToWorld(new V(x, y, z)).project(cam);
+        return [r.left + (v.x + 1) / 2 * r.width, r.top + (1 - v.y) / 2 * r.height, v.z];
+    });
+}"""
+
+
+@dataclass
+class Tab:
+    """One browser tab of the studio: its page, and the server side of it (session, client, panels)."""
+
+    page: Any
+    app: Any
+    client_id: int
+
+    @property
+    def session(self):
+        return self.app.sessions[self.client_id]
+
+    @property
+    def client(self):
+        return self.app.contexts[self.client_id].client
+
+    # -- the scene as the browser holds it ------------------------------------------------------------
+    def props(self, name: str, *keys: str) -> dict[str, Any] | None:
+        return self.page.evaluate(_PROPS_JS, [name, list(keys)])
+
+    def array(self, name: str, key: str, width: int) -> np.ndarray:
+        p = self.props(name, key)
+        assert p is not None, f"{name} is not in the client's scene tree"
+        return np.asarray(p[key], dtype=float).reshape(-1, width)
+
+    def node_positions(self) -> np.ndarray:
+        """(n, 3) node positions the browser holds."""
+        return self.array("/design/nodes", "batched_positions", 3)
+
+    def mounted(self, name: str) -> bool:
+        return bool(self.page.evaluate("(n) => !!window.__viserMutable.nodeRefFromName[n]", name))
+
+    def to_pixels(self, name: str, points: np.ndarray) -> np.ndarray:
+        """Page pixel coordinates (k, 2) of points (k, 3) given in the frame of scene node ``name``."""
+        out = self.page.evaluate(_PROJECT_JS, [name, np.asarray(points, dtype=float).tolist()])
+        return np.asarray(out)[:, :2]
+
+    def click_node(self, i: int) -> None:
+        """Click node i of the design where the browser draws it."""
+        before = list(self.session.selected_nodes)
+        x, y = self.to_pixels("/design/nodes", self.node_positions()[[i]])[0]
+        self.page.mouse.click(float(x), float(y))
+        wait_until(lambda: self.session.selected_nodes != before, 5.0, what=f"a click on node {i} to select it")
+
+    # -- GUI -------------------------------------------------------------------------------------------
+    def button(self, label: str):
+        return self.page.get_by_role("button", name=label, exact=True)
+
+    def choose(self, dropdown: str, option: str) -> None:
+        self.page.get_by_label(dropdown, exact=True).click()
+        self.page.get_by_role("option", name=option, exact=True).click()
+
+    def open_folder(self, title: str) -> None:
+        """Expand a collapsed GUI folder (its title is a clickable legend)."""
+        self.page.get_by_text(title, exact=True).first.click()
+
+    def canvas_shot(self) -> np.ndarray:
+        """(h, w, 3) uint8 screenshot of the canvas left of the control panel."""
+        import cv2
+
+        png = self.page.screenshot(clip={"x": 0, "y": 0, "width": 860, "height": VIEWPORT["height"]})
+        bgr = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+        return np.ascontiguousarray(bgr[:, :, ::-1])
+
+
+def close_notifications(page) -> None:
+    for b in page.locator(".mantine-Notification-closeButton").all():
+        try:
+            b.click(timeout=1000)
+        except Exception:  # noqa: BLE001 - it may close itself meanwhile
+            pass
+
+
+@pytest.fixture
+def open_tab(browser, studio):
+    """``open_tab()`` opens a new tab (its own browser context) on the test's studio and waits until its
+    session exists and the design is mounted in its scene."""
+    contexts = []
+
+    def open_() -> Tab:
+        ctx = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
+        contexts.append(ctx)
+        page = ctx.new_page()
+        known = set(studio.sessions)
+        page.goto(studio.url)
+        page.wait_for_function("() => !!(window.__viserMutable && window.__viserMutable.camera"
+                               " && window.__viserMutable.canvas)", timeout=30000)
+        (cid,) = wait_until(lambda: [c for c in list(studio.contexts) if c not in known and c in studio.sessions],
+                            15.0, what="the tab's session")  # a list: client id 0 is falsy
+        tab = Tab(page, studio, cid)
+        page.wait_for_function("() => !!window.__viserMutable.nodeRefFromName['/design/nodes']", timeout=30000)
+        try:  # shown on software rendering (this machine), not on a GPU
+            page.get_by_text("Software WebGL rendering detected").wait_for(timeout=3000)
+        except Exception:  # noqa: BLE001
+            pass
+        close_notifications(page)
+        return tab
+
+    yield open_
+    for c in contexts:
+        c.close()
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "browser: drives the studio in headless Chromium")

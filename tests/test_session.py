@@ -1,0 +1,123 @@
+"""The studio's Session without a browser: edits through validation, undo/redo, autosave and restore,
+runs in the background thread. (tests/browser/ drives the same through real Chromium.)"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+import viser
+
+from structures import presets
+from studio.session import AUTOSAVE, Session
+
+
+@pytest.fixture(scope="module")
+def server():
+    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield s
+    s.stop()
+
+
+@pytest.fixture
+def session(server, tmp_path):
+    messages = []
+    sess = Session(server.scene, tmp_path, presets.build("tbar", {"numbering": "rotated"}),
+                   {"objectives": [{"kind": "position", "nodes": [0, 1], "axes": "xy",
+                                    "target": [[0.5, 0.5], [0.5, 0.5]], "psi": 3, "theta": 1}]},
+                   {"duration": 2.0, "dt": 0.01, "closed_loop": True})
+    sess.notify = lambda title, body, error: messages.append((title, body, error))
+    sess.messages = messages
+    yield sess
+    sess.close()
+
+
+def test_edit_that_breaks_the_objectives_is_refused(session):
+    """Pinning a node an objective moves would make the objectives invalid: refused, with the reason."""
+    s0 = session.structure
+    session.click_node(1)
+    assert session.toggle_pin() is False
+    assert session.structure is s0
+    assert "node 1 is pinned and cannot be moved" in session.messages[-1][1]
+
+
+def test_add_string_pin_delete_undo_redo(session):
+    s0 = session.structure
+    session.click_node(0)
+    session.click_node(2)
+    assert session.add_member("string")
+    assert session.structure.alpha == s0.alpha + 1
+    assert tuple(session.structure.strings[-1]) == (0, 2)
+    assert session.structure.rest_length[-1] == pytest.approx(2.0)  # tension-free at its length
+    session.click_node(3)
+    assert session.toggle_pin() and session.structure.pinned == (3,)
+    session.select_strings([0])
+    assert session.delete_selected() and session.structure.alpha == s0.alpha
+    assert session.undo() and session.structure.alpha == s0.alpha + 1
+    assert session.undo() and session.structure.pinned == ()
+    assert session.redo() and session.structure.pinned == (3,)
+
+
+def test_invalid_edit_is_refused_and_the_design_kept(session):
+    s0 = session.structure
+    session.click_node(0)
+    session.click_node(2)
+    assert session.add_member("bar") is False  # a bar 0-2 already exists: duplicate
+    assert session.structure is s0
+    title, body, error = session.messages[-1]
+    assert error and "refused" in title and "duplicates bars[0]" in body
+
+
+def test_autosave_after_every_edit_and_restore(session, tmp_path):
+    session.click_node(2)
+    session.toggle_pin()
+    saved = json.loads((tmp_path / AUTOSAVE).read_text())
+    assert saved["format"] == "tensegrity-scenario/1" and saved["structure"]["pinned"] == [2]
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]  # no temporary left
+    restored = Session.read_autosave(tmp_path)
+    assert restored is not None and restored[0].pinned == (2,) and restored[1]["objectives"][0]["nodes"] == [0, 1]
+    (tmp_path / AUTOSAVE).write_text("{ broken")
+    assert Session.read_autosave(tmp_path) is None  # a broken autosave is ignored, not a crash
+
+
+def test_run_computes_in_the_background_and_plays(session):
+    assert session.start()
+    deadline = time.time() + 30
+    while session.computing and time.time() < deadline:
+        time.sleep(0.05)
+    assert session.sim_status == "done"
+    assert session.computed_t() == pytest.approx(2.0)
+    traj = session.trajectory()
+    assert traj.extra["residual"].max() <= 1e-9 and not np.any(traj.extra["control_status"])
+    session.pause()
+    session.seek(1.0)
+    assert session.frame_index() == 100
+    assert "solver ok" in session.status_line()
+
+
+def test_refused_objectives_keep_the_old_ones(session):
+    old = session.control
+    assert not session.set_control({"objectives": [{"kind": "position", "nodes": [9], "axes": "x",
+                                                    "target": [[0.0]]}]})
+    assert session.control == old
+    assert "out of range" in session.messages[-1][1]
+
+
+def test_infeasible_steps_are_flagged_on_the_timeline(session):
+    """gamma_max 0.2 N/m makes the T-bar manoeuvre infeasible at times: the timeline gets '!' marks there."""
+    from studio.panels.simulate import flagged_marks
+
+    control = dict(session.control, bounds={"gamma_max": 0.2})
+    assert session.set_control(control)
+    assert session.start()
+    deadline = time.time() + 30
+    while session.computing and time.time() < deadline:
+        time.sleep(0.05)
+    codes = np.array(session.live.control_status)
+    assert (codes == 1).any()
+    marks = flagged_marks(session)
+    first = session.live.t[int(np.argmax(codes == 1))]
+    assert 1 <= len(marks) <= 12 and marks[0] == (round(first, 2), "!")
+    assert "infeasible step(s)" in session.status_line()
