@@ -11,14 +11,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import viser
 
 from structures import formats
 from structures.model import Structure, StructureError
 
 from .panels import Context, edit, export, objectives, plots, simulate, structure
-from .session import Session, default_design
+from .session import Session
 
 __all__ = ["Studio", "serve", "DEFAULT_WORKSPACE"]
 
@@ -45,8 +44,6 @@ class Studio:
         self.light = light
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
-        s0, c0, _ = self.initial if self.initial is not None else default_design()
-        self._frame(s0, c0)
         self.sessions: dict[int, Session] = {}
         self.contexts: dict[int, Context] = {}
         self._lock = threading.Lock()
@@ -63,21 +60,6 @@ class Studio:
             return obj, None, {"closed_loop": False}
         return obj.structure, obj.control, {"duration": obj.duration, "dt": obj.dt,
                                             "closed_loop": obj.control is not None}
-
-    def _frame(self, s: Structure, control: dict[str, Any] | None) -> None:
-        """The first view of new tabs: the design's bounding box, stretched to where a deployment goes,
-        seen from the front-left and above (z up)."""
-        lo, hi = s.N.min(axis=1), s.N.max(axis=1)
-        for o in (control or {}).get("objectives", []):
-            tr = o.get("trajectory") or {}
-            if tr.get("type") == "deployment":
-                hi[0] = max(hi[0], float(tr.get("x1", 7.0)))
-        centre = 0.5 * (lo + hi)
-        size = max(float(np.max(hi - lo)), 1.0)
-        cam = self.server.initial_camera
-        cam.up = (0.0, 0.0, 1.0)
-        cam.look_at = tuple(centre)
-        cam.position = tuple(centre + size * np.array([-0.35, -1.1, 0.55]))
 
     @property
     def port(self) -> int:
