@@ -78,10 +78,15 @@ def on_screen(rgb: np.ndarray) -> np.ndarray:
 
 # ============================================================================ waiting and reading
 def wait_until(cond: Callable[[], Any], timeout: float = 10.0, interval: float = 0.05, what: str = "") -> Any:
-    """Poll ``cond`` until it returns something truthy (returned); fail after ``timeout`` seconds."""
+    """Poll ``cond`` until it returns something truthy (returned); fail after ``timeout`` seconds. An
+    AssertionError inside ``cond`` (e.g. a scene node caught between removal and re-creation while the
+    scene rebuilds) counts as "not yet"."""
     end = time.monotonic() + timeout
     while True:
-        v = cond()
+        try:
+            v = cond()
+        except AssertionError:
+            v = None
         if v:
             return v
         if time.monotonic() > end:
