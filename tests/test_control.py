@@ -7,7 +7,7 @@ import pytest
 from scipy.linalg import expm
 
 from structures import StructureError, presets
-from structures.control import ControlSpec, Controller, Objective
+from structures.control import Controller, ControlSpec, Objective
 from structures.diagnostics import diagnose
 from structures.dynamics import Dynamics
 from structures.generators import random_structure

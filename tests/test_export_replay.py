@@ -3,7 +3,6 @@ mount the scene, draw bars and tension-coloured strings, and play."""
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -15,14 +14,6 @@ from structures.formats import load_scenario
 from structures.simulate import simulate
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
-CHROMIUM = "/usr/bin/chromium"
-LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-               "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-
-# Browser tests skip only on a machine without Chromium and outside CI; in CI they must run (and fail).
-needs_browser = pytest.mark.skipif(not os.path.exists(CHROMIUM) and not os.environ.get("CI"),
-                                   reason=f"{CHROMIUM} not installed (and CI is unset)")
-
 
 @pytest.fixture(scope="module")
 def tbar_run():
@@ -75,43 +66,37 @@ def test_page_is_written_atomically_and_standalone(tbar_page):
     assert size < 2_000_000
 
 
-@needs_browser
-def test_page_plays_in_headless_chromium_from_file(tbar_page, tbar_run):
+def test_page_plays_in_headless_chromium_from_file(tbar_page, tbar_run, browser):
     """Loads from file:// with no server, mounts bars/strings/nodes, draws them, and advances frames."""
     import cv2  # core dependency (opencv-python-headless)
-    from playwright.sync_api import (
-        sync_playwright,  # test dependency: in CI a missing one must fail
-    )
 
     path, _ = tbar_page
     t0 = time.perf_counter()
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1200, "height": 800})
-            page.goto(path.resolve().as_uri())
-            page.wait_for_function("() => !!(window.__viserMutable && window.__viserMutable.camera && "
-                                   "window.__viserMutable.canvas)", timeout=20_000)
-            names = list(SCENE_NODES.values())
-            page.wait_for_function("(names) => names.every(n => !!window.__viserMutable.nodeRefFromName[n])",
-                                   arg=names, timeout=20_000)
-            state_names = page.evaluate("() => Object.keys(window.__viserSceneTree.getState())")
-            assert set(names) <= set(state_names)
-            close = page.locator(".mantine-Notification-closeButton")
-            if close.count():
-                close.first.click()
-            # playing: the strings' points change between two reads
-            read = ("() => { const p = window.__viserSceneTree.getState()['%s'].message.props.points; "
-                    "return ArrayBuffer.isView(p) ? Array.from(new Float32Array(p.buffer, p.byteOffset, "
-                    "p.byteLength / 4)) : p; }" % SCENE_NODES["strings"])
-            first = np.asarray(page.evaluate(read), dtype=float).reshape(-1)
-            assert first.shape == (tbar_run.structure.alpha * 6,)
-            page.wait_for_timeout(400)
-            later = np.asarray(page.evaluate(read), dtype=float).reshape(-1)
-            assert np.abs(later - first).max() > 1e-3  # the string end points moved: the page plays
-            png = page.screenshot()
-        finally:
-            browser.close()
+    page = browser.new_page(viewport={"width": 1200, "height": 800})  # the session's browser (tests/conftest.py)
+    try:
+        page.goto(path.resolve().as_uri())
+        page.wait_for_function("() => !!(window.__viserMutable && window.__viserMutable.camera && "
+                               "window.__viserMutable.canvas)", timeout=20_000)
+        names = list(SCENE_NODES.values())
+        page.wait_for_function("(names) => names.every(n => !!window.__viserMutable.nodeRefFromName[n])",
+                               arg=names, timeout=20_000)
+        state_names = page.evaluate("() => Object.keys(window.__viserSceneTree.getState())")
+        assert set(names) <= set(state_names)
+        close = page.locator(".mantine-Notification-closeButton")
+        if close.count():
+            close.first.click()
+        # playing: the strings' points change between two reads
+        read = ("() => { const p = window.__viserSceneTree.getState()['%s'].message.props.points; "
+                "return ArrayBuffer.isView(p) ? Array.from(new Float32Array(p.buffer, p.byteOffset, "
+                "p.byteLength / 4)) : p; }" % SCENE_NODES["strings"])
+        first = np.asarray(page.evaluate(read), dtype=float).reshape(-1)
+        assert first.shape == (tbar_run.structure.alpha * 6,)
+        page.wait_for_timeout(400)
+        later = np.asarray(page.evaluate(read), dtype=float).reshape(-1)
+        assert np.abs(later - first).max() > 1e-3  # the string end points moved: the page plays
+        png = page.screenshot()
+    finally:
+        page.close()
     elapsed = time.perf_counter() - t0
     assert elapsed < 30, elapsed
 
