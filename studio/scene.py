@@ -27,6 +27,7 @@ __all__ = ["StructureView", "bar_frames", "viser_rgb", "SELECTED"]
 
 SELECTED = np.array([255, 196, 0], dtype=np.uint8)  # selected nodes and members: amber
 NODE_RADIUS = 0.035  # m
+PICK_RADIUS = 0.02  # m: the see-through cylinders that make strings clickable
 MIN_BAR_RADIUS = 0.015  # m, the visible minimum
 STRING_WIDTH = 2.5  # px
 
@@ -63,11 +64,12 @@ class StructureView:
         self.scene = scene
         self.name = name
         self.structure: Structure | None = None
-        self.bars = self.nodes = self.strings = self.ghost = None
+        self.bars = self.nodes = self.strings = self.ghost = self.string_pick = None
         self._cyl = _unit_cylinder()
         self._sph = _unit_sphere()
         self._on_node: Callable[[int], None] | None = None
         self._on_bar: Callable[[int], None] | None = None
+        self._on_string: Callable[[int], None] | None = None
 
     # -- callbacks ---------------------------------------------------------------------------------------
     def on_node_click(self, cb: Callable[[int], None]) -> None:
@@ -76,12 +78,15 @@ class StructureView:
     def on_bar_click(self, cb: Callable[[int], None]) -> None:
         self._on_bar = cb
 
+    def on_string_click(self, cb: Callable[[int], None]) -> None:
+        self._on_string = cb
+
     # -- building ----------------------------------------------------------------------------------------
     def _rebuild(self, s: Structure, N: np.ndarray) -> None:
-        for h in (self.bars, self.nodes, self.strings, self.ghost):
+        for h in (self.bars, self.nodes, self.strings, self.ghost, self.string_pick):
             if h is not None:
                 h.remove()
-        self.bars = self.nodes = self.strings = self.ghost = None
+        self.bars = self.nodes = self.strings = self.ghost = self.string_pick = None
         self.structure = s
         if s.beta:
             mid, q, L = bar_frames(N, s.bars)
@@ -97,9 +102,21 @@ class StructureView:
             batched_scales=self._node_scales(s), batched_colors=viser_rgb(self._node_colors(s, ())), lod="off")
         self.nodes.on_click(lambda e: self._on_node and self._on_node(int(e.instance_index)))
         if s.alpha:
+            # line segments cannot be clicked: a see-through batched cylinder per string takes the clicks
+            mid, q, L = bar_frames(N, s.strings)
+            self.string_pick = self.scene.add_batched_meshes_simple(
+                f"{self.name}/string_pick", self._cyl[0], self._cyl[1], batched_wxyzs=q, batched_positions=mid,
+                batched_scales=self._pick_scales(L), batched_colors=np.tile(SLACK, (s.alpha, 1)), opacity=0.0,
+                lod="off", cast_shadow=False, receive_shadow=False)
+            self.string_pick.on_click(lambda e: self._on_string and self._on_string(int(e.instance_index)))
             self.strings = self.scene.add_line_segments(
                 f"{self.name}/strings", self._string_points(s, N), viser_rgb(np.tile(SLACK, (s.alpha, 2, 1))),
                 thickness=STRING_WIDTH, thickness_units="screen")
+
+    @staticmethod
+    def _pick_scales(L: np.ndarray) -> np.ndarray:
+        r = np.full(len(L), PICK_RADIUS)
+        return np.column_stack([r, r, np.maximum(L - 2.5 * NODE_RADIUS, 1e-3)]).astype(np.float32)
 
     @staticmethod
     def _node_scales(s: Structure) -> np.ndarray:
@@ -120,10 +137,13 @@ class StructureView:
     # -- per frame ---------------------------------------------------------------------------------------
     def show(self, s: Structure, N: np.ndarray, tension: np.ndarray | None = None, vmax: float = 1.0, *,
              selected_nodes: Sequence[int] = (), selected_bars: Sequence[int] = (),
-             selected_strings: Sequence[int] = (), reference: np.ndarray | None = None) -> None:
+             selected_strings: Sequence[int] = (), reference: np.ndarray | None = None,
+             pickable: bool = True) -> None:
         """Draw ``s`` at node positions N (3, n), strings coloured by tension (alpha,) N over [0, vmax];
         selected nodes and members highlighted; ``reference`` (3, n) target positions (NaN = none) as a
-        ghost. Rebuilds the scene objects only when the topology changed."""
+        ghost. Rebuilds the scene objects only when the topology changed. ``pickable`` False skips moving
+        the strings' click targets (during playback: a third of the frame's cost; the next still frame
+        catches up)."""
         if self.structure is not s:
             if (self.structure is None or self.structure.n != s.n or self.structure.beta != s.beta
                     or self.structure.alpha != s.alpha or not np.array_equal(self.structure.bars, s.bars)
@@ -146,6 +166,11 @@ class StructureView:
         self.nodes.batched_colors = viser_rgb(self._node_colors(s, selected_nodes))
         if self.strings is not None:
             self.strings.points = self._string_points(s, N)
+            if pickable:
+                mid, q, L = bar_frames(N, s.strings)
+                self.string_pick.batched_positions = mid.astype(np.float32)
+                self.string_pick.batched_wxyzs = q.astype(np.float32)
+                self.string_pick.batched_scales = self._pick_scales(L)
             cols = tension_colors(np.zeros(s.alpha) if tension is None else tension, vmax)
             if len(selected_strings):
                 cols[list(selected_strings)] = SELECTED
@@ -175,8 +200,8 @@ class StructureView:
             self.ghost.visible = True
 
     def remove(self) -> None:
-        for h in (self.bars, self.nodes, self.strings, self.ghost):
+        for h in (self.bars, self.nodes, self.strings, self.ghost, self.string_pick):
             if h is not None:
                 h.remove()
-        self.bars = self.nodes = self.strings = self.ghost = None
+        self.bars = self.nodes = self.strings = self.ghost = self.string_pick = None
         self.structure = None

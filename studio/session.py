@@ -275,6 +275,15 @@ class Session:
         self.draw()
         self.on_change()
 
+    def click_string(self, j: int) -> None:
+        with self.lock:
+            if j in self.selected_strings:
+                self.selected_strings.remove(j)
+            else:
+                self.selected_strings.append(j)
+        self.draw()
+        self.on_change()
+
     def select_strings(self, strings: list[int]) -> None:
         with self.lock:
             self.selected_strings = [j for j in strings if 0 <= j < self.structure.alpha]
@@ -353,6 +362,7 @@ class Session:
 
     def pause(self) -> None:
         self.playing = False
+        self.draw()  # a still frame: the strings' click targets catch up
         self.on_change()
 
     def play(self) -> None:
@@ -461,7 +471,7 @@ class Session:
                 vmax = tension_range(tension) if tension is not None else 1.0
             self.view.show(s, N, tension, vmax, selected_nodes=self.selected_nodes,
                            selected_bars=self.selected_bars, selected_strings=self.selected_strings,
-                           reference=ref)
+                           reference=ref, pickable=not self.playing)
         self.frame_ms = (time.perf_counter() - t0) * 1e3
 
     def rest_reference(self) -> np.ndarray | None:

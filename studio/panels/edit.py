@@ -32,6 +32,7 @@ def build(ctx: Context) -> None:
 
     session.view.on_node_click(session.click_node)
     session.view.on_bar_click(session.click_bar)
+    session.view.on_string_click(session.click_string)
     gizmo = {"handle": None, "node": None}
 
     @row.on_click

@@ -289,3 +289,30 @@ def test_two_tabs_have_independent_sessions(open_tab):
     assert a.session.live is not None and a.session.playing
     assert _status(b).startswith("idle")
     assert _status(a).startswith("t = ")
+
+
+def test_click_a_string_selects_it(open_tab):
+    """Strings are one line-segments object (not clickable in viser): a see-through batched cylinder per
+    string takes the click, so clicking a string selects it (and the page colours it amber)."""
+    tab = open_tab()
+    session = tab.session
+    s = session.structure
+    # a string whose midpoint is not hidden behind a bar or node: try them in turn until one selects
+    mids = 0.5 * (s.N[:, s.strings[:, 0]] + s.N[:, s.strings[:, 1]]).T
+    pixels = tab.to_pixels("/design/string_pick", mids)
+    for j in range(s.alpha):
+        x, y = pixels[j]
+        tab.page.mouse.click(float(x), float(y))
+        try:
+            wait_until(lambda: session.selected_strings, 1.5)
+        except AssertionError:
+            continue
+        break
+    assert len(session.selected_strings) == 1
+    k = session.selected_strings[0]
+    cols = tab.array("/design/strings", "colors", 3)  # (2 alpha, 3) per end
+    from studio.scene import SELECTED, viser_rgb
+
+    wait_until(lambda: np.all(tab.array("/design/strings", "colors", 3)[2 * k] == viser_rgb(SELECTED)), 5,
+               what="the selected string to turn amber")
+    assert cols.shape[0] == 2 * s.alpha
