@@ -141,9 +141,9 @@ class StructureView:
              pickable: bool = True) -> None:
         """Draw ``s`` at node positions N (3, n), strings coloured by tension (alpha,) N over [0, vmax];
         selected nodes and members highlighted; ``reference`` (3, n) target positions (NaN = none) as a
-        ghost. Rebuilds the scene objects only when the topology changed. ``pickable`` False skips moving
-        the strings' click targets (during playback: a third of the frame's cost; the next still frame
-        catches up)."""
+        ghost. Rebuilds the scene objects only when the topology changed. ``pickable`` False hides the strings'
+        click targets and skips moving them (during playback: a third of the frame's cost on the server and
+        a slower page under software rendering; the next still frame brings them back)."""
         if self.structure is not s:
             if (self.structure is None or self.structure.n != s.n or self.structure.beta != s.beta
                     or self.structure.alpha != s.alpha or not np.array_equal(self.structure.bars, s.bars)
@@ -166,6 +166,8 @@ class StructureView:
         self.nodes.batched_colors = viser_rgb(self._node_colors(s, selected_nodes))
         if self.strings is not None:
             self.strings.points = self._string_points(s, N)
+            if self.string_pick.visible != pickable:  # hidden while playing: no picking, no drawing cost
+                self.string_pick.visible = pickable
             if pickable:
                 mid, q, L = bar_frames(N, s.strings)
                 self.string_pick.batched_positions = mid.astype(np.float32)
