@@ -27,6 +27,23 @@ _JIT = dict(cache=True, nogil=True, fastmath=False)
 DIVERGED_BAR_ERROR = 1e-6
 
 @nb.njit(**_JIT)
+def _bar_error(N, e0, e1, lsq, bars, rhs):
+    """Largest relative error | |b_i|^2 / l_i^2 - 1 | over the cluster's bars; rhs gets -(|b_i|^2 - l_i^2)/2."""
+    err = 0.0
+    for p in range(bars.shape[0]):
+        i = bars[p]
+        ss = 0.0
+        for d in range(3):
+            bd = N[d, e1[i]] - N[d, e0[i]]
+            ss += bd * bd
+        rhs[p] = -0.5 * (ss - lsq[i])
+        e = abs(ss - lsq[i]) / lsq[i]
+        if e > err:
+            err = e
+    return err
+
+
+@nb.njit(**_JIT)
 def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_iter):
     """Project positions onto |b_i| = l_i and velocities onto b_i . b_i' = 0, in the M metric.
 
@@ -45,18 +62,7 @@ def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_it
         h_blk = ch[chp[c]:chp[c + 1]]
         rhs = np.empty(nb_c)
         for it in range(max_iter):
-            err = 0.0
-            for p in range(nb_c):
-                i = bars[p]
-                ss = 0.0
-                for d in range(3):
-                    bd = N[d, e1[i]] - N[d, e0[i]]
-                    ss += bd * bd
-                rhs[p] = -0.5 * (ss - lsq[i])
-                e = abs(ss - lsq[i]) / lsq[i]
-                if e > err:
-                    err = e
-            if err <= tol:
+            if _bar_error(N, e0, e1, lsq, bars, rhs) <= tol:
                 break
             A = _cluster_matrix(N, e0, e1, bars, g_blk, nb_c)
             mu = _solve(A, rhs)
@@ -70,15 +76,9 @@ def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_it
             rhs[p] = -acc
         nu = _solve(A, rhs)
         _apply_bar_forces(N, e0, e1, bars, nu, h_blk, nodes, nb_c, nn_c, Nd)
-        for p in range(nb_c):
-            i = bars[p]
-            ss = 0.0
-            for d in range(3):
-                bd = N[d, e1[i]] - N[d, e0[i]]
-                ss += bd * bd
-            e = abs(np.sqrt(ss / lsq[i]) - 1.0)
-            if e > worst:
-                worst = e
+        e = np.sqrt(1.0 + _bar_error(N, e0, e1, lsq, bars, rhs)) - 1.0  # | |b|/l - 1 | to first order
+        if e > worst:
+            worst = e
     return worst
 
 

@@ -29,15 +29,20 @@ def _diag_floor(X: np.ndarray) -> np.ndarray:
     return np.diag(X).copy()
 
 
+def _class1_setup(s: Structure, N: np.ndarray, Nd: np.ndarray, W: np.ndarray | None, what: str):
+    """W (zeros if None), B, B', S (Section 2.4) for the Class-1 forms, which take no pins."""
+    if s.class_k > 1 or s.pinned:
+        raise ValueError(f"{what} holds for Class-1 structures without pins only")
+    W = np.zeros_like(N) if W is None else W
+    return W, N @ s.Cb.T, Nd @ s.Cb.T, N @ s.Cs.T
+
+
 def class1_accelerations(structure: Structure, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray,
                          W: np.ndarray | None = None) -> np.ndarray:
     """(3, n) N'' of a Class-1 structure without pins by Eq. 2.39 (lambda in closed form, Eq. 2.39d)."""
     s = structure
-    if s.class_k > 1 or s.pinned:
-        raise ValueError("Eq. 2.39 holds for Class-1 structures without pins only")
-    W = np.zeros_like(N) if W is None else W
+    W, B, Bd, S = _class1_setup(s, N, Nd, W, "Eq. 2.39")
     Cb, Cs = s.Cb, s.Cs
-    B, Bd, S = N @ Cb.T, Nd @ Cb.T, N @ Cs.T
     l = s.bar_lengths
     F = W - S @ np.diag(gamma) @ Cs  # Eq. 2.37
     lam = -s.J / l**2 * _diag_floor(Bd.T @ Bd) - 0.5 / l**2 * _diag_floor(B.T @ F @ Cb.T)  # Eq. 2.39d
@@ -191,11 +196,8 @@ def class1_gamma_mu(structure: Structure, N: np.ndarray, Nd: np.ndarray, L: np.n
     dynamics have no feed-forward terms (Eq. 3.11).
     """
     s = structure
-    if s.class_k > 1 or s.pinned:
-        raise ValueError("this literal form of Eq. 3.17 is for Class-1 structures without pins")
-    W = np.zeros_like(N) if W is None else W
+    W, B, Bd, S = _class1_setup(s, N, Nd, W, "this literal form of Eq. 3.17")
     Cb, Cs = s.Cb, s.Cs
-    B, Bd, S = N @ Cb.T, Nd @ Cb.T, N @ Cs.T
     l, J = s.bar_lengths, s.J
     Minv = np.linalg.inv(s.M)
     beta = s.beta

@@ -62,24 +62,24 @@ def _positive_int(text: str) -> int:
     return x
 
 
-def _positive_number(text: str) -> float:
+def _positive(text: str, unit: str = "") -> float:
+    """A positive finite number (``unit`` names it in messages, e.g. "of seconds")."""
+    what = f"a number{' ' + unit if unit else ''}"
     try:
         x = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
     if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a positive {what[2:]}, got {text!r}")
     return x
+
+
+def _positive_number(text: str) -> float:
+    return _positive(text)
 
 
 def _positive_seconds(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
-    return x
+    return _positive(text, "of seconds")
 
 
 # ====================================================================== parser
