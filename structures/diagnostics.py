@@ -49,6 +49,7 @@ class Diagnostics:
     status: str
     unmet: list[str]
     suggestions: list[Suggestion]
+    anchor_suggestions: list  # tuples of (node, anchor point) strings, when no node pair helps
     row_labels: list[str]
     singular_values: np.ndarray
     warnings: list[str]
@@ -79,6 +80,11 @@ class Diagnostics:
             out.append("strings that make it feasible (nodes, residual left):")
             out += [f"  add string {a}-{b} (length {ln:.3g} m): residual {r:.3g}"
                     for (a, b), r, ln in ((s.nodes, s.residual, s.length) for s in self.suggestions[:10])]
+        if self.anchor_suggestions:
+            out.append("no string between existing nodes helps; strings to new fixed anchors that do:")
+            for group in self.anchor_suggestions[:6]:
+                out.append("  add " + " and ".join(f"a string from node {a} to an anchor at "
+                                                   f"({p[0]:.3g}, {p[1]:.3g}, {p[2]:.3g})" for a, p in group))
         out += [f"warning: {w}" for w in self.warnings]
         return out
 
@@ -90,6 +96,8 @@ class Diagnostics:
                 "singular_values": self.singular_values.tolist(),
                 "suggestions": [{"nodes": list(s.nodes), "residual": s.residual, "length": s.length}
                                 for s in self.suggestions],
+                "anchor_suggestions": [[{"node": a, "anchor": list(p)} for a, p in g]
+                                       for g in self.anchor_suggestions],
                 "warnings": self.warnings}
 
 
@@ -161,17 +169,37 @@ def diagnose(structure: Structure, spec: ControlSpec, *, initial_nodes: np.ndarr
     unmet = [labels[i] for i in np.flatnonzero(per_row > tol * max(1.0, float(np.abs(mu).max())))] \
         if not feasible else []
     suggestions: list[Suggestion] = []
+    anchors: list = []
     if suggest and not feasible:
         suggestions = _suggest(ctrl, N0, Nd0, Gamma, mu, t, max_candidates, tol)
+        if not suggestions:
+            anchors = suggest_anchor_strings(ctrl, N0, Gamma, mu, tol)
     return Diagnostics(m, alpha, rank, redundant, stresses, feasible, res, f"{status} ({solver_status})",
-                       unmet, suggestions, labels, sv, warnings)
+                       unmet, suggestions, anchors, labels, sv, warnings)
+
+
+def _string_column(ctrl: Controller, N: np.ndarray, B: np.ndarray, A: np.ndarray, a: int, b: int | None,
+                   point: np.ndarray | None) -> np.ndarray:
+    """(m,) the column of Gamma a new string from node a to node b, or to the fixed ``point`` (an anchor),
+    would add: the affine map's column for it (the mass matrix does not change). An anchor is a pinned end,
+    so its rows of M^-1 and of H vanish."""
+    ops, nodes = ctrl.ops, ctrl.nodes
+    end = N[:, b] if b is not None else point
+    sv = end - N[:, a]
+    Minv_b = ops.Minv[b] if b is not None else 0.0
+    H_b = ops.H[:, b] if b is not None else 0.0
+    col = sv[:, None] * (ops.Minv[a] - Minv_b)[None, nodes]  # s (x) Ds: the string's own pull
+    if len(ops.act):
+        r = (B.T @ sv) * (H_b - ops.H[:, a])
+        lam = np.linalg.lstsq(A, r, rcond=None)[0]
+        col = col + B @ (lam[:, None] * ops.H[:, nodes])
+    return ctrl.columns(col[None], N)[:, 0]
 
 
 def _suggest(ctrl: Controller, N: np.ndarray, Nd: np.ndarray, Gamma: np.ndarray, mu: np.ndarray, t: float,
              max_candidates: int, tol: float) -> list[Suggestion]:
-    """Try each node pair not yet joined (at least one end free) as a new string: its column of Gamma is
-    the affine map's column for that string (the mass matrix does not change), so a candidate costs one
-    small solve. Returns those that make the program feasible, best first."""
+    """Try each node pair not yet joined (at least one end free) as a new string (one small solve each).
+    Returns those that make the program feasible, best first."""
     s = ctrl.structure
     ops = ctrl.ops
     joined = {tuple(sorted(p)) for p in np.vstack([s.bars, s.strings]).tolist()}
@@ -181,28 +209,81 @@ def _suggest(ctrl: Controller, N: np.ndarray, Nd: np.ndarray, Gamma: np.ndarray,
     pairs = pairs[:max_candidates]
     B = N[:, ops.e1] - N[:, ops.e0]
     A = (B.T @ B) * ops.G if len(ops.act) else np.zeros((0, 0))
-    nodes = ctrl.nodes
-    H = ops.H[:, nodes]
+    lo_ext, hi_ext = _bounds_plus(ctrl, 1)
     out = []
-    lo, hi = ctrl.lo, ctrl.hi
-    lo_ext = np.concatenate([lo, [float(lo.min()) if len(lo) else 0.0]])
-    hi_ext = None if hi is None else np.concatenate([hi, [float(hi.max())]])
     for a, b in pairs:
-        sv = N[:, b] - N[:, a]
-        length = float(np.linalg.norm(sv))
+        length = float(np.linalg.norm(N[:, b] - N[:, a]))
         if length < 1e-9:
             continue
-        Ds = ops.Minv[a] - ops.Minv[b]  # -Cs M^-1 for the new row of Cs
-        col = sv[:, None] * Ds[None, nodes]  # (3, h)
-        if len(ops.act):
-            r = (B.T @ sv) * (ops.H[:, b] - ops.H[:, a])
-            lam = np.linalg.lstsq(A, r, rcond=None)[0]
-            col = col + B @ (lam[:, None] * H)
-        G2 = np.column_stack([Gamma, ctrl.columns(col[None], N)[:, 0]])
+        G2 = np.column_stack([Gamma, _string_column(ctrl, N, B, A, a, b, None)])
         g, ok = _feasible(G2, mu, lo_ext, hi_ext)
         if ok:
             out.append(Suggestion((a, b), float(np.linalg.norm(G2 @ g - mu)), length))
     return sorted(out, key=lambda x: (x.residual > tol, x.length))
+
+
+def anchor_points(N: np.ndarray, margin: float = 0.5) -> np.ndarray:
+    """(k, 3) candidate anchor points, m: the corners, edge midpoints and face centres of the nodes'
+    bounding box grown by ``margin`` of its size (in its plane for a planar structure: 8 points)."""
+    lo, hi = N.min(axis=1), N.max(axis=1)
+    size = max(float(np.max(hi - lo)), 1e-3)
+    lo, hi = lo - margin * size, hi + margin * size
+    planar = np.all(N[2] == N[2, 0])
+    axes = [np.array([lo[d], 0.5 * (lo[d] + hi[d]), hi[d]]) for d in range(3)]
+    if planar:
+        axes[2] = np.array([N[2, 0]])
+    grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(3, -1).T
+    centre = 0.5 * (lo + hi)
+    keep = ~np.all(np.isclose(grid[:, :2 if planar else 3], centre[:2 if planar else 3]), axis=1)
+    return grid[keep]
+
+
+def suggest_anchor_strings(ctrl: Controller, N: np.ndarray, Gamma: np.ndarray, mu: np.ndarray,
+                           tol: float = 1e-8, pairs_of: int = 12, most: int = 6) -> list[tuple[tuple[int, tuple], ...]]:
+    """When no string between existing nodes helps: strings from free nodes to new fixed anchors
+    (:func:`anchor_points`), one or, failing that, two at a time (from the ``pairs_of`` singles that reduce
+    the soft residual most) — the thesis's fix for the D-bar (Sec. 3.8). Returns up to ``most`` sets, each a
+    tuple of (node, anchor point (3,)) strings, that make the program feasible, shortest first."""
+    from .control import bounded_least_squares
+
+    s = ctrl.structure
+    ops = ctrl.ops
+    B = N[:, ops.e1] - N[:, ops.e0]
+    A = (B.T @ B) * ops.G if len(ops.act) else np.zeros((0, 0))
+    cands = [(int(a), tuple(float(v) for v in p)) for a in s.free for p in anchor_points(N)]
+    cols = {c: _string_column(ctrl, N, B, A, c[0], None, np.array(c[1])) for c in cands}
+    found: list[tuple[float, tuple]] = []
+    lo1, hi1 = _bounds_plus(ctrl, 1)
+    scored = []
+    for c in cands:
+        G2 = np.column_stack([Gamma, cols[c]])
+        g, ok = _feasible(G2, mu, lo1, hi1)
+        if ok:
+            found.append((_length(N, [c]), (c,)))
+        else:
+            x, _ = bounded_least_squares(G2, mu, np.ones(len(mu)), 1e-9, lo1, hi1)
+            scored.append((float(np.linalg.norm(G2 @ x - mu)), c))
+    if not found:
+        lo2, hi2 = _bounds_plus(ctrl, 2)
+        best = [c for _, c in sorted(scored)[:pairs_of]]
+        for i in range(len(best)):
+            for j in range(i + 1, len(best)):
+                G3 = np.column_stack([Gamma, cols[best[i]], cols[best[j]]])
+                if _feasible(G3, mu, lo2, hi2)[1]:
+                    found.append((_length(N, [best[i], best[j]]), (best[i], best[j])))
+    return [f for _, f in sorted(found)[:most]]
+
+
+def _length(N: np.ndarray, strings) -> float:
+    return float(sum(np.linalg.norm(np.array(p) - N[:, a]) for a, p in strings))
+
+
+def _bounds_plus(ctrl: Controller, extra: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """The bounds with ``extra`` new strings appended (at the loosest existing bounds)."""
+    lo, hi = ctrl.lo, ctrl.hi
+    lo_e = np.concatenate([lo, np.full(extra, float(lo.min()) if len(lo) else 0.0)])
+    hi_e = None if hi is None else np.concatenate([hi, np.full(extra, float(hi.max()))])
+    return lo_e, hi_e
 
 
 def _feasible(G: np.ndarray, mu: np.ndarray, lo: np.ndarray, hi: np.ndarray | None) -> tuple[np.ndarray, bool]:

@@ -118,10 +118,18 @@ def test_dbar_position_control():
 
 
 def test_dbar_without_added_strings_is_diagnosed_unreachable():
+    """The plain pinned D-bar cannot move n3 off its axis; every node pair is already joined, so the
+    diagnostics suggest strings to new fixed anchors (what the thesis did by hand, Sec. 3.8), and adding the
+    first suggestion makes the program feasible at t = 0."""
     s = presets.build("dbar", {"pinned": [0]})
-    d = diagnose(s, ControlSpec((Objective.make("position", [2], "xy", hold([[0.5], [0.5]])),)))
+    spec = ControlSpec((Objective.make("position", [2], "xy", hold([[0.5], [0.5]])),))
+    d = diagnose(s, spec)
     assert d.rows == 2 and d.strings == 2 and d.rank == 1
     assert not d.feasible and d.unmet == ["y(n3)"]
+    assert d.suggestions == [] and len(d.anchor_suggestions) >= 1
+    (node, point), = d.anchor_suggestions[0]
+    fixed = presets.build("dbar", {"pinned": [0], "anchors": [list(point[:2])], "extra_strings": [[node, 4]]})
+    assert diagnose(fixed, spec, suggest=False).feasible
 
 
 def test_tbar_rank_and_self_stress():
