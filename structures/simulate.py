@@ -115,7 +115,7 @@ class Trajectory:
         out.update(self.extra)
         return out
 
-    def save(self, directory: str | os.PathLike) -> tuple[Path, Path]:
+    def save(self, directory: str | os.PathLike) -> tuple[Path, Path, Path]:
         """Write DIR/trajectory.npz, DIR/summary.json and DIR/structure.json (the structure it ran, so
         that exports need nothing else), each atomically (temporary file, then rename)."""
         from .formats import save_structure
@@ -128,7 +128,7 @@ class Trajectory:
         text = json.dumps(self.summary(), indent=2, allow_nan=False, default=json_default) + "\n"
         atomic_write(summ, lambda f: f.write(text.encode()))
         save_structure(self.structure, d / "structure.json")
-        return npz, summ
+        return npz, summ, d / "structure.json"
 
     @classmethod
     def load(cls, directory: str | os.PathLike) -> "Trajectory":

@@ -25,9 +25,11 @@ def build(ctx: Context) -> None:
                               series=({"label": "t (s)"}, {"label": "node (m)", "stroke": "#1f77b4"},
                                       {"label": "reference (m)", "stroke": "#e6781e", "dash": [6, 4]}),
                               scales=x_scale, title="node coordinate", aspect=1.8)
-        gamma = gui.add_uplot(data=empty, series=({"label": "t (s)"}, {"label": "max gamma (N/m)",
-                                                                      "stroke": "#2ca02c"}),
-                              scales=x_scale, title="force densities (max over strings)", aspect=1.8)
+        gamma = gui.add_uplot(data=(np.zeros(1),) * 4,
+                              series=({"label": "t (s)"}, {"label": "max (N/m)", "stroke": "#2ca02c"},
+                                      {"label": "mean (N/m)", "stroke": "#17becf"},
+                                      {"label": "min (N/m)", "stroke": "#7f7f7f"}),
+                              scales=x_scale, title="force densities over the strings", aspect=1.8)
         err = gui.add_uplot(data=empty, series=({"label": "t (s)"}, {"label": "|error| (m)", "stroke": "#d62728"}),
                             scales=x_scale, title="tracking error", aspect=1.8)
         res = gui.add_uplot(data=empty, series=({"label": "t (s)"}, {"label": "residual (m/s^2)",
@@ -50,7 +52,9 @@ def build(ctx: Context) -> None:
         y = np.array([live.N_samples[i][d, j] for i in idx])
         ref = np.array([live.reference[i][d, j] for i in idx]) if live.reference else np.full(len(idx), np.nan)
         coord.data = (t, y, np.where(np.isfinite(ref), ref, np.nan))
-        gamma.data = (t, np.array([np.max(live.gamma[i]) if len(live.gamma[i]) else 0.0 for i in idx]))
+        G = np.array([live.gamma[i] for i in idx]).reshape(len(idx), -1)
+        if G.shape[1]:
+            gamma.data = (t, G.max(axis=1), G.mean(axis=1), G.min(axis=1))
         if live.reference:
             e = []
             for i in idx:
