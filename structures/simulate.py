@@ -372,7 +372,9 @@ class LiveRun:
             return None, None
         ctrl = self.ctrl
         cs = ctrl.step(t, N, Nd)
-        rho = ctrl.rest_lengths(N, Nd, cs.gamma, self.dt)
+        # the rest lengths that deliver the command: needed now to drive the strings by them; otherwise only
+        # the motor schedule of the record, computed when the arrays are asked for (off the hot path)
+        rho = ctrl.rest_lengths(N, Nd, cs.gamma, self.dt) if self.by_rest else None
         self.gamma_command.append(cs.gamma)
         self.rest_length_command.append(rho)
         self.gamma.append(self.dyn.string_force_densities(N, Nd, rest_length=rho) if self.by_rest else cs.gamma)
@@ -428,7 +430,10 @@ class LiveRun:
                        assemble_ms=np.array(self.assemble_ms[:T]),
                        control_status=np.array(self.control_status[:T], dtype=np.int8),
                        gamma_command=np.array(self.gamma_command[:T]).reshape(-1, s.alpha),
-                       rest_length_command=np.array(self.rest_length_command[:T]).reshape(-1, s.alpha),
+                       rest_length_command=np.array(
+                           [rho if rho is not None else self.ctrl.rest_lengths(N, Nd, g, self.dt) for rho, N, Nd, g in
+                            zip(self.rest_length_command[:T], self.N_samples[:T], self.Nd_samples[:T],
+                                self.gamma_command[:T])]).reshape(-1, s.alpha),
                        reference=np.array(self.reference[:T]).reshape(-1, 3, s.n))
         return out
 
