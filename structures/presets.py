@@ -185,19 +185,13 @@ def _coerce(p: Param, v: Any) -> Any:
     if p.optional and (v is None or (isinstance(v, str) and v.strip().lower() in _NONE)):
         return None
     rng = p.range_text()
-    if p.kind == "float":
+    if p.kind in ("float", "int"):
+        convert, what = (_to_float, "a number") if p.kind == "float" else (_to_int, "an integer")
         try:
-            x = _to_float(v)
+            x = convert(v)
         except _BadValue:
-            raise _BadValue(f"a number{' ' + rng if rng else ''}") from None
-        _check_range(p, x, f"a number {rng}")
-        return x
-    if p.kind == "int":
-        try:
-            x = _to_int(v)
-        except _BadValue:
-            raise _BadValue(f"an integer{' ' + rng if rng else ''}") from None
-        _check_range(p, x, f"an integer {rng}")
+            raise _BadValue(f"{what}{' ' + rng if rng else ''}") from None
+        _check_range(p, x, f"{what} {rng}")
         return x
     if p.kind == "bool":
         if isinstance(v, (bool, np.bool_)):

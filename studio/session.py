@@ -257,32 +257,25 @@ class Session:
         return self.edit(lambda s: statics.prestressed(s, gamma_min=gamma_min), "prestress")
 
     # -- selection -----------------------------------------------------------------------------------------
-    def click_node(self, i: int) -> None:
+    def _toggle(self, name: str, i: int) -> None:
+        """Select ``i`` in the selection list ``name``, or deselect it if it was selected."""
         with self.lock:
-            if i in self.selected_nodes:
-                self.selected_nodes.remove(i)
+            selection = getattr(self, name)
+            if i in selection:
+                selection.remove(i)
             else:
-                self.selected_nodes.append(i)
+                selection.append(i)
         self.draw()
         self.on_change()
+
+    def click_node(self, i: int) -> None:
+        self._toggle("selected_nodes", i)
 
     def click_bar(self, i: int) -> None:
-        with self.lock:
-            if i in self.selected_bars:
-                self.selected_bars.remove(i)
-            else:
-                self.selected_bars.append(i)
-        self.draw()
-        self.on_change()
+        self._toggle("selected_bars", i)
 
     def click_string(self, j: int) -> None:
-        with self.lock:
-            if j in self.selected_strings:
-                self.selected_strings.remove(j)
-            else:
-                self.selected_strings.append(j)
-        self.draw()
-        self.on_change()
+        self._toggle("selected_strings", j)
 
     def select_strings(self, strings: list[int]) -> None:
         with self.lock:
