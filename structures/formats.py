@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import limits
 from .fileio import atomic_write_text
 from .model import (
     DEFAULT_BAR_MASS,
@@ -255,40 +256,10 @@ def _prefixed(prefix: str, exc: StructureError) -> StructureError:
 
 # ====================================================================== reading and writing files
 
-class _DuplicateKey(ValueError):
-    pass
-
-
-def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict:
-    out: dict = {}
-    for key, value in pairs:
-        if key in out:
-            raise _DuplicateKey(key)
-        out[key] = value
-    return out
-
-
 def _read_json(path: str | os.PathLike) -> Any:
-    """Parse a JSON file; every failure (missing, unreadable, not UTF-8, bad JSON) is a StructureError."""
-    label = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise StructureError(f"{label}: file not found") from None
-    except IsADirectoryError:
-        raise StructureError(f"{label}: is a folder, not a file") from None
-    except UnicodeDecodeError as exc:
-        raise StructureError(f"{label}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    except OSError as exc:
-        raise StructureError(f"{label}: cannot read ({exc.strerror or exc})") from None
-    try:
-        return json.loads(text, object_pairs_hook=_no_duplicate_keys)
-    except _DuplicateKey as exc:
-        raise StructureError(f"{label}: invalid JSON: key {exc.args[0]!r} appears twice in one object") from None
-    except json.JSONDecodeError as exc:
-        raise StructureError(f"{label}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
-    except RecursionError:
-        raise StructureError(f"{label}: invalid JSON: nested too deeply") from None
+    """Parse a JSON file; every failure (missing, unreadable, too large, too deep, not UTF-8, bad JSON) is a
+    StructureError. The limits are :mod:`structures.limits`'s."""
+    return limits.read_json(path)
 
 
 def _dumps(value: Any, indent: int = 0, width: int = 100, expand: bool = True) -> str:
