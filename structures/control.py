@@ -780,6 +780,7 @@ def with_twist_damping(spec: ControlSpec, structure: Structure, *, psi: float = 
     """
     p = np.asarray(axis_point, dtype=float)
     a = np.asarray(axis_dir, dtype=float)
+    a = a / np.abs(a).max()  # scaled first: the norm of a 1e300 direction does not overflow
     a = a / np.linalg.norm(a)
     if nodes is None:
         rel = structure.N[:, structure.free].T - p

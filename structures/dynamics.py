@@ -36,7 +36,9 @@ from .model import Structure, StructureError
 
 __all__ = ["Dynamics", "gravity_forces"]
 
-_JIT = dict(cache=True, nogil=True, fastmath=False)
+#: error_model "numpy": a float division by zero gives inf/NaN (caught by the integrators' finiteness check,
+#: which ends the run "diverged") instead of raising ZeroDivisionError out of the compiled loop
+_JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
 
 def gravity_forces(structure: Structure, g: np.ndarray) -> np.ndarray:
@@ -46,7 +48,8 @@ def gravity_forces(structure: Structure, g: np.ndarray) -> np.ndarray:
     centre r = N Cr^T, Eq. 2.22); point masses carry their own weight.
     """
     g = np.asarray(g, dtype=float).reshape(3)
-    node_m = structure.Cr.T @ structure.bar_mass + structure.node_mass
+    half = np.repeat(structure.bar_mass / 2.0, 2)  # Cr^T m: half of each bar's mass at each end
+    node_m = np.bincount(structure.bars.reshape(-1), weights=half, minlength=structure.n) + structure.node_mass
     return g[:, None] * node_m[None, :]
 
 
@@ -82,19 +85,31 @@ def _clusters(structure: Structure) -> _Clusters:
     C = len(ids)
     bar_cluster = np.array([node_cluster[bars[i, 0]] if not pm[bars[i, 0]] else node_cluster[bars[i, 1]]
                             for i in act], dtype=np.int64)
-    M = structure.M
-    Cb = structure.Cb
+    M = structure.mass_matrix_sparse
     node_ptr, bar_ptr, minv_ptr, g_ptr, h_ptr = ([0] for _ in range(5))
     nodes_l, bars_l, minv_l, g_l, h_l, sizes = [], [], [], [], [], []
+    # members of each cluster, in increasing index order (a stable sort: linear in n, not n x clusters)
+    free_c = node_cluster[free]
+    node_groups = np.split(free[np.argsort(free_c, kind="stable")], np.cumsum(np.bincount(free_c, minlength=C))[:-1])
+    bar_groups = np.split(act[np.argsort(bar_cluster, kind="stable")],
+                          np.cumsum(np.bincount(bar_cluster, minlength=C))[:-1]) if len(act) else \
+        [np.zeros(0, dtype=np.int64)] * C
+    diag = M.diagonal()
     for c in range(C):
-        nc = np.flatnonzero(node_cluster == c)
-        bc = act[bar_cluster == c] if len(act) else np.zeros(0, dtype=np.int64)
-        Mc = M[np.ix_(nc, nc)]
+        nc, bc = node_groups[c], bar_groups[c]
+        Mc = np.array([[diag[nc[0]]]]) if len(nc) == 1 else M[nc][:, nc].toarray()  # a point mass: 1 x 1
         try:
             Minv = np.linalg.inv(Mc)
         except np.linalg.LinAlgError:
             raise StructureError(f"nodes[{nc[0]}]: the mass matrix of its bar cluster is singular") from None
-        Cbc = Cb[np.ix_(bc, nc)]
+        Cbc = np.zeros((len(bc), len(nc)))  # Cb restricted to the cluster: -1 at a free first end, +1 second
+        pos = {int(j): q for q, j in enumerate(nc)}
+        for r, i in enumerate(bc):
+            a, b = bars[i]
+            if int(a) in pos:
+                Cbc[r, pos[int(a)]] = -1.0
+            if int(b) in pos:
+                Cbc[r, pos[int(b)]] = 1.0
         H = Cbc @ Minv  # (beta_c, n_c)  Cb_f M_ff^-1
         G = H @ Cbc.T  # (beta_c, beta_c)  Cb_f M_ff^-1 Cb_f^T
         nodes_l.append(nc)
@@ -166,12 +181,19 @@ def _cluster_matrix(N, e0, e1, bars, g_blk, nb_c):
 
 @nb.njit(**_JIT)
 def _solve(A, r):
-    """Solve the (symmetric positive definite) cluster system A x = r; closed form for a single bar."""
+    """Solve the (symmetric positive definite) cluster system A x = r; closed form for a single bar.
+
+    Never raises: a singular or non-finite system (a run blowing up) gives NaN, which the integrators'
+    finiteness check turns into the status "diverged".
+    """
     if A.shape[0] == 1:
         x = np.empty(1)
         x[0] = r[0] / A[0, 0]
         return x
-    return np.linalg.solve(A, r)
+    try:
+        return np.linalg.solve(A, r)
+    except Exception:  # LinAlgError: singular, or infs/NaNs in A
+        return np.full(r.shape[0], np.nan)
 
 
 @nb.njit(**_JIT)
@@ -281,7 +303,10 @@ class Dynamics:
         self._check_regular()
 
     def _check_regular(self) -> None:
-        """Refuse bar frameworks whose multiplier matrix is singular at the reference configuration."""
+        """Refuse bar frameworks whose multiplier matrix is singular at the reference configuration: the
+        structure's own verdict first (:meth:`Structure.check_self_stress`, as ``info`` gives it), then the
+        conditioning of the matrices the kernels solve."""
+        self.structure.check_self_stress()
         cl, s = self.clusters, self.structure
         N = s.N
         for c in range(len(cl.sizes)):
@@ -338,7 +363,7 @@ class Dynamics:
     def energy(self, N: np.ndarray, Nd: np.ndarray) -> tuple[float, float]:
         """(kinetic, potential) energy, J: 1/2 tr(N' M N'^T); 1/2 sum k (|s| - rho)_+^2 - tr(W^T N)."""
         s = self.structure
-        T = 0.5 * float(np.einsum("di,ij,dj->", Nd, s.M, Nd))
+        T = 0.5 * float(np.sum(Nd * (s.mass_matrix_sparse @ Nd.T).T))
         L = np.linalg.norm(N[:, s.strings[:, 1]] - N[:, s.strings[:, 0]], axis=0)
         V = 0.5 * float(np.sum(s.stiffness * np.maximum(L - s.rest_length, 0.0) ** 2)) - float(np.sum(self.W * N))
         return T, V
@@ -346,5 +371,5 @@ class Dynamics:
     def momentum(self, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Linear momentum N' M 1 (3,), kg m/s, and angular momentum about the origin
         sum_ij M_ij n_i x n_j' (3,), kg m^2/s (bar translation plus J b x b', Section 2.3)."""
-        P = Nd @ self.structure.M  # (3, n): column i is sum_j M_ij n_j'
+        P = (self.structure.mass_matrix_sparse @ Nd.T).T  # (3, n): column i is sum_j M_ij n_j' (M symmetric)
         return P.sum(axis=1), np.cross(N.T, P.T).sum(axis=0)

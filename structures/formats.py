@@ -21,7 +21,7 @@ import dataclasses
 import json
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -36,6 +36,7 @@ from .model import (
     DEFAULT_STIFFNESS,
     Structure,
     StructureError,
+    member_lengths,
 )
 
 if TYPE_CHECKING:
@@ -185,22 +186,28 @@ def _required(obj: dict, key: str, where: str) -> Any:
     return obj[key]
 
 
-def _raw(value: Any, where: str) -> Any:
+def _raw(value: Any, where: str, _depth: int = 0, _top: str | None = None) -> Any:
     """Free-form JSON (``meta``, ``control``, preset ``params``), checked to be writable back as strict JSON.
 
     Returns a plain copy: tuples become lists, numpy scalars and arrays become Python numbers and lists.
+    Lists and objects nested deeper than :data:`structures.limits.MAX_JSON_DEPTH` are refused, naming the
+    field (so a 10,000-deep ``meta`` never reaches Python's recursion limit, here or when it is written).
     """
+    top = where if _top is None else _top
+    if _depth >= limits.MAX_JSON_DEPTH and isinstance(value, (dict, list, tuple, np.ndarray)):
+        _fail(top, f"lists and objects nested more than {limits.MAX_JSON_DEPTH} levels deep (at {where[:60]}"
+                   f"{'...' if len(where) > 60 else ''})")
     if isinstance(value, dict):
         out = {}
         for k, v in value.items():
             if not isinstance(k, str):
                 _fail(where, f"object keys must be strings, got {_show(k)}")
-            out[k] = _raw(v, _sub(where, k))
+            out[k] = _raw(v, _sub(where, k), _depth + 1, top)
         return out
     if isinstance(value, np.ndarray):
         value = value.tolist()
     if isinstance(value, (list, tuple)):
-        return [_raw(v, _sub(where, i)) for i, v in enumerate(value)]
+        return [_raw(v, _sub(where, i), _depth + 1, top) for i, v in enumerate(value)]
     if isinstance(value, np.generic):
         value = value.item()
     if value is None or isinstance(value, (str, bool, int)):
@@ -374,9 +381,7 @@ def _labels(value: Any, n: int) -> list[str]:
 
 def _string_lengths(N: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     """String lengths exactly as :meth:`Structure.build` computes its default rest lengths."""
-    if not len(pairs):
-        return np.zeros(0)
-    return np.linalg.norm(N[:, pairs[:, 1]] - N[:, pairs[:, 0]], axis=0)
+    return member_lengths(N, pairs)
 
 
 def _parse_structure(d: Any, require_format: bool) -> Structure:
@@ -561,6 +566,7 @@ def _deployment_reference(traj: dict, where: str, s: Structure, axes_idx: list[i
     x0 = None if traj.get("x0") is None else _number(traj["x0"], _sub(where, "x0"))
     x1 = _number(_opt(traj, "x1", 7.0), _sub(where, "x1"))
     T = _positive(_opt(traj, "duration", 3.0), _sub(where, "duration"), " s")
+    trajectories._check_rates(_sub(where, "duration"), 2.0 * max(abs(x1), abs(x0 or 0.0)), 1.0 / T)
     hold = _number(_opt(traj, "hold", 2.0), _sub(where, "hold"))
     if hold < 0:
         _fail(_sub(where, "hold"), f"must not be negative, got {hold!r} s")
@@ -688,12 +694,9 @@ def _parse_control(d: Any, s: Structure, N0: np.ndarray, Nd0: np.ndarray) -> "Co
         r = _object(c["robust"], "control.robust", ROBUST_FIELDS)
         psi = _number(_opt(r, "twist_psi", 10.0), "control.robust.twist_psi")
         weight = _number(_opt(r, "twist_weight", 0.1), "control.robust.twist_weight")
-        point = np.asarray(_opt(r, "axis_point", [0.0, 0.0, 0.0]), dtype=float)
-        axis = np.asarray(_opt(r, "axis_dir", [1.0, 0.0, 0.0]), dtype=float)
-        for name, v in (("axis_point", point), ("axis_dir", axis)):
-            if v.shape != (3,) or not np.all(np.isfinite(v)):
-                _fail(f"control.robust.{name}", f"expected 3 finite numbers, got {v.tolist()}")
-        if np.linalg.norm(axis) == 0:
+        point = _vector3(_opt(r, "axis_point", [0.0, 0.0, 0.0]), "control.robust.axis_point")
+        axis = _vector3(_opt(r, "axis_dir", [1.0, 0.0, 0.0]), "control.robust.axis_dir")
+        if not np.any(axis):
             _fail("control.robust.axis_dir", "must not be zero")
         if psi <= 0 or weight <= 0:
             _fail("control.robust", f"twist_psi and twist_weight must be positive, got {psi!r}, {weight!r}")
@@ -833,8 +836,9 @@ def _check_run(sc: Scenario) -> None:
         out = _positive(sc.output_dt, "output_dt", " s")
         if out > duration:
             _fail("output_dt", f"must not exceed duration ({duration!r} s), got {out!r} s")
-        every = max(1, round(out / dt))
-        if sc.integrator not in ADAPTIVE_INTEGRATORS and abs(every * dt - out) > 1e-9 * out:
+        ratio = out / dt  # beyond 2^53 (or inf) every float is a whole number; simulate refuses the step count
+        if sc.integrator not in ADAPTIVE_INTEGRATORS and ratio < 2.0**53 \
+                and abs(max(1, round(ratio)) * dt - out) > 1e-9 * out:
             _fail("output_dt", f"must be a whole multiple of dt ({dt!r} s) for {sc.integrator}, got {out!r} s")
     s = sc.structure
     for field in ("initial_nodes", "initial_velocities", "external_forces"):
@@ -867,7 +871,7 @@ def _check_initial_state(sc: Scenario) -> None:
                 _fail(f"initial_nodes[{p}]", f"node {p} is pinned at {s.N[:, p].tolist()} "
                       f"but moved to {N0[:, p].tolist()}")
         if s.beta:
-            lengths = np.linalg.norm(N0 @ s.Cb.T, axis=0)
+            lengths = member_lengths(N0, s.bars)
             bad = np.flatnonzero(np.abs(lengths - s.bar_lengths) > BAR_LENGTH_RTOL * s.bar_lengths)
             if len(bad):
                 i = int(bad[0])
@@ -881,8 +885,21 @@ def _check_initial_state(sc: Scenario) -> None:
                       f"{sc.initial_velocities[:, p].tolist()}")
 
 
-def _scenario_structure(value: Any, base_dir: Path) -> tuple[Structure, str]:
-    """Resolve a scenario's ``structure``: a relative path, an inline object or a preset reference."""
+def _scenario_structure(value: Any, base_dir: Path,
+                        structure_files: Mapping[str, str | os.PathLike] | None = None) -> tuple[Structure, str]:
+    """Resolve a scenario's ``structure``: a relative path, an inline object or a preset reference. With
+    ``structure_files`` a path must be one of its names (read from the path it maps to, errors naming only
+    the name); anything else is refused with the same message whether or not such a file exists."""
+    if isinstance(value, str) and structure_files is not None:
+        if value not in structure_files:
+            names = sorted(structure_files)
+            shown = ", ".join(names[:6]) + (", ..." if len(names) > 6 else "") if names else "none"
+            _fail("structure", f"only these files can be named here ({shown}); put the structure inline "
+                               f"or name a preset")
+        try:
+            return structure_from_dict(limits.read_json(structure_files[value], label=value), source=value), value
+        except StructureError as exc:
+            raise _prefixed("structure", exc) from None
     if isinstance(value, str):
         try:
             return load_structure(base_dir / value), value
@@ -907,17 +924,21 @@ def _optional(obj: dict, key: str) -> Any:
     return obj.get(key)
 
 
-def scenario_from_dict(d: Any, base_dir: str | os.PathLike = ".", source: str = "<dict>") -> Scenario:
+def scenario_from_dict(d: Any, base_dir: str | os.PathLike = ".", source: str = "<dict>", *,
+                       structure_files: Mapping[str, str | os.PathLike] | None = None) -> Scenario:
     """Build a :class:`Scenario` from a ``tensegrity-scenario/1`` object.
 
     ``base_dir`` is the folder relative structure paths are read from (the scenario file's folder).
+    ``structure_files`` (name -> path), when given, confines a ``structure`` path to those names: absolute
+    paths, ``..`` and other names are refused without touching the disk (for scenarios from untrusted
+    clients, such as the studio's uploads).
     Optional fields may be absent or null. Raises StructureError ``"<source>: <field>: <message>"``.
     """
     try:
         obj = _object(d, "", None, "a JSON object at the top level")
         _check_format(obj, SCENARIO_FORMAT, required=True)
         _object(obj, "", SCENARIO_FIELDS)
-        structure, ref = _scenario_structure(_required(obj, "structure", ""), Path(base_dir))
+        structure, ref = _scenario_structure(_required(obj, "structure", ""), Path(base_dir), structure_files)
         n = structure.n
         fields: dict[str, Any] = {}
         for key in ("initial_nodes", "initial_velocities", "external_forces"):

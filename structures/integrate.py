@@ -17,18 +17,18 @@ import numba as nb
 import numpy as np
 from scipy.integrate import DOP853
 
-from .dynamics import Dynamics, _accel, _apply_bar_forces, _cluster_matrix, _solve, _string_gamma
+from .dynamics import _JIT, Dynamics, _accel, _apply_bar_forces, _cluster_matrix, _solve, _string_gamma
 
 __all__ = ["project_state", "rk4", "dop853", "StepResult", "DIVERGED_BAR_ERROR"]
 
-_JIT = dict(cache=True, nogil=True, fastmath=False)
 
 #: a relative bar-length error above this after projection means the run has diverged
 DIVERGED_BAR_ERROR = 1e-6
 
 @nb.njit(**_JIT)
 def _bar_error(N, e0, e1, lsq, bars, rhs):
-    """Largest relative error | |b_i|^2 / l_i^2 - 1 | over the cluster's bars; rhs gets -(|b_i|^2 - l_i^2)/2."""
+    """Largest relative error | |b_i|^2 / l_i^2 - 1 | over the cluster's bars (inf when one is NaN: a state
+    blowing up never passes for converged); rhs gets -(|b_i|^2 - l_i^2)/2."""
     err = 0.0
     for p in range(bars.shape[0]):
         i = bars[p]
@@ -38,8 +38,8 @@ def _bar_error(N, e0, e1, lsq, bars, rhs):
             ss += bd * bd
         rhs[p] = -0.5 * (ss - lsq[i])
         e = abs(ss - lsq[i]) / lsq[i]
-        if e > err:
-            err = e
+        if not e <= err:
+            err = e if e == e else np.inf
     return err
 
 
@@ -146,8 +146,14 @@ def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
                 for j in range(n):
                     N_out[written, d, j] = N[d, j]
                     Nd_out[written, d, j] = Nd[d, j]
+                    if not (np.isfinite(N[d, j]) and np.isfinite(Nd[d, j])):
+                        finite = False
             for j in range(alpha):
                 gamma_out[written, j] = g[j]
+                if not np.isfinite(g[j]):
+                    finite = False
+            if not finite:  # a sample is kept only when all of it is finite
+                return step + 1, written, 1
             written += 1
     return nsteps, written, 0
 
@@ -190,20 +196,26 @@ _STATUS = {1: "diverged: the state became non-finite", 2: "diverged: bar-length 
 
 def rk4(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, dt: float, nsteps: int, *, t0: float = 0.0,
         gamma: np.ndarray | None = None, rest_length: np.ndarray | None = None, out_every: int = 1,
-        project: bool = True, tol: float = 1e-15, bar_error_limit: float = DIVERGED_BAR_ERROR) -> StepResult:
+        project: bool = True, tol: float = 1e-15, bar_error_limit: float = DIVERGED_BAR_ERROR,
+        out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> StepResult:
     """nsteps classical RK4 steps of size dt, s (compiled loop), recording every out_every steps.
 
     gamma: (alpha,) force densities held over the steps (the control input), N/m; None uses the strings'
     elastic law (Eq. A.2) at every stage, with the structure's rest lengths or the (alpha,) ``rest_length``
     commands given (m). project: correct onto the constraints after each step.
+    out: C-contiguous buffers (N_out (m, 3, n), Nd_out (m, 3, n), gamma_out (m, alpha)) with at least
+    nsteps // out_every rows to record into (the result's arrays are views of them); default new arrays.
     """
     s = dyn.structure
     N = np.array(N, dtype=float)
     Nd = np.array(Nd, dtype=float)
     m = nsteps // out_every if out_every > 0 else 0
-    N_out = np.empty((m, 3, s.n))
-    Nd_out = np.empty((m, 3, s.n))
-    g_out = np.empty((m, s.alpha))
+    if out is None:
+        N_out, Nd_out, g_out = np.empty((m, 3, s.n)), np.empty((m, 3, s.n)), np.empty((m, s.alpha))
+    else:
+        N_out, Nd_out, g_out = out
+        if min(len(N_out), len(Nd_out), len(g_out)) < m:
+            raise ValueError(f"rk4: out buffers hold fewer than the {m} samples asked for")
     use_strings = gamma is None
     g = np.zeros(s.alpha) if gamma is None else np.ascontiguousarray(gamma, float)
     strings = dyn.string_args if rest_length is None else (
@@ -220,12 +232,14 @@ def rk4(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, dt: float, nsteps: int, *,
 def dop853(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, t_out: np.ndarray, *, t0: float = 0.0,
            rtol: float = 1e-10, atol: float = 1e-12, gamma: np.ndarray | None = None, project: bool = True,
            max_step: float = np.inf, progress: Callable[[float], None] | None = None,
-           bar_error_limit: float = DIVERGED_BAR_ERROR) -> StepResult:
+           bar_error_limit: float = DIVERGED_BAR_ERROR, max_steps: int | None = None) -> StepResult:
     """Adaptive 8th-order Dormand-Prince (scipy's DOP853) from t0 to t_out[-1], s, sampling at t_out (m,).
 
     After every accepted step the state is projected onto the constraints and the solver restarted from
     the projected state (its derivative recomputed), so the drift never accumulates; the samples are taken
-    from the step's dense output and projected too. progress(t) is called after each step.
+    from the step's dense output and projected too. progress(t) is called after each step. A run that
+    needs more than ``max_steps`` steps (a stiff one: 1e15 N/m strings) stops there, status "diverged";
+    floating-point warnings of a run blowing up are silenced (its status says what happened).
     """
     s = dyn.structure
     free = s.free
@@ -262,41 +276,46 @@ def dop853(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, t_out: np.ndarray, *, t
     N_out = np.empty((m, 3, s.n))
     Nd_out = np.empty((m, 3, s.n))
     g_out = np.empty((m, s.alpha))
-    solver = DOP853(fun, t0, pack(Nfull, Ndfull), float(t_out[-1]), rtol=rtol, atol=atol, max_step=max_step)
     i = 0
     steps = 0
     status = "ok"
-    while i < m:
-        msg = solver.step()
-        steps += 1
-        if solver.status == "failed":
-            status = f"diverged: adaptive step failed at t = {solver.t:.6g} s ({msg})"
-            break
-        if not np.all(np.isfinite(solver.y)):
-            status = "diverged: the state became non-finite"
-            break
-        dense = solver.dense_output()
-        while i < m and t_out[i] <= solver.t + 1e-12 * max(1.0, abs(solver.t)):
-            Nx, Ndx, _ = projected(dense(t_out[i]))
-            N_out[i], Nd_out[i] = Nx, Ndx
-            if gamma is None:
-                _string_gamma(Nx, Ndx, *dyn.string_args, g)
-            g_out[i] = g
-            i += 1
-        Nx, Ndx, err = projected(solver.y)
-        if err > bar_error_limit:
-            status = "diverged: bar-length constraint violation blew up"
-            break
-        if project:
-            solver.y = pack(Nx, Ndx)
-            solver.f = fun(solver.t, solver.y)
-        if progress is not None:
-            progress(solver.t)
-        if solver.status == "finished" and i < m:  # floating-point end effects: take the last state
-            while i < m:
+    with np.errstate(all="ignore"):  # a run blowing up overflows on its way: its status says so
+        solver = DOP853(fun, t0, pack(Nfull, Ndfull), float(t_out[-1]), rtol=rtol, atol=atol, max_step=max_step)
+        while i < m:
+            if max_steps is not None and steps >= max_steps:
+                status = (f"diverged: dop853 took {steps} steps (the limit) by t = {solver.t:.6g} s: too stiff at "
+                          f"rtol {rtol:g}; use rk4 with a small dt")
+                break
+            msg = solver.step()
+            steps += 1
+            if solver.status == "failed":
+                status = f"diverged: adaptive step failed at t = {solver.t:.6g} s ({msg})"
+                break
+            if not np.all(np.isfinite(solver.y)):
+                status = "diverged: the state became non-finite"
+                break
+            dense = solver.dense_output()
+            while i < m and t_out[i] <= solver.t + 1e-12 * max(1.0, abs(solver.t)):
+                Nx, Ndx, _ = projected(dense(t_out[i]))
                 N_out[i], Nd_out[i] = Nx, Ndx
+                if gamma is None:
+                    _string_gamma(Nx, Ndx, *dyn.string_args, g)
                 g_out[i] = g
                 i += 1
+            Nx, Ndx, err = projected(solver.y)
+            if err > bar_error_limit:
+                status = "diverged: bar-length constraint violation blew up"
+                break
+            if project:
+                solver.y = pack(Nx, Ndx)
+                solver.f = fun(solver.t, solver.y)
+            if progress is not None:
+                progress(solver.t)
+            if solver.status == "finished" and i < m:  # floating-point end effects: take the last state
+                while i < m:
+                    N_out[i], Nd_out[i] = Nx, Ndx
+                    g_out[i] = g
+                    i += 1
     Nx, Ndx = (N_out[i - 1], Nd_out[i - 1]) if i else (np.array(N, float), np.array(Nd, float))
     return StepResult(Nx.copy(), Ndx.copy(), t_out[:i], N_out[:i], Nd_out[:i], g_out[:i], status, steps,
                       counter[0])

@@ -10,6 +10,7 @@ field and the figure, before anything large is allocated: a file is read only up
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import stat
@@ -23,6 +24,10 @@ from .model import StructureError
 __all__ = [
     "MAX_JSON_BYTES", "MAX_UPLOAD_BYTES", "MAX_JSON_DEPTH",
     "read_bounded", "check_json_depth", "parse_json", "read_json", "format_bytes",
+    "MAX_STUDIO_RUN_BYTES", "run_sample_bytes",
+    "MAX_RUN_STEPS", "MAX_RUN_BYTES", "trajectory_sample_bytes", "check_run_size",
+    "MAX_RUN_FILE_BYTES", "MAX_NPZ_MEMBERS", "open_bounded", "read_npz",
+    "FPS_RANGE", "SPEED_RANGE", "MAX_VIDEO_FRAMES", "check_playback",
 ]
 
 MAX_JSON_BYTES = 64 * 2**20  # a structure or scenario file read from disk (the T2D1 arm is ~20 kB)
@@ -130,3 +135,228 @@ def read_json(path: str | os.PathLike, label: str | None = None, max_bytes: int 
     """Read and parse a JSON file within the limits (see :func:`read_bounded`, :func:`parse_json`)."""
     label = str(path) if label is None else label
     return parse_json(read_bounded(path, max_bytes, label), label, max_bytes)
+
+
+# ====================================================================== runs kept in memory (the studio)
+
+MAX_STUDIO_RUN_BYTES = 512 * 2**20  # the samples one studio tab keeps of its run (the T2D1 arm: ~65,000)
+SAMPLE_OVERHEAD_BYTES = 1024  # per kept sample: Python objects around the arrays (measured ~880 B)
+
+
+def run_sample_bytes(n: int, alpha: int, closed_loop: bool) -> int:
+    """Bytes one kept sample of a live run costs (``structures.simulate.LiveRun``): float64 node positions
+    and velocities (3 n each) and force densities (alpha); closed loop also the reference (3 n), the
+    command (alpha) and the controller's precomputed references, plus per-object overhead. Measured on the
+    T2D1 arm: 2.6 kB (free response) and 3.9 kB (closed loop) a sample; this gives 2.8 kB and 4.5 kB."""
+    floats = 3 * n * (4 if closed_loop else 2) + alpha * (2 if closed_loop else 1)
+    return 8 * floats + SAMPLE_OVERHEAD_BYTES
+
+
+# ====================================================================== runs (simulate, LiveRun)
+
+MAX_RUN_STEPS = 10**9  # integration steps of one run (the T-bar takes ~4 us a step, the T2D1 arm ~65 us)
+MAX_RUN_BYTES = 2**30  # the samples one run keeps in memory (simulate, LiveRun): 1 GiB
+
+
+def trajectory_sample_bytes(n: int, alpha: int, closed_loop: bool) -> int:
+    """Bytes one sample of a :class:`~structures.simulate.Trajectory` holds: float64 t, N and N' (3 n each),
+    gamma and tension (alpha each), bar error, energies and momenta (8); closed loop also the residual and
+    timings (4), the commands (2 alpha) and the reference (3 n). ``n`` nodes, ``alpha`` strings."""
+    floats = 6 * n + 2 * alpha + 9
+    if closed_loop:
+        floats += 3 * n + 2 * alpha + 4
+    return 8 * floats
+
+
+def check_run_size(duration: float, dt: float, every: int, n: int, alpha: int, closed_loop: bool,
+                   budget: int = MAX_RUN_BYTES, live: bool = False,
+                   hint: str = "use a larger output_dt/--output-dt or a shorter run") -> tuple[int, int]:
+    """(steps, samples kept) of a run of ``duration`` s at step ``dt`` s keeping every ``every``-th step
+    (plus t = 0), refused with a StructureError naming the figures before anything is allocated: more than
+    :data:`MAX_RUN_STEPS` steps, or samples that would take more than ``budget`` bytes
+    (:func:`trajectory_sample_bytes`; with ``live`` also the sample lists of a LiveRun,
+    :func:`run_sample_bytes`)."""
+    steps = duration / dt
+    if not math.isfinite(steps) or steps > MAX_RUN_STEPS:
+        shown = f"{steps:.3g}" if math.isfinite(steps) else "more than 1e308"
+        raise StructureError(f"duration: a {duration:g} s run at dt {dt:g} s would take {shown} steps; the limit "
+                             f"is {MAX_RUN_STEPS:.0e} steps; {hint}")
+    nsteps = int(round(steps))
+    every = max(1, every)
+    samples = nsteps // every + 1 + (nsteps % every != 0)  # t = 0, and a closed loop's final state off the grid
+    each = trajectory_sample_bytes(n, alpha, closed_loop) + (run_sample_bytes(n, alpha, closed_loop) if live else 0)
+    if samples * each > budget:
+        raise StructureError(f"duration: a {duration:g} s run at dt {dt:g} s would keep {samples:,} samples "
+                             f"({format_bytes(samples * each)}); the limit is {format_bytes(budget)} "
+                             f"({budget // each:,} samples of this structure); {hint}")
+    return nsteps, samples
+
+
+# ====================================================================== run folders (Trajectory.load, export)
+
+#: Arrays of one run folder read back into memory (trajectory.npz, uncompressed): what a run may keep
+#: (:data:`MAX_RUN_BYTES`) plus room for the archive's and the arrays' headers.
+MAX_RUN_FILE_BYTES = MAX_RUN_BYTES + 2**20
+MAX_NPZ_MEMBERS = 64  # arrays in one trajectory.npz (a closed-loop run writes 17)
+_NPY_HEADER_BYTES = 10_000  # numpy's own default bound on an .npy header
+_ARRAY_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,63}\.npy")
+
+
+def open_bounded(path: str | os.PathLike, limit: int, label: str | None = None) -> Any:
+    """``path`` opened for binary reading after checking, on the open file itself, that it is a regular
+    file of at most ``limit`` bytes (a device or a pipe is refused, and opening one never blocks).
+    Failures are StructureErrors starting with ``label`` (default: the path), as :func:`read_bounded`'s."""
+    label = str(path) if label is None else label
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    except FileNotFoundError:
+        raise StructureError(f"{label}: file not found") from None
+    except IsADirectoryError:
+        raise StructureError(f"{label}: is a folder, not a file") from None
+    except OSError as exc:
+        raise StructureError(f"{label}: cannot read ({exc.strerror or exc})") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise StructureError(f"{label}: is a folder, not a file")
+        if not stat.S_ISREG(st.st_mode):
+            raise StructureError(f"{label}: not a regular file (devices and pipes are not read)")
+        if st.st_size > limit:
+            raise StructureError(f"{label}: file too large ({format_bytes(st.st_size)}; the limit is "
+                                 f"{format_bytes(limit)})")
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _npy_header(member: Any, name: str, label: str) -> tuple[tuple[int, ...], np.dtype, int]:
+    """(shape, dtype, header length in bytes) of the .npy member open at its start, read from its header
+    alone (numpy.lib.format.read_magic / read_array_header_*), refusing what is not a plain numeric array."""
+    from numpy.lib import format as npy
+
+    version = npy.read_magic(member)
+    if version == (1, 0):
+        shape, _fortran, dtype = npy.read_array_header_1_0(member, max_header_size=_NPY_HEADER_BYTES)
+    elif version == (2, 0):
+        shape, _fortran, dtype = npy.read_array_header_2_0(member, max_header_size=_NPY_HEADER_BYTES)
+    else:
+        raise StructureError(f"{label}: {name}: unsupported .npy format version {version[0]}.{version[1]}")
+    if dtype.hasobject or dtype.fields is not None or dtype.kind not in "biuf":
+        raise StructureError(f"{label}: {name}: holds {dtype} data; only real numbers are read")
+    return tuple(int(x) for x in shape), dtype, member.tell()
+
+
+def _check_zip_directory(f: Any, label: str) -> None:
+    """Refuse an archive whose end record announces more members, or a larger member directory, than
+    :data:`MAX_NPZ_MEMBERS` arrays need, before zipfile builds an object for every entry."""
+    import zipfile
+
+    end_record = getattr(zipfile, "_EndRecData", None)  # zipfile's own reader of the end record (zip64 aware)
+    if end_record is None:  # pragma: no cover - a Python without it: zipfile's own checks remain
+        return
+    end = end_record(f)  # None: not a zip
+    if end is None:
+        raise zipfile.BadZipFile("File is not a zip file")
+    entries, size = end[zipfile._ECD_ENTRIES_TOTAL], end[zipfile._ECD_SIZE]
+    if entries > MAX_NPZ_MEMBERS or size > MAX_NPZ_MEMBERS * 1024:
+        raise StructureError(f"{label}: its directory lists {entries:,} members ({format_bytes(size)}); at "
+                             f"most {MAX_NPZ_MEMBERS} arrays are read")
+    f.seek(0)
+
+
+def read_npz(path: str | os.PathLike, label: str | None = None,
+             limit: int = MAX_RUN_FILE_BYTES) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` archive (``numpy.savez``), read within ``limit`` bytes and trusting nothing.
+
+    Before anything is expanded: the file is regular and at most ``limit`` bytes; the zip directory holds
+    at most :data:`MAX_NPZ_MEMBERS` uniquely named ``NAME.npy`` members, neither encrypted nor compressed
+    other than by deflate, whose uncompressed sizes add up to at most ``limit`` (so a zip bomb is refused
+    unexpanded); each member's .npy header describes a numeric array whose shape x item size is exactly the
+    member's size (so a header claiming 1e11 rows is refused before any allocation). Truncated, empty or
+    damaged archives (bad CRC, broken deflate data) are StructureErrors naming the file and the fault.
+    Returns name (without ``.npy``) -> array.
+    """
+    import zipfile
+    import zlib
+    from numpy.lib import format as npy
+
+    label = str(path) if label is None else label
+    damaged = (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, zlib.error, ValueError, OSError,
+               NotImplementedError, RuntimeError, KeyError, OverflowError)
+    member = ""  # the member being read, for messages
+    with open_bounded(path, limit, label) as f:
+        try:
+            _check_zip_directory(f, label)
+            with zipfile.ZipFile(f) as z:
+                infos = z.infolist()
+                if len(infos) > MAX_NPZ_MEMBERS:
+                    raise StructureError(f"{label}: holds {len(infos):,} members; at most {MAX_NPZ_MEMBERS} "
+                                         f"arrays are read")
+                names = [i.filename for i in infos]
+                for info in infos:
+                    if not _ARRAY_NAME.fullmatch(info.filename):
+                        raise StructureError(f"{label}: unexpected member {info.filename[:80]!r} (an .npz "
+                                             f"holds NAME.npy arrays)")
+                    if names.count(info.filename) > 1:
+                        raise StructureError(f"{label}: member {info.filename!r} appears twice")
+                    if info.flag_bits & 0x1:
+                        raise StructureError(f"{label}: member {info.filename!r} is encrypted")
+                    if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+                        raise StructureError(f"{label}: member {info.filename!r} uses an unsupported "
+                                             f"compression (method {info.compress_type})")
+                total = sum(i.file_size for i in infos)
+                if total > limit:
+                    raise StructureError(f"{label}: its arrays would take {format_bytes(total)} in memory "
+                                         f"(the limit is {format_bytes(limit)}); refused before expanding")
+                for info in infos:
+                    member = info.filename
+                    with z.open(info) as m:
+                        shape, dtype, head = _npy_header(m, info.filename, label)
+                    nbytes = math.prod(shape) * dtype.itemsize
+                    if nbytes > limit or head + nbytes != info.file_size:
+                        raise StructureError(
+                            f"{label}: {info.filename}: its header claims shape {shape} of {dtype} "
+                            f"({format_bytes(nbytes)}) but the member holds {format_bytes(info.file_size)}")
+                out = {}
+                for info in infos:
+                    member = info.filename
+                    with z.open(info) as m:
+                        out[info.filename[:-4]] = npy.read_array(m, allow_pickle=False,
+                                                                 max_header_size=_NPY_HEADER_BYTES)
+                return out
+        except StructureError:
+            raise
+        except damaged as exc:
+            where = f"{member}: damaged" if member else "damaged or not an .npz archive"
+            raise StructureError(f"{label}: {where} ({_one_line(exc)})") from None
+
+
+# ====================================================================== playback (video, replay page)
+
+FPS_RANGE = (1.0, 240.0)  # frames per second of a video or a replay page
+SPEED_RANGE = (1e-4, 1e4)  # simulated seconds per second of playback
+MAX_VIDEO_FRAMES = 108_000  # frames of one video or replay page: an hour at 30 fps
+
+
+def check_playback(duration_s: float, fps: float, speed: float, what: str = "the video") -> int:
+    """The number of frames of a playback of ``duration_s`` simulated seconds at ``fps`` frames per second
+    and ``speed`` (round(duration_s * fps / speed), at least 1), after checking fps within
+    :data:`FPS_RANGE`, speed within :data:`SPEED_RANGE` and the count against :data:`MAX_VIDEO_FRAMES`.
+    StructureErrors start ``fps:``, ``speed:`` or ``frames:``."""
+    for name, v, (lo, hi), unit in (("fps", fps, FPS_RANGE, " frames per second"),
+                                    ("speed", speed, SPEED_RANGE, " (simulated seconds per second)")):
+        if not (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+                and math.isfinite(v) and lo <= v <= hi):
+            raise StructureError(f"{name}: must be a number from {lo:g} to {hi:g}{unit}, got {v!r}")
+    frames = float(duration_s) * float(fps) / float(speed)
+    if not frames <= MAX_VIDEO_FRAMES:
+        raise StructureError(f"frames: {what} of this {duration_s:g} s run at {fps:g} fps and speed {speed:g} "
+                             f"would have {frames:,.0f} frames; the limit is {MAX_VIDEO_FRAMES:,}; raise the "
+                             f"speed or lower the fps")
+    return max(1, int(math.floor(frames + 0.5 + 1e-9)))

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Structure", "State", "StructureError", "connectivity_matrix"]
+__all__ = ["Structure", "State", "StructureError", "connectivity_matrix", "member_lengths", "MAX_DENSE_BYTES"]
 
 #: Defaults for member properties (documented in the README).
 DEFAULT_BAR_MASS = 1.0  # kg
@@ -38,8 +38,40 @@ def _fail(field: str, message: str) -> None:
     raise StructureError(f"{field}: {message}")
 
 
+#: dense matrices (Cb, Cs, Cr, M, Jacobians) larger than this are refused, bytes: they would not fit
+MAX_DENSE_BYTES = 512 * 2**20
+#: the rank of one bar cluster's rigidity matrix (rows x cols x min) is refused above this many operations
+#: (2000 bars x 6000 coordinates, ~2.4e10, takes ~8 s on two cores)
+MAX_RANK_WORK = 3e10
+
+
+def _check_dense(rows: int, cols: int, what: str) -> None:
+    """Refuse a dense float64 rows x cols matrix above :data:`MAX_DENSE_BYTES`, naming the figure."""
+    need = 8 * rows * cols
+    if need > MAX_DENSE_BYTES:
+        raise StructureError(f"{what}: a dense {rows:,} x {cols:,} matrix would take {need / 2**30:.1f} GiB; "
+                             f"the limit is {MAX_DENSE_BYTES / 2**30:.1f} GiB (the structure is too large for it)")
+
+
+def member_lengths(N: np.ndarray, members: np.ndarray) -> np.ndarray:
+    """(m,) lengths of the members (bars or strings, (m, 2) node pairs) at node positions N (3, n), m;
+    as ``np.linalg.norm`` gives them, and without overflow where the squares would (1e300 coordinates give
+    their length, not inf and a warning)."""
+    if not len(members):
+        return np.zeros(0)
+    with np.errstate(over="ignore"):
+        d = N[:, members[:, 1]] - N[:, members[:, 0]]
+        L = np.linalg.norm(d, axis=0)
+    big = np.isinf(L)  # the squares overflowed: take the length without squaring (inf only if it is)
+    if big.any():
+        with np.errstate(over="ignore"):
+            L[big] = np.hypot(np.hypot(d[0, big], d[1, big]), d[2, big])
+    return L
+
+
 def connectivity_matrix(members: np.ndarray, n: int) -> np.ndarray:
     """(m, n) matrix with -1 at each member's first node and +1 at its second (``Cb`` or ``Cs``)."""
+    _check_dense(len(members), n, "connectivity matrix")
     C = np.zeros((len(members), n))
     if len(members):
         rows = np.arange(len(members))
@@ -146,7 +178,7 @@ class Structure:
         z = _as_float_vector(damping, alpha, "strings.damping", DEFAULT_DAMPING)
         if rest_length is None:
             _check_indices(S, n, "strings")
-            rho = np.linalg.norm(Nm[:, S[:, 1]] - Nm[:, S[:, 0]], axis=0) if alpha else np.zeros(0)
+            rho = member_lengths(Nm, S)
         else:
             rho = _as_float_vector(rest_length, alpha, "strings.rest_length", None)
         nm = _as_float_vector(node_mass, n, "node_mass", 0.0)
@@ -245,13 +277,24 @@ class Structure:
                 _fail(where.format(bad[0]), f"must not be negative, got {arr[bad[0]]}")
         if beta:
             lengths = self.bar_lengths
-            bad = np.flatnonzero(lengths <= 1e-12 * max(1.0, float(np.abs(N).max())))
+            scale = max(1.0, float(np.abs(N).max()))
+            bad = np.flatnonzero(lengths <= 1e-12 * scale)
             if len(bad):
                 a, b = self.bars[bad[0]]
-                _fail(f"bars[{bad[0]}]", f"zero length: nodes {a} and {b} coincide")
+                if lengths[bad[0]] == 0:
+                    _fail(f"bars[{bad[0]}]", f"zero length: nodes {a} and {b} coincide")
+                _fail(f"bars[{bad[0]}]", f"length {lengths[bad[0]]:.3g} m is negligible next to the coordinates "
+                                         f"(up to {scale:.3g} m): nodes {a} and {b} nearly coincide")
+            bad = np.flatnonzero(~np.isfinite(lengths))
+            if len(bad):
+                _fail(f"bars[{bad[0]}]", "its length overflows (coordinates too far apart)")
             bad = np.flatnonzero(self.bar_mass <= 0)
             if len(bad):
                 _fail(f"bars[{bad[0]}].mass", "must be positive")
+            bad = np.flatnonzero(~np.isfinite(self.J))
+            if len(bad):
+                _fail(f"bars[{bad[0]}].radius", f"{self.bar_radius[bad[0]]:.3g} m gives an inertia that overflows "
+                                               f"(a bar of length {lengths[bad[0]]:.3g} m)")
         pins = self.pinned
         for i, p in enumerate(pins):
             if not 0 <= p < n:
@@ -268,6 +311,9 @@ class Structure:
         if len(massless):
             _fail(f"nodes[{massless[0]}]", "free node with no mass: it belongs to no bar; pin it or give it a node_mass")
         # A bar with both ends pinned carries no dynamics; it is kept but left out of the solve.
+        if not isinstance(self.meta, dict):
+            _fail("meta", f"expected an object (a dict), got {type(self.meta).__name__}")
+        _check_nesting(self.meta, "meta")
 
     # ------------------------------------------------------------------ derived quantities
     @property
@@ -303,25 +349,40 @@ class Structure:
     @cached_property
     def bar_lengths(self) -> np.ndarray:
         """(beta,) bar lengths l in the reference configuration, m."""
-        return _frozen(np.linalg.norm(self.N @ self.Cb.T, axis=0) if self.beta else np.zeros(0))
+        return _frozen(member_lengths(self.N, self.bars))
 
     @cached_property
     def string_lengths(self) -> np.ndarray:
         """(alpha,) string lengths ||s|| in the reference configuration, m."""
-        return _frozen(np.linalg.norm(self.N @ self.Cs.T, axis=0) if self.alpha else np.zeros(0))
+        return _frozen(member_lengths(self.N, self.strings))
 
     @cached_property
     def J(self) -> np.ndarray:
         """(beta,) J = m/12 + m r^2 / (4 l^2), kg (Eq. 2.12)."""
         m, r, l = self.bar_mass, self.bar_radius, self.bar_lengths
-        return _frozen(m / 12.0 + m * r**2 / (4.0 * l**2))
+        with np.errstate(over="ignore"):  # an absurd radius overflows to inf (refused by validation)
+            return _frozen(m / 12.0 + m * (r / l) ** 2 / 4.0)
+
+    @cached_property
+    def mass_matrix_sparse(self) -> "scipy.sparse.csr_matrix":
+        """The (n, n) mass matrix M of :attr:`M` as a sparse matrix (a few entries per bar), kg: what the
+        dynamics use, so that 10^6 point masses never need the dense n x n matrix."""
+        from scipy.sparse import coo_matrix
+
+        a, b = self.bars[:, 0], self.bars[:, 1]
+        J, q = self.J, self.bar_mass / 4.0  # Cb^T J Cb (J on the diagonal, -J off it) + Cr^T m Cr (m/4 each)
+        rows = np.concatenate([a, b, a, b, np.arange(self.n)])
+        cols = np.concatenate([a, b, b, a, np.arange(self.n)])
+        vals = np.concatenate([J + q, J + q, q - J, q - J, self.node_mass])
+        return coo_matrix((vals, (rows, cols)), shape=(self.n, self.n)).tocsr()
 
     @cached_property
     def M(self) -> np.ndarray:
-        """(n, n) mass matrix M = Cb^T J Cb + Cr^T m Cr (Eq. 2.39b), plus point masses on the diagonal."""
-        M = self.Cb.T @ (self.J[:, None] * self.Cb) + self.Cr.T @ (self.bar_mass[:, None] * self.Cr)
-        M = M + np.diag(self.node_mass)
-        return _frozen(M)
+        """(n, n) mass matrix M = Cb^T J Cb + Cr^T m Cr (Eq. 2.39b), plus point masses on the diagonal, kg.
+        Dense: refused (StructureError with the figure) above :data:`MAX_DENSE_BYTES`; see
+        :attr:`mass_matrix_sparse`."""
+        _check_dense(self.n, self.n, "the mass matrix M")
+        return _frozen(self.mass_matrix_sparse.toarray())
 
     @cached_property
     def pinned_mask(self) -> np.ndarray:
@@ -357,19 +418,88 @@ class Structure:
         return 3 * len(self.free)
 
     @cached_property
+    def _cluster_spectra(self) -> tuple[int, tuple[tuple[np.ndarray, tuple[int, int], np.ndarray], ...], str]:
+        """(single-bar clusters, ((bars, shape, singular values of the rigidity matrix) per larger cluster),
+        why a cluster was not factored ("" when all were)).
+
+        The bars' rigidity matrix (one row per active bar, b_i^T on its free ends) is block diagonal over
+        the bar clusters (bars joined through free nodes share columns, other bars none), so it is factored
+        cluster by cluster: a class-1 structure of 10^5 bars is 10^5 rank-1 blocks, never a dense
+        beta x 3n matrix. A cluster whose block is too large to factor (:data:`MAX_RANK_WORK`) is left out,
+        the reason (naming its first bar and the figure) returned.
+        """
+        singles, blocks, refused = 0, [], ""
+        if len(self.active_bars) == 0 or len(self.free) == 0:
+            return 0, (), ""
+        for bars in self.bar_clusters():
+            if len(bars) == 1:  # a single bar of positive length: one independent constraint
+                singles += 1
+                continue
+            nodes = np.unique(self.bars[bars].reshape(-1))
+            nodes = nodes[~self.pinned_mask[nodes]]
+            rows, cols = len(bars), 3 * len(nodes)
+            work = float(rows) * cols * min(rows, cols)
+            if work > MAX_RANK_WORK or 8 * rows * cols > MAX_DENSE_BYTES:
+                refused = refused or (
+                    f"bars[{bars[0]}]: its bar cluster ({rows:,} bars, {len(nodes):,} free nodes) is too large for "
+                    f"the rank of its rigidity matrix ({work:.2g} operations; the limit is {MAX_RANK_WORK:.2g})")
+                continue
+            col = np.full(self.n, -1)
+            col[nodes] = 3 * np.arange(len(nodes))
+            Jac = np.zeros((rows, cols))
+            for r, i in enumerate(bars):
+                a, b = self.bars[i]
+                v = self.N[:, b] - self.N[:, a]
+                if col[b] >= 0:
+                    Jac[r, col[b]:col[b] + 3] += v
+                if col[a] >= 0:
+                    Jac[r, col[a]:col[a] + 3] -= v
+            blocks.append((bars, (rows, cols), np.linalg.svd(Jac, compute_uv=False)))
+        return singles, tuple(blocks), refused
+
+    @cached_property
     def mechanism_dof(self) -> int:
-        """True degrees of freedom: free coordinates less the independent bar-length constraints."""
-        act = self.active_bars
-        if len(act) == 0:
-            return self.dof
-        Jac = np.zeros((len(act), 3 * self.n))
-        B = self.N @ self.Cb.T
-        for r, i in enumerate(act):
-            a, b = self.bars[i]
-            Jac[r, 3 * b:3 * b + 3] += B[:, i]
-            Jac[r, 3 * a:3 * a + 3] -= B[:, i]
-        cols = np.concatenate([np.arange(3 * j, 3 * j + 3) for j in self.free]) if len(self.free) else []
-        return self.dof - int(np.linalg.matrix_rank(Jac[:, cols])) if len(cols) else 0
+        """True degrees of freedom: free coordinates less the independent bar-length constraints (the rank
+        of the bars' rigidity matrix, summed over the bar clusters; see :meth:`check_self_stress`).
+        A StructureError naming the figure when a cluster is too large to factor (:data:`MAX_RANK_WORK`)."""
+        singles, blocks, refused = self._cluster_spectra
+        if refused:
+            raise StructureError(refused)
+        rank = singles
+        for _, shape, sv in blocks:  # np.linalg.matrix_rank's tolerance
+            rank += int(np.count_nonzero(sv > sv.max(initial=0.0) * max(shape) * np.finfo(float).eps))
+        return self.dof - rank
+
+    @property
+    def mechanism_dof_unavailable(self) -> str:
+        """Why :attr:`mechanism_dof` cannot be computed ("" when it can): a bar cluster too large to factor."""
+        return self._cluster_spectra[2]
+
+    def check_self_stress(self) -> None:
+        """Refuse a bar framework with a self-stress: a cluster whose bar-length constraints are dependent
+        (more bars than its rigidity matrix has rank, to a relative 1e-6), so the bar forces, and with them
+        the dynamics, are not unique. The one verdict that ``info``, ``simulate`` and the studio give
+        (clusters too large to factor are left to the dynamics' own check)."""
+        for bars, _, sv in self._cluster_spectra[1]:
+            if np.count_nonzero(sv > 1e-6 * sv.max(initial=0.0)) < len(bars):
+                raise StructureError(
+                    f"bars[{bars[0]}]: the bars of its cluster ({len(bars)} bars) have a self-stress "
+                    "(redundant length constraints); the bar forces are not unique")
+
+    def bar_clusters(self) -> list[np.ndarray]:
+        """The active bars grouped by cluster (connected through free nodes), each group sorted."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        act, pm = self.active_bars, self.pinned_mask
+        a, b = self.bars[act, 0], self.bars[act, 1]
+        both = ~pm[a] & ~pm[b]
+        adj = coo_matrix((np.ones(int(both.sum())), (a[both], b[both])), shape=(self.n, self.n))
+        _, label = connected_components(adj, directed=False)
+        key = np.where(pm[a], label[b], label[a])  # a bar with a pinned end belongs to its free end's cluster
+        order = np.argsort(key, kind="stable")
+        cuts = np.flatnonzero(np.diff(key[order])) + 1
+        return np.split(act[order], cuts)
 
     @property
     def total_mass(self) -> float:
@@ -400,13 +530,27 @@ class Structure:
             "pinned": len(self.pinned),
             "class": self.class_k,
             "dof": self.dof,
-            "mechanism_dof": self.mechanism_dof,
+            "mechanism_dof": None if self.mechanism_dof_unavailable else self.mechanism_dof,
             "total_mass_kg": self.total_mass,
         }
 
     def __repr__(self) -> str:  # a short one: arrays are long
         return (f"Structure({self.name!r}, n={self.n}, bars={self.beta}, strings={self.alpha}, "
                 f"pinned={len(self.pinned)}, class={self.class_k})")
+
+
+def _check_nesting(value: Any, field: str) -> None:
+    """Refuse lists and dicts nested deeper than :data:`structures.limits.MAX_JSON_DEPTH` (iteratively: a
+    10,000-deep value is measured without recursion), so that ``meta`` can always be written as JSON."""
+    from .limits import MAX_JSON_DEPTH
+
+    stack = [(value, 0)]
+    while stack:
+        v, depth = stack.pop()
+        if isinstance(v, (dict, list, tuple)):
+            if depth >= MAX_JSON_DEPTH:
+                _fail(field, f"lists and objects nested more than {MAX_JSON_DEPTH} levels deep")
+            stack.extend((c, depth + 1) for c in (v.values() if isinstance(v, dict) else v))
 
 
 def _check_indices(members: np.ndarray, n: int, field: str) -> None:

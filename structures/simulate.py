@@ -6,7 +6,9 @@ Everything that shows or saves results (CLI, export, studio) reads :class:`Traje
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import hashlib
 import json
 import os
 import time
@@ -17,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
+from . import limits
 from .dynamics import Dynamics
 from .fileio import atomic_write, json_default
 from .integrate import StepResult, dop853, project_state, rk4
@@ -28,6 +31,10 @@ if TYPE_CHECKING:
 __all__ = ["Trajectory", "simulate", "INTEGRATORS"]
 
 INTEGRATORS = ("rk4", "dop853")
+#: an adaptive run may take at most this many steps per dt of the run (at least DOP853_MIN_STEPS): a stiffer
+#: system (1e15 N/m strings shrink the steps to ~1e-8 s) ends "diverged" with what was computed, not in hours
+DOP853_STEPS_PER_DT = 10
+DOP853_MIN_STEPS = 10_000
 
 
 @dataclasses.dataclass
@@ -81,7 +88,9 @@ class Trajectory:
         return float(np.abs(self.N[:, :, p] - self.structure.N[None, :, p]).max())
 
     def summary(self) -> dict[str, Any]:
-        """Counts, status and quality figures (what summary.json holds)."""
+        """Counts, status and quality figures (what summary.json holds), sealed with the SHA-256 of the
+        arrays (:func:`arrays_sha256`) and of the structure's file text (:func:`structure_sha256`), which
+        :meth:`load` checks."""
         s = self.structure
         E0 = float(self.energy[0]) if len(self.energy) else 0.0
         drift = float(np.abs(self.energy - E0).max()) if len(self.energy) else 0.0
@@ -105,6 +114,8 @@ class Trajectory:
             "wall_time_s": self.wall_time_s,
             "realtime_factor": simulated / self.wall_time_s if self.wall_time_s > 0 else None,
             "warnings": list(self.warnings),
+            "structure_sha256": structure_sha256(s),
+            "arrays_sha256": arrays_sha256(self.arrays()),
         }
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -116,61 +127,219 @@ class Trajectory:
         return out
 
     def save(self, directory: str | os.PathLike) -> tuple[Path, Path, Path]:
-        """Write DIR/trajectory.npz, DIR/summary.json and DIR/structure.json (the structure it ran, so
-        that exports need nothing else), each atomically (temporary file, then rename)."""
+        """Write DIR/trajectory.npz, DIR/structure.json (the structure it ran, so that exports need nothing
+        else) and, last, DIR/summary.json, each atomically (temporary file, then rename).
+
+        The run folder is one unit through its seal: summary.json, renamed in last, records the SHA-256 of
+        the arrays and of structure.json, and :meth:`load` refuses a folder whose files do not match it. A
+        kill between the renames therefore leaves a folder that is refused (new arrays, old summary), never
+        one read as a mix; a folder is not swapped whole because run folders also hold the user's exports
+        (the default --out) and may be any folder (``--out .``). Temporaries of killed writers are swept by
+        :func:`structures.fileio.atomic_path`.
+        """
         from .formats import save_structure
 
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        npz = d / "trajectory.npz"
-        summ = d / "summary.json"
-        atomic_write(npz, lambda f: np.savez_compressed(f, **self.arrays()))
+        npz, summ, struct = d / "trajectory.npz", d / "summary.json", d / "structure.json"
         text = json.dumps(self.summary(), indent=2, allow_nan=False, default=json_default) + "\n"
+        atomic_write(npz, lambda f: np.savez_compressed(f, **self.arrays()))
+        save_structure(self.structure, struct)
         atomic_write(summ, lambda f: f.write(text.encode()))
-        save_structure(self.structure, d / "structure.json")
-        return npz, summ, d / "structure.json"
+        return npz, summ, struct
 
     @classmethod
     def load(cls, directory: str | os.PathLike) -> "Trajectory":
-        """Read a run written by :meth:`save` back (arrays, status and figures from summary.json)."""
-        from .formats import load_structure
+        """Read a run written by :meth:`save` back (arrays, status and figures from summary.json), trusting
+        nothing: file sizes are checked before reading (:func:`structures.limits.read_npz`: a zip bomb or an
+        .npy header claiming absurd sizes is refused unexpanded), summary.json's fields are type-checked,
+        every array's shape is checked against structure.json's nodes and strings and the sample count,
+        node data must be finite and t increasing, and the arrays and structure.json must be the ones the
+        summary's seal records. Every failure is a one-line StructureError naming the file and the fault.
+        """
+        from .formats import structure_from_dict
 
         d = Path(directory)
-        for name in ("trajectory.npz", "structure.json"):
-            if not (d / name).is_file():
+        for name in ("trajectory.npz", "structure.json", "summary.json"):
+            if not os.path.lexists(d / name):
                 raise StructureError(f"{d}: not a run directory (no {name}; write one with tensegrity simulate)")
-        structure = load_structure(d / "structure.json")
-        try:
-            with np.load(d / "trajectory.npz") as z:
-                arrays = {k: z[k] for k in z.files}
-        except (OSError, ValueError) as exc:
-            raise StructureError(f"{d / 'trajectory.npz'}: cannot be read ({exc})") from None
-        summary: dict[str, Any] = {}
-        if (d / "summary.json").is_file():
-            try:
-                summary = json.loads((d / "summary.json").read_text())
-            except (OSError, ValueError) as exc:
-                raise StructureError(f"{d / 'summary.json'}: cannot be read ({exc})") from None
-        core = ("t", "N", "Nd", "gamma", "tension", "bar_error", "energy", "kinetic", "momentum",
-                "angular_momentum")
-        missing = [k for k in core if k not in arrays]
-        if missing:
-            raise StructureError(f"{d / 'trajectory.npz'}: missing arrays {', '.join(missing)}")
-        T, n = arrays["N"].shape[0], structure.n
-        if arrays["N"].shape != (T, 3, n) or arrays["gamma"].shape != (T, structure.alpha):
-            raise StructureError(f"{d / 'trajectory.npz'}: arrays do not fit structure.json "
-                                 f"({n} nodes, {structure.alpha} strings)")
-        traj = cls(structure=structure, **{k: arrays[k] for k in core})
-        traj.extra = {k: v for k, v in arrays.items() if k not in core}
-        traj.status = summary.get("status", "ok")
-        traj.integrator = summary.get("integrator", "rk4")
-        traj.dt = float(summary.get("dt_s", 0.0))
-        traj.duration = float(summary.get("duration_s", 0.0))
-        traj.steps = int(summary.get("steps", 0))
-        traj.evaluations = int(summary.get("evaluations", 0))
-        traj.wall_time_s = float(summary.get("wall_time_s", 0.0))
-        traj.warnings = list(summary.get("warnings", []))
+        summary = _read_run_summary(d / "summary.json")
+        label = str(d / "structure.json")
+        text = limits.read_bounded(d / "structure.json", limits.MAX_JSON_BYTES, label)
+        if hashlib.sha256(text).hexdigest() != summary["structure_sha256"]:
+            raise StructureError(f"{label}: changed after the run (it is not the structure summary.json "
+                                 f"records); restore it, or simulate again")
+        structure = structure_from_dict(limits.parse_json(text, label), source=label)
+        label = str(d / "trajectory.npz")
+        arrays = limits.read_npz(d / "trajectory.npz", label)
+        T = _check_run_arrays(arrays, structure, label)
+        if arrays_sha256(arrays) != summary["arrays_sha256"] or summary["samples"] != T:
+            raise StructureError(f"{label}: does not match {d / 'summary.json'} (another run's, or a save that "
+                                 f"was interrupted); simulate again")
+        core = {k: arrays.pop(k).astype(float, copy=False) for k in _CORE_ARRAYS}
+        traj = cls(structure=structure, **core)
+        traj.extra = arrays
+        traj.status, traj.integrator = summary["status"], summary["integrator"]
+        traj.dt, traj.duration, traj.wall_time_s = summary["dt_s"], summary["duration_s"], summary["wall_time_s"]
+        traj.steps, traj.evaluations = summary["steps"], summary["evaluations"]
+        traj.warnings = list(summary["warnings"])
         return traj
+
+
+def structure_sha256(structure: Structure) -> str:
+    """SHA-256 (hex) of the structure's ``tensegrity-structure/1`` file text, as :meth:`Trajectory.save`
+    writes it to structure.json."""
+    from .formats import structure_to_json
+
+    return hashlib.sha256(structure_to_json(structure).encode("utf-8")).hexdigest()
+
+
+def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 (hex) of named arrays: each name, dtype, shape and bytes, in name order."""
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}\0{a.dtype.str}\0{a.shape}\0".encode())
+        h.update(a.reshape(-1).view(np.uint8))
+    return h.hexdigest()
+
+
+#: The arrays of trajectory.npz: name -> (shape over T samples, n nodes and alpha strings; what the values
+#: may be: "finite", "nan" (finite or NaN: no target), "status" (control_status codes 0, 1, 2)).
+_CORE_ARRAYS: dict[str, tuple[tuple[str | int, ...], str]] = {
+    "t": (("T",), "finite"), "N": (("T", 3, "n"), "finite"), "Nd": (("T", 3, "n"), "finite"),
+    "gamma": (("T", "alpha"), "finite"), "tension": (("T", "alpha"), "finite"),
+    "bar_error": (("T",), "finite"), "energy": (("T",), "finite"), "kinetic": (("T",), "finite"),
+    "momentum": (("T", 3), "finite"), "angular_momentum": (("T", 3), "finite"),
+}
+_CLOSED_LOOP_ARRAYS: dict[str, tuple[tuple[str | int, ...], str]] = {
+    "residual": (("T",), "finite"), "solve_ms": (("T",), "finite"), "assemble_ms": (("T",), "finite"),
+    "control_status": (("T",), "status"), "gamma_command": (("T", "alpha"), "finite"),
+    "rest_length_command": (("T", "alpha"), "finite"), "reference": (("T", 3, "n"), "nan"),
+}
+
+
+def _check_run_arrays(arrays: dict[str, np.ndarray], s: Structure, label: str) -> int:
+    """The number of samples T, after checking that ``arrays`` are exactly a run's (the core arrays, and
+    the closed-loop ones all or none) with shapes fitting ``s`` and T, numeric types, finite node data
+    (NaN only where a target may be absent) and increasing times."""
+    missing = [k for k in _CORE_ARRAYS if k not in arrays]
+    if missing:
+        raise StructureError(f"{label}: missing arrays {', '.join(missing)}")
+    unknown = [k for k in arrays if k not in _CORE_ARRAYS and k not in _CLOSED_LOOP_ARRAYS]
+    if unknown:
+        raise StructureError(f"{label}: unexpected array {unknown[0]!r} (a run holds "
+                             f"{', '.join([*_CORE_ARRAYS, *_CLOSED_LOOP_ARRAYS])})")
+    loop = [k for k in _CLOSED_LOOP_ARRAYS if k in arrays]
+    if loop and len(loop) != len(_CLOSED_LOOP_ARRAYS):
+        absent = [k for k in _CLOSED_LOOP_ARRAYS if k not in arrays]
+        raise StructureError(f"{label}: closed-loop arrays incomplete (no {', '.join(absent)})")
+    t = arrays["t"]
+    if t.ndim != 1:
+        raise StructureError(f"{label}: t: expected one time per sample, got shape {t.shape}")
+    T = len(t)
+    if T == 0:
+        raise StructureError(f"{label}: holds no samples")
+    sizes = {"T": T, "n": s.n, "alpha": s.alpha}
+    for name, (dims, values) in {**_CORE_ARRAYS, **_CLOSED_LOOP_ARRAYS}.items():
+        if name not in arrays:
+            continue
+        a = arrays[name]
+        shape = tuple(sizes.get(x, x) for x in dims)
+        if a.shape != shape:
+            raise StructureError(f"{label}: {name}: shape {a.shape} does not fit {T} samples of structure.json "
+                                 f"({s.n} nodes, {s.alpha} strings): expected {shape}")
+        if values == "status":
+            if a.dtype.kind not in "iu" or not np.isin(a, (0, 1, 2)).all():
+                raise StructureError(f"{label}: {name}: expected codes 0, 1 or 2 (whole numbers)")
+            continue
+        if a.dtype.kind != "f":
+            raise StructureError(f"{label}: {name}: expected floating-point numbers, got {a.dtype}")
+        bad = np.isinf(a) if values == "nan" else ~np.isfinite(a)
+        if bad.any():
+            k = int(np.argmax(bad.reshape(T, -1).any(axis=1)))
+            what = "NaN" if np.isnan(a[k][bad[k]]).any() else "infinite values"
+            raise StructureError(f"{label}: {name}[{k}] holds {what}{_at_time(t, k, name)}; a run's data "
+                                 f"must be finite numbers")
+    step = np.diff(t)
+    if (step <= 0).any():
+        k = int(np.argmax(step <= 0)) + 1
+        raise StructureError(f"{label}: t[{k}] = {t[k]:.17g} s does not come after t[{k - 1}] = {t[k - 1]:.17g} s")
+    return T
+
+
+def _at_time(t: np.ndarray, k: int, name: str) -> str:
+    return "" if name == "t" else f" (t = {t[k]:.6g} s)"
+
+
+#: summary.json fields Trajectory.load reads, and their types: "text", "number" (finite), "seconds" (finite,
+#: >= 0), "count" (whole number >= 0), "texts" (list of text), "sha256" (64 hex digits).
+_SUMMARY_FIELDS = {
+    "status": "text", "integrator": "text", "dt_s": "seconds", "duration_s": "seconds",
+    "samples": "count", "steps": "count", "evaluations": "count", "wall_time_s": "seconds",
+    "warnings": "texts", "structure_sha256": "sha256", "arrays_sha256": "sha256",
+}
+#: figures summary.json may hold that load does not use, type-checked all the same
+_SUMMARY_FIGURES = ("simulated_s", "max_bar_length_error_m", "max_joint_error_m", "max_pin_error_m",
+                    "energy_initial_J", "energy_drift_J", "energy_drift_relative")
+
+
+def _summary_value(value: Any, kind: str) -> str | None:
+    """Why ``value`` is not of ``kind`` (see :data:`_SUMMARY_FIELDS`), or None when it is."""
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind == "text":
+        return None if isinstance(value, str) else "expected text"
+    if kind == "texts":
+        ok = isinstance(value, list) and all(isinstance(w, str) for w in value)
+        return None if ok else "expected a list of texts"
+    if kind == "sha256":
+        ok = isinstance(value, str) and len(value) == 64 and all(c in "0123456789abcdef" for c in value)
+        return None if ok else "expected a SHA-256 (64 hex digits)"
+    if kind == "count":
+        ok = isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 2**63
+        return None if ok else "expected a whole number >= 0"
+    if not number or not abs(value) <= 1e300:  # NaN, infinities and whole numbers beyond any float
+        return "expected a finite number"
+    return "expected a number >= 0" if kind == "seconds" and value < 0 else None
+
+
+def _read_run_summary(path: Path) -> dict[str, Any]:
+    """summary.json read within the limits with every field Trajectory.load uses type-checked."""
+    label = str(path)
+    summary = limits.read_json(path, label)
+    if not isinstance(summary, dict):
+        raise StructureError(f"{label}: expected a JSON object, got {type(summary).__name__}")
+    for key in ("arrays_sha256", "structure_sha256"):
+        if key not in summary:
+            raise StructureError(f"{label}: no {key} (written before run folders were sealed, or edited); "
+                                 f"simulate the run again")
+    for key, kind in _SUMMARY_FIELDS.items():
+        if key not in summary:
+            raise StructureError(f"{label}: {key}: missing")
+        why = _summary_value(summary[key], kind)
+        if why:
+            raise StructureError(f"{label}: {key}: {why}, got {_short(summary[key])}")
+    for key in _SUMMARY_FIGURES:
+        why = _summary_value(summary[key], "number") if key in summary else None
+        if why:
+            raise StructureError(f"{label}: {key}: {why}, got {_short(summary[key])}")
+    for key in ("structure", "control"):
+        if key in summary and not isinstance(summary[key], dict):
+            raise StructureError(f"{label}: {key}: expected an object, got {_short(summary[key])}")
+    status = summary["status"]
+    if status != "ok" and not status.startswith("diverged"):
+        raise StructureError(f"{label}: status: expected 'ok' or 'diverged: ...', got {_short(status)}")
+    if summary["integrator"] not in INTEGRATORS:
+        raise StructureError(f"{label}: integrator: expected one of {', '.join(INTEGRATORS)}, "
+                             f"got {_short(summary['integrator'])}")
+    summary["dt_s"], summary["duration_s"] = float(summary["dt_s"]), float(summary["duration_s"])
+    summary["wall_time_s"] = float(summary["wall_time_s"])
+    return summary
+
+
+def _short(value: Any, width: int = 60) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def _node_matrix(value: Any, n: int, field: str) -> np.ndarray | None:
@@ -245,7 +414,13 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     if integrator not in INTEGRATORS:
         raise StructureError(f"integrator: unknown '{integrator}' (expected one of {', '.join(INTEGRATORS)})")
     output_dt = dt if output_dt is None else float(output_dt)
-    out_every = max(1, int(round(output_dt / dt)))
+    if not (np.isfinite(output_dt) and 0 < output_dt):
+        raise StructureError(f"output_dt: must be a positive number of seconds, got {output_dt}")
+    out_every = max(1, int(round(min(output_dt / dt, float(limits.MAX_RUN_STEPS) + 1))))
+    if control is not None and integrator != "rk4":
+        raise StructureError("integrator: closed-loop runs use rk4 (the controller acts once per step)")
+    nsteps, _ = limits.check_run_size(duration, dt, out_every, s.n, s.alpha, control is not None,
+                                      live=control is not None)
     if integrator == "rk4" and abs(out_every * dt - output_dt) > 1e-9 * output_dt:
         raise StructureError(f"output_dt: must be a multiple of dt ({dt} s) for rk4, got {output_dt}")
     W = _node_matrix(W, s.n, "external_forces")
@@ -257,12 +432,12 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     dyn = Dynamics(s, W=W, gravity=gravity)
     N0, Nd0 = initial_state(dyn, _node_matrix(initial_nodes, s.n, "initial_nodes"),
                             _node_matrix(initial_velocities, s.n, "initial_velocities"), warnings)
-    nsteps = int(round(duration / dt))
     if abs(nsteps * dt - duration) > 1e-9 * duration:
         warnings.append(f"duration: {duration} s is not a whole number of steps; ran {nsteps * dt:.12g} s")
-    if control is not None and integrator != "rk4":
-        raise StructureError("integrator: closed-loop runs use rk4 (the controller acts once per step)")
+    # an initial state whose energy or momentum overflows is refused before the run
+    _cut_at_overflow(_trajectory(dyn, np.zeros(1), N0[None], Nd0[None], dyn.string_force_densities(N0, Nd0)[None]))
     wall0 = time.perf_counter()
+    extra: dict[str, np.ndarray] = {}
     if control is not None:
         from .control import Controller
 
@@ -272,56 +447,84 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     else:
         t_out = dt * out_every * np.arange(1, nsteps // out_every + 1)
         cb = (lambda t: progress(min(1.0, t / duration), t)) if progress else None
-        res = dop853(dyn, N0, Nd0, t_out, rtol=rtol, atol=atol, progress=cb)
+        r = dop853(dyn, N0, Nd0, t_out, rtol=rtol, atol=atol, progress=cb,
+                   max_steps=min(limits.MAX_RUN_STEPS, max(DOP853_MIN_STEPS, DOP853_STEPS_PER_DT * nsteps)))
+        res = dataclasses.replace(
+            r, t=np.concatenate([[0.0], r.t]), N_out=np.concatenate([N0[None], r.N_out]),
+            Nd_out=np.concatenate([Nd0[None], r.Nd_out]),
+            gamma_out=np.concatenate([dyn.string_force_densities(N0, Nd0)[None], r.gamma_out]))
     wall = time.perf_counter() - wall0
-    t = np.concatenate([[0.0], res.t])
-    N = np.concatenate([N0[None], res.N_out])
-    Nd = np.concatenate([Nd0[None], res.Nd_out])
-    if control is None:
-        g0 = dyn.string_force_densities(N0, Nd0)
-        gamma = np.concatenate([g0[None], res.gamma_out])
-        extra = {}
-    else:
-        gamma = res.gamma_out
-    traj = _trajectory(dyn, t, N, Nd, gamma)
+    traj = _trajectory(dyn, res.t, res.N_out, res.Nd_out, res.gamma_out)
     traj.extra = extra
     traj.status, traj.integrator, traj.dt, traj.duration = res.status, integrator, dt, float(duration)
     traj.steps, traj.evaluations, traj.wall_time_s, traj.warnings = res.steps, res.evaluations, wall, warnings
+    traj = _cut_at_overflow(traj)
     if progress is not None:
-        progress(1.0, float(t[-1]))
+        progress(1.0, float(traj.t[-1]))
+    return traj
+
+
+def _figures_finite(traj: Trajectory) -> np.ndarray:
+    """(T,) True where every derived figure of a sample (tensions, energies, momenta) is a finite number
+    (a state can be finite while they overflow: 1e200 m/s squared)."""
+    ok = np.isfinite(traj.tension).all(axis=1) & np.isfinite(traj.bar_error) & np.isfinite(traj.kinetic)
+    ok &= np.isfinite(traj.momentum).all(axis=1) & np.isfinite(traj.angular_momentum).all(axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ok &= np.isfinite(traj.energy) & np.isfinite(traj.energy - traj.energy[0])  # the drift too
+    return ok
+
+
+def _cut_at_overflow(traj: Trajectory) -> Trajectory:
+    """The trajectory up to the last sample whose figures are finite, status "diverged" when cut there (so
+    that summary.json never holds an infinity); a StructureError when already the initial state overflows."""
+    ok = _figures_finite(traj)
+    if ok.all():
+        return traj
+    k = int(np.argmin(ok))
+    t_cut = float(traj.t[k])
+    if k == 0:
+        s = traj.structure
+        raise StructureError("initial state: its energy or momentum overflows (string stiffness up to "
+                             f"{float(s.stiffness.max(initial=0.0)):.3g} N/m, velocities up to "
+                             f"{float(np.abs(traj.Nd[0]).max()):.3g} m/s, coordinates up to "
+                             f"{float(np.abs(traj.N[0]).max()):.3g} m)")
+    for f in ("t", "N", "Nd", "gamma", "tension", "bar_error", "energy", "kinetic", "momentum", "angular_momentum"):
+        setattr(traj, f, getattr(traj, f)[:k])
+    traj.extra = {name: v[:k] for name, v in traj.extra.items()}
+    if traj.status == "ok":
+        traj.status = f"diverged: the energy overflowed at t = {t_cut:.6g} s"
     return traj
 
 
 def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.ndarray, dt: float,
                      nsteps: int, out_every: int, progress: Callable[[float, float], None] | None
                      ) -> tuple[StepResult, dict[str, np.ndarray]]:
-    """Controller and RK4 step by step (a :class:`LiveRun`), keeping every out_every-th sample."""
-    run = LiveRun(dyn, ctrl, N0, Nd0, dt, horizon=nsteps)
+    """Controller and RK4 step by step (a :class:`LiveRun`), keeping every out_every-th sample and the
+    last state; the result's arrays start with sample 0 (t = 0)."""
+    run = LiveRun(dyn, ctrl, N0, Nd0, dt, horizon=nsteps, keep_every=out_every)
     report = max(1, nsteps // 100)
     while run.steps < nsteps and run.status == "ok":
         run.advance(min(report, nsteps - run.steps))
         if progress is not None:
             progress(run.steps / nsteps, run.steps * dt)
-    keep = np.arange(0, len(run.t), out_every)
-    if keep[-1] != len(run.t) - 1:
-        keep = np.append(keep, len(run.t) - 1)
+    run.finish()
     arr = run.arrays()
-    result = StepResult(run.N, run.Nd, arr["t"][keep][1:], arr["N"][keep][1:], arr["Nd"][keep][1:],
-                        arr["gamma"][keep], run.status, run.steps, 4 * run.steps)
-    extra = {k: arr[k][keep] for k in ("residual", "solve_ms", "assemble_ms", "control_status",
-                                         "gamma_command", "reference")}
-    extra["rest_length_command"] = arr["rest_length_command"][keep]
-    return result, extra
+    result = StepResult(run.N, run.Nd, arr.pop("t"), arr.pop("N"), arr.pop("Nd"), arr.pop("gamma"),
+                        run.status, run.steps, 4 * run.steps)
+    return result, arr
 
 
 _BLAS = ThreadpoolController()
 
 
+@contextlib.contextmanager
 def _single_threaded_blas():
     """The controller's matrices are small: threaded BLAS only adds hand-offs (and stalls badly when another
     process holds the other core: a 33 x 33 Cholesky solve took 3.6 ms instead of 20 us), so the closed
-    loop runs with one BLAS thread."""
-    return _BLAS.limit(limits=1, user_api="blas")
+    loop runs with one BLAS thread. Floating-point warnings are silenced too: a run that blows up overflows
+    on its way, and what it becomes is reported by its status ("diverged"), not by numpy's warnings."""
+    with _BLAS.limit(limits=1, user_api="blas"), np.errstate(all="ignore"):
+        yield
 
 
 class LiveRun:
@@ -332,19 +535,32 @@ class LiveRun:
     ``len(t)`` entries of every list are complete.
 
     Sample m holds the state at t_m and the gamma applied from t_m on (so sample 0 is the initial state).
+    A closed loop may keep only every ``keep_every``-th step (:meth:`finish` adds the last state); the
+    controller still acts at every step. With ``horizon`` (steps) the run's size is checked up front
+    (:func:`structures.limits.check_run_size` against ``budget`` bytes): an oversize run is a StructureError
+    before anything is allocated, and the controller's references are tabulated once when they fit.
     """
 
     CODES = {"solved": 0, "fallback": 1, "soft": 2}
 
     def __init__(self, dyn: Dynamics, ctrl: "Controller | None", N0: np.ndarray, Nd0: np.ndarray, dt: float,
-                 horizon: int | None = None):
+                 horizon: int | None = None, keep_every: int = 1, budget: int = limits.MAX_RUN_BYTES):
         self.dyn, self.ctrl, self.dt = dyn, ctrl, float(dt)
+        if keep_every < 1 or (ctrl is None and keep_every != 1):
+            raise ValueError("LiveRun: keep_every must be 1, or at least 1 for a closed loop")
+        self.keep_every = int(keep_every)
+        if horizon is not None:
+            s = dyn.structure
+            limits.check_run_size(horizon * self.dt, self.dt, self.keep_every, s.n, s.alpha, ctrl is not None,
+                                  budget=budget, live=True)
         self.N, self.Nd = np.array(N0, dtype=float), np.array(Nd0, dtype=float)
         self.status = "ok"
         self.steps = 0
         self.by_rest = ctrl is not None and ctrl.spec.actuation == "rest_length"
-        if ctrl is not None and horizon is not None:
-            ctrl.precompute(self.dt * np.arange(horizon + 1))
+        if ctrl is not None and horizon is not None and \
+                (horizon + 1) * _reference_bytes(ctrl) <= budget // 4:  # else evaluated step by step
+            with np.errstate(all="ignore"):
+                ctrl.precompute(self.dt * np.arange(horizon + 1))
         self.t: list[float] = []
         self.N_samples: list[np.ndarray] = []
         self.Nd_samples: list[np.ndarray] = []
@@ -356,35 +572,50 @@ class LiveRun:
         self.assemble_ms: list[float] = []
         self.control_status: list[int] = []
         self.reference: list[np.ndarray] = []
+        self._unrecorded: dict[str, Any] | None = None
         with _single_threaded_blas():
             self._pending = self._sample()  # the controller's answer for the current state
 
     def _sample(self):
-        """Record the current state (and, closed loop, the controller's answer there); returns what the
-        next step needs: (gamma or None, rest lengths or None)."""
+        """Take the current state (and, closed loop, the controller's answer there) and record it when the
+        step is one to keep; returns what the next step needs: (gamma or None, rest lengths or None)."""
         t = self.steps * self.dt
         N, Nd = self.N, self.Nd
-        self.N_samples.append(N)
-        self.Nd_samples.append(Nd)
         if self.ctrl is None:
-            self.gamma.append(self.dyn.string_force_densities(N, Nd))
-            self.t.append(t)  # last: readers count the samples by len(t)
+            self._unrecorded = {"N_samples": N, "Nd_samples": Nd, "gamma": self.dyn.string_force_densities(N, Nd)}
+            self._record(t)
             return None, None
         ctrl = self.ctrl
         cs = ctrl.step(t, N, Nd)
+        if not (np.isfinite(cs.residual) and np.all(np.isfinite(cs.gamma))):  # gains or targets far too large
+            why = f"the controller's answer at t = {t:.6g} s is not finite (residual {cs.residual:.3g} m/s^2)"
+            if self.steps == 0:
+                raise StructureError(f"control: {why}; are the gains or targets sensible?")
+            self.status = f"diverged: {why}"
+            return None, None
         # the rest lengths that deliver the command: needed now to drive the strings by them; otherwise only
         # the motor schedule of the record, computed when the arrays are asked for (off the hot path)
         rho = ctrl.rest_lengths(N, Nd, cs.gamma, self.dt) if self.by_rest else None
-        self.gamma_command.append(cs.gamma)
-        self.rest_length_command.append(rho)
-        self.gamma.append(self.dyn.string_force_densities(N, Nd, rest_length=rho) if self.by_rest else cs.gamma)
-        self.reference.append(ctrl.reference_nodes(t))
-        self.residual.append(cs.residual)
-        self.solve_ms.append(cs.solve_ms)
-        self.assemble_ms.append(cs.assemble_ms)
-        self.control_status.append(self.CODES[cs.status])
-        self.t.append(t)  # last: readers count the samples by len(t)
+        self._unrecorded = {
+            "N_samples": N, "Nd_samples": Nd, "gamma_command": cs.gamma, "rest_length_command": rho,
+            "gamma": self.dyn.string_force_densities(N, Nd, rest_length=rho) if self.by_rest else cs.gamma,
+            "reference": ctrl.reference_nodes(t), "residual": cs.residual, "solve_ms": cs.solve_ms,
+            "assemble_ms": cs.assemble_ms, "control_status": self.CODES[cs.status]}
+        if self.steps % self.keep_every == 0:
+            self._record(t)
         return (None, rho) if self.by_rest else (cs.gamma, None)
+
+    def _record(self, t: float) -> None:
+        """Append the sample taken last to the lists (``t`` last: readers count the samples by len(t))."""
+        for name, value in self._unrecorded.items():
+            getattr(self, name).append(value)
+        self._unrecorded = None
+        self.t.append(t)
+
+    def finish(self) -> None:
+        """Record the current state if it is not yet (a closed loop keeping every k-th step ends off the grid)."""
+        if self._unrecorded is not None:
+            self._record(self.steps * self.dt)
 
     def advance(self, nsteps: int) -> int:
         """Take up to nsteps steps (stops early when the run diverges); returns the steps taken."""
@@ -417,6 +648,7 @@ class LiveRun:
             self._pending = self._sample()
         return taken
 
+
     def arrays(self) -> dict[str, np.ndarray]:
         """The samples so far as arrays: t (T,), N, Nd (T, 3, n), gamma (T, alpha) and, closed loop,
         residual, solve_ms, assemble_ms, control_status, gamma_command, rest_length_command, reference."""
@@ -447,46 +679,67 @@ class LiveRun:
         return traj
 
 
+def _reference_bytes(ctrl: "Controller") -> int:
+    """Bytes the controller's tabulated references take per time step (Ybar, Ybar', Ybar'' of each objective)."""
+    return 3 * 8 * sum(len(o.nodes) * len(o.axes) for o in ctrl.spec.objectives)
+
+
 def _run_rk4(dyn: Dynamics, N0: np.ndarray, Nd0: np.ndarray, dt: float, nsteps: int, out_every: int,
              progress: Callable[[float, float], None] | None) -> StepResult:
-    """RK4 in chunks of whole output intervals, so that progress can be reported between chunks."""
+    """RK4 in chunks of whole output intervals (progress is reported between chunks), recording straight
+    into arrays allocated once for the samples kept; the result's arrays start with sample 0 (t = 0)."""
+    s = dyn.structure
+    m = nsteps // out_every + 1
+    N_all, Nd_all, g_all = np.empty((m, 3, s.n)), np.empty((m, 3, s.n)), np.empty((m, s.alpha))
+    N_all[0], Nd_all[0], g_all[0] = N0, Nd0, dyn.string_force_densities(N0, Nd0)
     chunk = max(out_every, (nsteps // 100) // out_every * out_every) if progress else nsteps
     N, Nd = N0, Nd0
-    parts: list[StepResult] = []
-    done = 0
+    done = written = evaluations = 0
+    status = "ok"
     while done < nsteps:
-        m = min(chunk, nsteps - done)
-        r = rk4(dyn, N, Nd, dt, m, t0=done * dt, out_every=out_every)
-        parts.append(r)
+        r = rk4(dyn, N, Nd, dt, min(chunk, nsteps - done), t0=done * dt, out_every=out_every,
+                out=(N_all[1 + written:], Nd_all[1 + written:], g_all[1 + written:]))
+        written += len(r.t)
         done += r.steps
-        N, Nd = r.N, r.Nd
-        if r.status != "ok":
+        evaluations += r.evaluations
+        N, Nd, status = r.N, r.Nd, r.status
+        if status != "ok":
             break
         if progress is not None:
             progress(done / nsteps, done * dt)
-    return StepResult(
-        N, Nd, np.concatenate([p.t for p in parts]), np.concatenate([p.N_out for p in parts]),
-        np.concatenate([p.Nd_out for p in parts]), np.concatenate([p.gamma_out for p in parts]),
-        parts[-1].status, done, sum(p.evaluations for p in parts))
+    k = written + 1
+    return StepResult(N, Nd, dt * out_every * np.arange(k), N_all[:k], Nd_all[:k], g_all[:k], status, done,
+                      evaluations)
+
+
+#: samples per block when the derived figures are computed (keeps the temporaries small on long runs)
+_BLOCK = 256
 
 
 def _trajectory(dyn: Dynamics, t: np.ndarray, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray) -> Trajectory:
-    """Derived per-sample figures: tensions, bar-length error, energy and momenta."""
+    """Derived per-sample figures: tensions, bar-length error, energy and momenta, computed a block of
+    samples at a time (the temporaries stay a few MB whatever the run's length)."""
     s = dyn.structure
-    S = N[:, :, s.strings[:, 1]] - N[:, :, s.strings[:, 0]]
-    tension = gamma * np.linalg.norm(S, axis=1)
-    if s.beta and len(s.active_bars):
-        act = s.active_bars
-        Bv = N[:, :, s.bars[act, 1]] - N[:, :, s.bars[act, 0]]
-        bar_error = np.abs(np.linalg.norm(Bv, axis=1) - s.bar_lengths[act]).max(axis=1)
-    else:
-        bar_error = np.zeros(len(t))
-    P = np.einsum("tdi,ij->tdj", Nd, s.M)  # (T, 3, n)
-    kinetic = 0.5 * np.einsum("tdj,tdj->t", Nd, P)
-    L = np.linalg.norm(S, axis=1)
-    potential = 0.5 * np.sum(s.stiffness * np.maximum(L - s.rest_length, 0.0) ** 2, axis=1)
-    potential = potential - np.einsum("dj,tdj->t", dyn.W, N)
-    momentum = P.sum(axis=2)
-    ang = np.cross(np.moveaxis(N, 1, 2), np.moveaxis(P, 1, 2)).sum(axis=1)
+    T = len(t)
+    tension, bar_error = np.empty((T, s.alpha)), np.zeros(T)
+    kinetic, potential = np.empty(T), np.empty(T)
+    momentum, ang = np.empty((T, 3)), np.empty((T, 3))
+    act = s.active_bars if s.beta else np.zeros(0, dtype=np.int64)
+    M = s.mass_matrix_sparse
+    with np.errstate(over="ignore", invalid="ignore"):  # a run that blew up: its figures may overflow
+        for a in range(0, T, _BLOCK):
+            b = min(T, a + _BLOCK)
+            Nb, Ndb = N[a:b], Nd[a:b]
+            L = np.linalg.norm(Nb[:, :, s.strings[:, 1]] - Nb[:, :, s.strings[:, 0]], axis=1)
+            tension[a:b] = gamma[a:b] * L
+            if len(act):
+                Bv = Nb[:, :, s.bars[act, 1]] - Nb[:, :, s.bars[act, 0]]
+                bar_error[a:b] = np.abs(np.linalg.norm(Bv, axis=1) - s.bar_lengths[act]).max(axis=1)
+            P = (M @ Ndb.reshape(-1, s.n).T).T.reshape(Ndb.shape)  # (block, 3, n): N' M (M symmetric)
+            kinetic[a:b] = 0.5 * np.einsum("tdj,tdj->t", Ndb, P)
+            potential[a:b] = 0.5 * np.sum(s.stiffness * np.maximum(L - s.rest_length, 0.0) ** 2, axis=1) \
+                - np.einsum("dj,tdj->t", dyn.W, Nb)
+            momentum[a:b] = P.sum(axis=2)
+            ang[a:b] = np.cross(np.moveaxis(Nb, 1, 2), np.moveaxis(P, 1, 2)).sum(axis=1)
     return Trajectory(structure=s, t=t, N=N, Nd=Nd, gamma=gamma, tension=tension, bar_error=bar_error,
                       energy=kinetic + potential, kinetic=kinetic, momentum=momentum, angular_momentum=ang)

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .model import Structure, StructureError
+from .model import Structure, StructureError, member_lengths
 
 __all__ = [
     "Prestress",
@@ -32,6 +32,16 @@ __all__ = [
     "prestress",
     "prestressed",
 ]
+
+
+#: the per-cluster equilibrium solve is refused above these (dense bytes; rows x cols x min operations)
+_MAX_CLUSTER_BYTES = 512 * 2**20
+_MAX_CLUSTER_WORK = 3e10
+
+
+def _member_vectors(N: np.ndarray, members: np.ndarray) -> np.ndarray:
+    """(3, m) member vectors n_b - n_a of (m, 2) node pairs: N Cs^T or N Cb^T without the dense matrix."""
+    return N[:, members[:, 1]] - N[:, members[:, 0]] if len(members) else np.zeros((3, 0))
 
 
 # ---------------------------------------------------------------------------------------------- strings
@@ -46,16 +56,17 @@ def force_densities(structure: Structure, N: np.ndarray | None = None, Nd: np.nd
     _check_shape(N, (3, structure.n), "N")
     if structure.alpha == 0:
         return np.zeros(0)
-    S = N @ structure.Cs.T
+    S = _member_vectors(N, structure.strings)
     length2 = np.einsum("ij,ij->j", S, S)
     length = np.sqrt(length2)
     ok = length > 0
     safe = np.where(ok, length, 1.0)
-    gamma = structure.stiffness * (1.0 - structure.rest_length / safe)  # Eq. A.2, elastic part
+    with np.errstate(over="ignore"):  # a rest length of 1e308 m: -inf, a slack string (clamped below)
+        gamma = structure.stiffness * (1.0 - structure.rest_length / safe)  # Eq. A.2, elastic part
     if Nd is not None:
         Nd = np.asarray(Nd, dtype=float)
         _check_shape(Nd, (3, structure.n), "Nd")
-        Sd = Nd @ structure.Cs.T
+        Sd = _member_vectors(Nd, structure.strings)
         gamma = gamma + structure.damping * np.einsum("ij,ij->j", S, Sd) / np.where(ok, length2, 1.0)  # damping
     return np.where(ok, np.maximum(gamma, 0.0), 0.0)
 
@@ -72,7 +83,7 @@ def rest_lengths_from_gamma(structure: Structure, gamma: np.ndarray, N: np.ndarr
     gamma = np.asarray(gamma, dtype=float).reshape(-1)
     if gamma.shape != (structure.alpha,):
         raise StructureError(f"gamma: expected {structure.alpha} values, got {gamma.shape[0]}")
-    length = np.linalg.norm(N @ structure.Cs.T, axis=0) if structure.alpha else np.zeros(0)
+    length = member_lengths(N, structure.strings)
     k = structure.stiffness
     for j in range(structure.alpha):
         g, kj = gamma[j], k[j]
@@ -119,20 +130,48 @@ def bar_force_densities(structure: Structure, gamma: np.ndarray | None = None,
                         W: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Least-squares bar force densities lambda (beta,), N/m, and the residual (max-abs node force, N).
 
-    Solves ``min_lambda ||A_b lambda + (A_s gamma + w)||_2`` by ``lstsq`` (Eq. 3.2). Bars with both ends pinned
-    get lambda = 0. ``gamma`` (alpha,) N/m defaults to :func:`force_densities`; ``W`` (3, n) N to zero.
+    Solves ``min_lambda ||A_b lambda + (A_s gamma + w)||_2`` (Eq. 3.2) by ``lstsq``, one bar cluster at a
+    time (a bar moves only its cluster's free nodes, so the problem is block diagonal; no dense matrix over
+    the whole structure is formed). Bars with both ends pinned get lambda = 0. ``gamma`` (alpha,) N/m
+    defaults to :func:`force_densities`; ``W`` (3, n) N to zero. A cluster too large to solve densely is a
+    StructureError naming its first bar and the figure.
     """
     gamma = force_densities(structure) if gamma is None else np.asarray(gamma, dtype=float).reshape(-1)
     if gamma.shape != (structure.alpha,):
         raise StructureError(f"gamma: expected {structure.alpha} values, got {gamma.shape[0]}")
-    A_s, A_b, w, bars = equilibrium_matrices(structure, W)
-    rhs = A_s @ gamma + w
-    lam = np.zeros(structure.beta)
-    if A_b.shape[1] and A_b.size:
-        sol, *_ = np.linalg.lstsq(A_b, -rhs, rcond=None)
-        lam[bars] = sol
-        rhs = rhs + A_b @ sol
-    return lam, float(np.abs(rhs).max(initial=0.0))
+    s = structure
+    W = np.zeros((3, s.n)) if W is None else np.asarray(W, dtype=float)
+    _check_shape(W, (3, s.n), "W")
+    F = np.array(W, dtype=float)  # W - S diag(gamma) Cs  (Eq. 2.37), accumulated member by member
+    if s.alpha:
+        T = _member_vectors(s.N, s.strings) * gamma
+        for d in range(3):
+            F[d] += np.bincount(s.strings[:, 0], T[d], s.n) - np.bincount(s.strings[:, 1], T[d], s.n)
+    lam = np.zeros(s.beta)
+    F[:, s.pinned_mask] = 0.0  # reactions
+    if len(s.active_bars) and len(s.free):
+        B = _member_vectors(s.N, s.bars)
+        for bars in s.bar_clusters():
+            nodes = np.unique(s.bars[bars].reshape(-1))
+            nodes = nodes[~s.pinned_mask[nodes]]
+            rows, cols = 3 * len(nodes), len(bars)
+            if 8 * rows * cols > _MAX_CLUSTER_BYTES or float(rows) * cols * min(rows, cols) > _MAX_CLUSTER_WORK:
+                raise StructureError(f"bars[{bars[0]}]: its bar cluster ({cols:,} bars, {len(nodes):,} free nodes) "
+                                     f"is too large for the equilibrium solve ({rows:,} x {cols:,}; the limit is "
+                                     f"{_MAX_CLUSTER_WORK:.2g} operations)")
+            pos = np.full(s.n, -1)
+            pos[nodes] = np.arange(len(nodes))
+            A = np.zeros((len(nodes), 3, cols))  # column i: +b_i at its second end, -b_i at its first (Eq. 2.38)
+            for end, sign in ((1, 1.0), (0, -1.0)):
+                at = pos[s.bars[bars, end]]
+                keep = at >= 0
+                A[at[keep], :, np.flatnonzero(keep)] += sign * B[:, bars[keep]].T
+            A = A.reshape(rows, cols)
+            f = F[:, nodes].T.reshape(-1)
+            sol, *_ = np.linalg.lstsq(A, -f, rcond=None)
+            lam[bars] = sol
+            F[:, nodes] = (f + A @ sol).reshape(len(nodes), 3).T
+    return lam, float(np.abs(F).max(initial=0.0))
 
 
 def equilibrium_residual(structure: Structure, gamma: np.ndarray | None = None, W: np.ndarray | None = None) -> float:

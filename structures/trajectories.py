@@ -99,6 +99,17 @@ def _seconds(value: Any, field: str, *, positive: bool = False, allow_inf: bool 
     return x
 
 
+def _check_rates(field: str, amplitude: float, rate: float) -> None:
+    """Refuse a reference too fast to follow: a move of ``amplitude`` (m) at ``rate`` (1/s: omega, or one
+    over a duration) whose speed amplitude x rate or acceleration amplitude x rate^2 would not be a finite
+    number (with a margin of 100 for the profiles' peak factors), before any run evaluates it."""
+    rate, amplitude = float(rate), float(amplitude)
+    worst = max(rate, 100.0 * amplitude * rate * rate)  # float products overflow to inf, they do not raise
+    if not math.isfinite(worst):
+        raise StructureError(f"{field}: too fast to follow: a move of {amplitude:.3g} at a rate of {rate:.3g} /s "
+                             f"has an acceleration of about {amplitude:.3g} x {rate:.3g}^2, which overflows")
+
+
 def _time_vector(ts: Any) -> np.ndarray:
     t = np.asarray(ts, dtype=float)
     if t.ndim > 1:
@@ -121,7 +132,8 @@ def _minjerk_profile(u: np.ndarray, T: np.ndarray | float) -> Triple:
     """Quintic s(u) = 10u^3 - 15u^4 + 6u^5 of u = (t - t0)/T in [0, 1]; returns s, ds/dt, d2s/dt2."""
     s = u**3 * (10.0 + u * (-15.0 + 6.0 * u))
     sd = 30.0 * u**2 * (1.0 - u) ** 2 / T
-    sdd = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / T**2
+    with np.errstate(over="ignore"):  # T^2 of a huge T overflows to inf: the acceleration is then 0
+        sdd = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / (T * T)  # not T**2: a float power raises OverflowError
     return s, sd, sdd
 
 
@@ -279,7 +291,7 @@ class Sinusoid(Reference):
         A, w = self.amplitude, self.omega
         Y = self.offset + A * np.sin(arg)
         Yd = np.where(active, A * w * np.cos(arg), 0.0)
-        Ydd = np.where(active, -A * w**2 * np.sin(arg), 0.0)
+        Ydd = np.where(active, -A * (w * w) * np.sin(arg), 0.0)  # not w**2: a float power raises OverflowError
         return Y, Yd, Ydd
 
 
@@ -560,9 +572,12 @@ def reference_from_dict(d: Mapping[str, Any], start: np.ndarray, target: np.ndar
     elif kind in ("ramp", "minjerk"):
         cls = Ramp if kind == "ramp" else MinimumJerk
         ref = cls(start, need_target(), t0=seconds("start_time", 0.0), T=seconds("duration", positive=True))
+        _check_rates(f"{field}.duration", np.abs(ref.end - ref.start).max(initial=0.0), 1.0 / ref.T)
     elif kind in ("quarter-sine", "half-cosine"):
         make = quarter_sine if kind == "quarter-sine" else half_cosine
-        ref = make(start, need_target(), T=seconds("duration", positive=True), t0=seconds("start_time", 0.0))
+        T = seconds("duration", positive=True)
+        _check_rates(f"{field}.duration", np.abs(need_target() - np.asarray(start, float)).max(initial=0.0), 1.0 / T)
+        ref = make(start, need_target(), T=T, t0=seconds("start_time", 0.0))
     elif kind == "sine":
         if "amplitude" not in d:
             raise StructureError(f"{field}.amplitude: required for type 'sine'")
@@ -574,6 +589,7 @@ def reference_from_dict(d: Mapping[str, Any], start: np.ndarray, target: np.ndar
         if w <= 0:
             raise StructureError(f"{field}.{key}: must be a positive number, got {d[key]!r}")
         omega = w if key == "omega" else 2.0 * math.pi * w
+        _check_rates(f"{field}.{key}", np.abs(amp).max(initial=0.0), omega)
         offset = _coords(d["offset"], shape, f"{field}.offset") if "offset" in d else start
         phase = _coords(d.get("phase", 0.0), shape, f"{field}.phase")
         T = seconds("duration", math.inf, positive=True) if "duration" in d else math.inf
@@ -593,6 +609,7 @@ def reference_from_dict(d: Mapping[str, Any], start: np.ndarray, target: np.ndar
             n_got = len(values) if isinstance(values, (list, tuple, np.ndarray)) else values
             raise StructureError(f"{field}.values: expected {len(tk)} values (one per time), got {n_got!r}")
         vk = np.stack([_coords(v, shape, f"{field}.values[{i}]") for i, v in enumerate(values)])
+        _check_rates(f"{field}.times", np.abs(np.diff(vk, axis=0)).max(initial=0.0), 1.0 / np.diff(tk).min())
         interp = d.get("interpolation", "minjerk")
         if interp not in INTERPOLATIONS:
             raise StructureError(f"{field}.interpolation: must be one of {', '.join(INTERPOLATIONS)}, "

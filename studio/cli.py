@@ -111,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     p.add_argument("--duration", type=_positive_seconds, metavar="S", help="override the scenario's duration, s")
     p.add_argument("--dt", type=_positive_seconds, metavar="S", help="override the scenario's time step, s")
+    p.add_argument("--output-dt", type=_positive_seconds, metavar="S", dest="output_dt",
+                   help="override the scenario's output spacing, s (a multiple of dt for rk4): fewer samples kept")
     p.add_argument("--integrator", choices=INTEGRATORS, help="override the scenario's integrator")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_cmd_simulate)
@@ -127,13 +129,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_export_parser(sub)
 
     p = sub.add_parser("studio", help="serve the browser design studio",
-                       description="Serve Tensegrity Studio (viser) and print its address. Each browser tab is "
+                       description="Serve Tensegrity Studio (viser) and print its address, which carries this "
+                                   "start's access token. Each browser tab is "
                                    "its own session. Opens on FILE (a structure or scenario), else on the T2D1 "
                                    "arm, stowed, with its deployment objective ready to run.")
     p.add_argument("file", nargs="?", metavar="FILE.json", help="a structure or scenario to open")
     p.add_argument("--host", default="127.0.0.1",
-                   help="address to listen on (default 127.0.0.1: this machine only; 0.0.0.0 exposes it)")
-    p.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 picks a free one)")
+                   help="address to listen on (default 127.0.0.1: this machine only; 0.0.0.0 exposes it to "
+                        "the network, with a warning; the token in the printed address guards it)")
+    p.add_argument("--port", type=int, default=8080,
+                   help="port (default 8080; 0 picks a free one; a port in use is refused)")
     p.add_argument("--workspace", metavar="DIR",
                    help="where designs autosave (default ~/.tensegrity-studio)")
     p.set_defaults(run=_cmd_studio)
@@ -277,7 +282,11 @@ def _one_line(s: Structure) -> str:
 # ====================================================================== info
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    report = info_report(load_any(args.file), source=args.file)
+    obj = load_any(args.file)
+    try:
+        report = info_report(obj, source=args.file)
+    except StructureError as exc:  # e.g. a self-stressed bar framework: the verdict simulate gives
+        raise StructureError(f"{args.file}: {exc}") from None
     if args.json:
         print(json.dumps(report, indent=2, allow_nan=False))
     else:
@@ -319,15 +328,28 @@ def _equilibrium(obj: Structure | Scenario) -> dict[str, Any] | None:
 
 
 def info_report(obj: Structure | Scenario, source: str = "") -> dict[str, Any]:
-    """What ``tensegrity info`` shows, as a JSON-ready dict."""
+    """What ``tensegrity info`` shows, as a JSON-ready dict.
+
+    A bar framework with a self-stress is refused with the message ``simulate`` gives (one verdict). On a
+    structure too large for a figure (a huge bar cluster), that figure is None and ``not_computed`` says why.
+    """
     s = obj.structure if isinstance(obj, Scenario) else obj
+    s.check_self_stress()
     report: dict[str, Any] = {"file": source, "kind": "scenario" if isinstance(obj, Scenario) else "structure"}
     report.update(s.summary())
+    not_computed: dict[str, str] = {}
+    if report["mechanism_dof"] is None:
+        not_computed["mechanism_dof"] = s.mechanism_dof_unavailable
     report["pinned_nodes"] = [int(p) for p in s.pinned]
     report["free_nodes"] = len(s.free)
     report["planar"] = s.planar
     report["joints"] = _joints(s)
-    report["equilibrium"] = _equilibrium(obj)
+    try:
+        report["equilibrium"] = _equilibrium(obj)
+    except StructureError as exc:  # a bar cluster too large for the least-squares solve
+        report["equilibrium"] = None
+        not_computed["equilibrium"] = str(exc)
+    report["not_computed"] = not_computed
     if isinstance(obj, Scenario):
         report["scenario"] = {
             "name": obj.name, "structure": obj.structure_ref, "duration_s": obj.duration, "dt_s": obj.dt,
@@ -357,13 +379,19 @@ def _format_info(r: dict[str, Any]) -> str:
         ("pinned", f"{r['pinned']}" + (f" (nodes {pinned})" if pinned else "")),
         ("class", f"{r['class']}"),
         ("dof", f"{r['dof']} (3 x {r['free_nodes']} free nodes)"),
-        ("mechanism dof", str(r["mechanism_dof"])),
+        ("mechanism dof", _or_why(r, "mechanism_dof", str(r["mechanism_dof"]))),
         ("total mass", f"{r['total_mass_kg']:g} kg"),
         ("joints", ", ".join(f"{c} {k}" for k, c in r["joints"].items()) or "none"),
-        ("equilibrium", _equilibrium_text(r["equilibrium"])),
+        ("equilibrium", _or_why(r, "equilibrium", _equilibrium_text(r["equilibrium"]))),
     ]
     width = max(len(k) for k, _ in rows) + 1
     return "\n".join(f"{k + ':':<{width}} {v}" for k, v in rows)
+
+
+def _or_why(r: dict[str, Any], key: str, text: str) -> str:
+    """``text``, or "not computed (why)" when the report could not compute ``key``."""
+    why = r.get("not_computed", {}).get(key)
+    return f"not computed ({why})" if why else text
 
 
 def _equilibrium_text(e: dict[str, Any] | None) -> str:
@@ -413,15 +441,20 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _with_overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
-    """Apply ``--duration``, ``--dt`` and ``--integrator``; a clash between them is an option error."""
-    changes = {k: getattr(args, k) for k in ("duration", "dt", "integrator") if getattr(args, k) is not None}
+    """Apply ``--duration``, ``--dt``, ``--output-dt`` and ``--integrator``; a clash between them is an
+    option error."""
+    changes = {k: getattr(args, k) for k in ("duration", "dt", "output_dt", "integrator")
+               if getattr(args, k, None) is not None}
     if not changes:
         return scenario
     duration = changes.get("duration", scenario.duration)
     dt = changes.get("dt", scenario.dt)
     if dt > duration:
         raise StructureError(f"--dt: the step ({dt:g} s) exceeds the duration ({duration:g} s)")
-    if scenario.output_dt is not None and scenario.output_dt > duration:
+    if "output_dt" in changes:
+        if changes["output_dt"] > duration:
+            raise StructureError(f"--output-dt: {changes['output_dt']:g} s exceeds the duration ({duration:g} s)")
+    elif scenario.output_dt is not None and scenario.output_dt > duration:
         _warn(f"{scenario.source}: output_dt {scenario.output_dt:g} s is longer than --duration; storing every step")
         changes["output_dt"] = None
     return scenario.replace(**changes)
@@ -559,6 +592,8 @@ Nothing is written unless every option checks out; each file is written atomical
 
 
 def _add_export_parser(sub: Any) -> None:
+    from structures.limits import FPS_RANGE, MAX_VIDEO_FRAMES, SPEED_RANGE
+
     p = sub.add_parser(
         "export", help="export a run or a structure: meshes, CSV/JSON tables, video, replay page, MJCF",
         description="Export RUN_DIR (written by tensegrity simulate) or a structure or scenario file (meshes\n"
@@ -581,9 +616,11 @@ def _add_export_parser(sub: Any) -> None:
     p.add_argument("--width", type=_positive_int, metavar="PX", help="video width, pixels (default 1280)")
     p.add_argument("--height", type=_positive_int, metavar="PX", help="video height, pixels (default 720)")
     p.add_argument("--fps", type=_positive_number, metavar="FPS",
-                   help="frames per second of --video and --html (default 30)")
+                   help=f"frames per second of --video and --html, {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} "
+                        f"(default 30; at most {MAX_VIDEO_FRAMES:,} frames in all)")
     p.add_argument("--speed", type=_positive_number, metavar="X",
-                   help="playback speed of --video and --html, simulated seconds per second (default 1)")
+                   help=f"playback speed of --video and --html, simulated seconds per second, "
+                        f"{SPEED_RANGE[0]:g} to {SPEED_RANGE[1]:g} (default 1)")
     p.add_argument("--html", metavar="REPLAY.html", help="write a self-contained replay page (a run only)")
     p.add_argument("--mjcf", metavar="MODEL.xml", help="write the structure as a MuJoCo MJCF model")
     p.add_argument("--min-radius", type=_positive_number, default=0.01, metavar="M",
@@ -710,6 +747,18 @@ def _cmd_export(args: argparse.Namespace) -> int:
             raise StructureError(f"--{flag}: only applies to --video and --html")
     if args.frames is not None and not (wants["--mesh"] or wants["--csv"] or wants["--json"]):
         raise StructureError("--frames: only applies to --mesh, --csv and --json")
+    if wants["--video"] or wants["--html"]:  # ranges and frame count, before OpenCV or viser sees them
+        from structures.limits import check_playback
+
+        fps = args.fps if args.fps is not None else _PLAYBACK_DEFAULTS["fps"]
+        speed = args.speed if args.speed is not None else _PLAYBACK_DEFAULTS["speed"]
+        try:
+            check_playback(float(traj.t[-1] - traj.t[0]), fps, speed,
+                           "the video" if wants["--video"] else "the replay page")
+        except StructureError as exc:
+            field, _, why = str(exc).partition(": ")
+            flag = {"fps": "--fps", "speed": "--speed"}.get(field, "--fps/--speed")
+            raise StructureError(f"{flag}: {why}") from None
 
     from structures.export import meshes
 

@@ -11,8 +11,10 @@ and inserts a sleep of one frame interval. Only arrays that change are re-sent, 
 from __future__ import annotations
 
 import contextlib
+import html
 import io
 import os
+import re
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -24,7 +26,7 @@ from . import colors
 if TYPE_CHECKING:
     from ..simulate import Trajectory
 
-__all__ = ["SCENE_NODES", "bar_poses", "replay_html", "resample", "write_replay_html"]
+__all__ = ["SCENE_NODES", "bar_poses", "page_title", "replay_html", "resample", "write_replay_html"]
 
 #: Scene-tree names of the page's nodes.
 SCENE_NODES = {"bars": "/structure/bars", "strings": "/structure/strings", "nodes": "/structure/nodes"}
@@ -67,6 +69,20 @@ def resample(traj: Trajectory, fps: float = 30.0, speed: float = 1.0,
     N = traj.N[i] * (1 - f)[:, None, None] + traj.N[i + 1] * f[:, None, None]
     T = traj.tension[i] * (1 - f)[:, None] + traj.tension[i + 1] * f[:, None]
     return tf, N, T, step / speed
+
+
+_TITLE = re.compile(r"<title>.*?</title>", re.DOTALL | re.IGNORECASE)
+
+
+def page_title(page: str, name: str) -> str:
+    """``page`` (HTML) with its ``<title>`` set to ``name`` (a structure's name, user text): HTML-escaped,
+    so no name can end the element or open a tag, and at most 200 characters."""
+    name = " ".join(str(name).split())  # one line
+    text = html.escape((name[:199] + "\u2026") if len(name) > 200 else name, quote=True)
+    element = f"<title>{text}</title>"
+    if _TITLE.search(page):
+        return _TITLE.sub(lambda _: element, page, count=1)
+    return page.replace("</head>", element + "</head>", 1)
 
 
 def bar_poses(N: np.ndarray, bars: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -195,7 +211,7 @@ def replay_html(traj: Trajectory, *, fps: float = 30.0, speed: float = 1.0,
                 handles["strings"].colors = _string_colors(T[k], vmax)
             handles["nodes"].batched_positions = N[k].T.astype(np.float32)
         rec.insert_sleep(interval)
-        return rec.as_html(dark_mode=dark_mode)
+        return page_title(rec.as_html(dark_mode=dark_mode), f"{s.name or 'tensegrity'} (replay)")
     finally:
         with contextlib.redirect_stdout(io.StringIO()):
             server.stop()

@@ -20,15 +20,19 @@ Public API: :class:`Camera`, :func:`make_camera`, :func:`render_frame`, :func:`f
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
-from collections.abc import Callable, Sequence
+import sys
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from .. import limits
 from ..fileio import atomic_path
 from ..model import StructureError
 from . import colors
@@ -224,13 +228,15 @@ def frame_times(traj, fps: float = 30.0, speed: float = 1.0) -> np.ndarray:
 
     F = round(duration * fps / speed) with duration = t[-1] - t[0] s (halves round up; at least 1), so
     that the video lasts duration / speed seconds; the final sample appears only if it falls on a frame.
+    fps, speed and F are checked against :func:`structures.limits.check_playback` before anything is
+    allocated.
     """
     _check_rate(fps, speed)
     t = np.asarray(traj.t, dtype=float)
     if len(t) == 0:
         raise StructureError("trajectory: has no samples")
     duration = float(t[-1] - t[0])
-    F = max(1, int(math.floor(duration * fps / speed + 0.5 + 1e-9)))
+    F = limits.check_playback(duration, fps, speed)
     return np.minimum(t[0] + np.arange(F) * (speed / fps), t[-1])
 
 
@@ -454,10 +460,30 @@ def _check_size(width: int, height: int) -> None:
 
 
 def _check_rate(fps: float, speed: float) -> None:
-    for name, v in (("fps", fps), ("speed", speed)):
-        if not (isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
-                and math.isfinite(v) and v > 0):
-            raise StructureError(f"{name}: must be a positive number, got {v!r}")
+    """fps and speed within :data:`structures.limits.FPS_RANGE` and :data:`~structures.limits.SPEED_RANGE`."""
+    limits.check_playback(0.0, fps, speed)
+
+
+@contextlib.contextmanager
+def _stderr_captured(lines: list[str]) -> Iterator[None]:
+    """Route file descriptor 2, where OpenCV and its FFmpeg backend print, to a temporary file for the
+    block and append its lines to ``lines``: their C++ messages never reach the terminal, and a refusal
+    can quote them in its one line."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no usable descriptor 2: nothing to protect
+        yield
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines += tmp.read(8192).decode("utf-8", "replace").splitlines()
 
 
 # ---------------------------------------------------------------------------------------------- API
@@ -527,10 +553,14 @@ def write_video(traj, path: str | os.PathLike, *, view: str = "iso", width: int 
     writer = None
     try:
         with atomic_path(target, "path") as tmp:
-            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (width, height))
+            said: list[str] = []
+            with _stderr_captured(said):
+                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (width, height))
             if not writer.isOpened():
+                why = next((ln.strip() for ln in reversed(said) if ln.strip()), "")
                 raise StructureError(f"path: {target}: OpenCV cannot open an 'mp4v' video writer here "
-                                     f"(codec or container not available, or the folder is not writable)")
+                                     f"(codec or container not available, or the folder is not writable)"
+                                     + (f"; OpenCV said: {why[:200]}" if why else ""))
             total = len(ks)
             if progress is not None:
                 progress(0, total)
