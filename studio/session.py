@@ -9,7 +9,10 @@ thread draws the frame at the playback time, 30 times a second. They share state
 from __future__ import annotations
 
 import copy
+import dataclasses
+import hashlib
 import json
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -18,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from structures import formats, presets, statics
+from structures import formats, limits, presets, statics
 from structures.dynamics import Dynamics
 from structures.export.colors import tension_range
 from structures.fileio import atomic_write_text
@@ -28,9 +31,13 @@ from structures.simulate import LiveRun, Trajectory
 
 from .scene import StructureView
 
-__all__ = ["Session", "default_design", "AUTOSAVE"]
+__all__ = ["Session", "Autosaved", "default_design", "read_autosaves", "prune_autosaves", "AUTOSAVE",
+           "AUTOSAVE_DIR"]
 
-AUTOSAVE = "autosave.json"
+AUTOSAVE = "autosave.json"  # the one shared autosave of earlier versions: still offered for restore
+AUTOSAVE_DIR = "autosave"  # one file per session (tab) in here: <session id>.json
+KEEP_AUTOSAVES = 10  # the newest autosaves kept; older ones are deleted when a tab saves
+OFFER_AUTOSAVES = 5  # offered for restore at a start, newest first
 FPS = 30.0
 SPEEDS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0)
 
@@ -41,6 +48,73 @@ def arm_control(x1: float = 7.0, T: float = 3.0, hold: float = 2.0) -> dict[str,
                             "trajectory": {"type": "deployment", "profile": "half-cosine", "x1": x1,
                                            "duration": T, "hold": hold}}],
             "feedforward": True}
+
+
+Design = tuple[Structure, dict[str, Any] | None, dict[str, Any]]  # (structure, control, run settings)
+
+
+@dataclasses.dataclass(frozen=True)
+class Autosaved:
+    """A design found among the workspace's autosaves: the design, its file, size (bytes) and when it was
+    saved (seconds since the epoch)."""
+
+    path: Path
+    design: Design
+    size: int
+    mtime: float
+
+
+def _autosave_files(workspace: Path) -> list[Path]:
+    """The workspace's autosave files (the per-session ones and the old shared one), newest first."""
+    folder = workspace / AUTOSAVE_DIR
+    paths = [p for p in folder.glob("*.json") if not p.name.startswith(".")] if folder.is_dir() else []
+    paths += [workspace / AUTOSAVE] if (workspace / AUTOSAVE).is_file() else []
+
+    def mtime(p: Path) -> float:
+        try:
+            return p.stat().st_mtime
+        except OSError:
+            return 0.0
+
+    return sorted(paths, key=mtime, reverse=True)
+
+
+def read_autosaves(workspace: str | Path, most: int = OFFER_AUTOSAVES) -> list[Autosaved]:
+    """The newest ``most`` distinct designs autosaved in ``workspace`` (identical files count once; broken
+    or unreadable ones are skipped), newest first."""
+    out: list[Autosaved] = []
+    seen: set[bytes] = set()
+    for path in _autosave_files(Path(workspace)):
+        if len(out) >= most:
+            break
+        try:
+            st = path.stat()
+            data = limits.read_bounded(path, limits.MAX_JSON_BYTES, path.name)
+            digest = hashlib.sha256(data).digest()
+            if digest in seen:
+                continue
+            # an autosave holds its structure inline: it may name no file
+            sc = formats.scenario_from_dict(limits.parse_json(data, path.name), path.parent, path.name,
+                                            structure_files={})
+        except (OSError, StructureError):
+            continue
+        seen.add(digest)
+        run = {"duration": sc.duration, "dt": sc.dt, "closed_loop": sc.control is not None}
+        out.append(Autosaved(path, (sc.structure, sc.control, run), st.st_size, st.st_mtime))
+    return out
+
+
+def prune_autosaves(workspace: str | Path, keep: int = KEEP_AUTOSAVES) -> None:
+    """Delete all but the newest ``keep`` per-session autosaves (temporary files left by killed writes are
+    swept by :func:`structures.fileio.atomic_path` on the next write)."""
+    folder = Path(workspace) / AUTOSAVE_DIR
+    if not folder.is_dir():
+        return
+    for p in _autosave_files(Path(workspace)):
+        if p.parent == folder:
+            keep -= 1
+            if keep < 0:
+                p.unlink(missing_ok=True)
 
 
 def default_design() -> tuple[Structure, dict[str, Any], dict[str, Any]]:
@@ -60,6 +134,8 @@ class Session:
         s0, c0, r0 = default_design()
         self.lock = threading.RLock()
         self.workspace = Path(workspace)
+        self.session_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(4)}"
+        self.autosave_path = self.workspace / AUTOSAVE_DIR / f"{self.session_id}.json"  # this tab's alone
         self.structure: Structure = structure if structure is not None else s0
         self.control: dict[str, Any] | None = copy.deepcopy(control if structure is not None else c0)
         self.run_settings: dict[str, Any] = dict(r0 | (run or {}))
@@ -332,6 +408,10 @@ class Session:
                 duration = float(self.run_settings["duration"])
                 if not (dt > 0 and duration >= dt):
                     raise StructureError(f"run: dt must be positive and at most the duration, got {dt}")
+                # the samples this tab would keep, against its memory budget, before anything is allocated
+                nsteps, _ = limits.check_run_size(duration, dt, 1, s.n, s.alpha, spec is not None,
+                                                  budget=limits.MAX_STUDIO_RUN_BYTES, live=True,
+                                                  hint="a studio tab keeps every step: shorten the run or raise dt")
                 dyn = Dynamics(s)
                 N0, Nd0, _ = project_state(dyn, s.N, np.zeros((3, s.n)))
                 ctrl = None
@@ -339,11 +419,15 @@ class Session:
                     from structures.control import Controller
 
                     ctrl = Controller(dyn, spec)
-                self.horizon = int(round(duration / dt))
-                self.live = LiveRun(dyn, ctrl, N0, Nd0, dt, horizon=self.horizon)
+                self.horizon = nsteps
+                self.live = LiveRun(dyn, ctrl, N0, Nd0, dt, horizon=self.horizon, budget=limits.MAX_STUDIO_RUN_BYTES)
             except StructureError as exc:
                 self.notify("run: refused", str(exc), True)
                 self.live = None
+                return False
+            except MemoryError:
+                self.live = None
+                self.notify("run: refused", "out of memory while preparing the run; shorten it or raise dt", True)
                 return False
             self.vmax = max(1.0, float(np.max(self.live.gamma[0] * s.string_lengths)) if s.alpha else 1.0)
             self.play_t = 0.0
@@ -416,11 +500,20 @@ class Session:
                 elif live.steps >= self.horizon:
                     self.sim_status = "done"
                     self.computing = False
+            except MemoryError:  # the samples are what filled memory: let them go, keep the tab
+                self.computing = False
+                self.playing = False
+                t_end = self.computed_t()
+                self.live = None
+                self.sim_status = "out of memory"
+                self.last_error = "MemoryError"
+                self.notify("simulation stopped", f"out of memory after {t_end:.3g} s of the run; the run was "
+                            "dropped (shorten it or raise dt)", True)
             except Exception as exc:  # noqa: BLE001 - a crashed run must leave the session usable
                 self.computing = False
                 self.sim_status = f"crashed: {exc}"
                 self.last_error = repr(exc)
-                self.notify("simulation crashed", str(exc), True)
+                self.notify("simulation crashed", str(exc) or type(exc).__name__, True)
             self.on_change()
 
     def _playback_loop(self) -> None:
@@ -508,24 +601,20 @@ class Session:
 
     # ============================================================================ persistence
     def autosave(self) -> None:
-        """Write the design to the workspace (temporary file, then rename) after every edit."""
+        """Write the design to this session's own autosave file (temporary file, then rename) after every
+        edit, so tabs never overwrite each other's; then prune the oldest autosaves."""
         try:
-            self.workspace.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(self.workspace / AUTOSAVE, json.dumps(self.scenario_dict(), indent=1) + "\n")
+            self.autosave_path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(self.autosave_path, json.dumps(self.scenario_dict(), indent=1) + "\n")
+            prune_autosaves(self.workspace)
         except (OSError, StructureError) as exc:
             self.notify("autosave failed", str(exc), True)
 
     @staticmethod
-    def read_autosave(workspace: Path) -> tuple[Structure, dict[str, Any] | None, dict[str, Any]] | None:
-        """The autosaved design of the last session, or None (a broken file is ignored)."""
-        path = Path(workspace) / AUTOSAVE
-        if not path.is_file():
-            return None
-        try:
-            sc = formats.load_scenario(path)
-        except StructureError:
-            return None
-        return sc.structure, sc.control, {"duration": sc.duration, "dt": sc.dt, "closed_loop": sc.control is not None}
+    def read_autosave(workspace: Path) -> Design | None:
+        """The newest autosaved design, or None (broken files are ignored); see :func:`read_autosaves`."""
+        found = read_autosaves(workspace, most=1)
+        return found[0].design if found else None
 
     def close(self) -> None:
         """The tab closed: end its simulation and playback."""

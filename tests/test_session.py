@@ -11,7 +11,7 @@ import pytest
 import viser
 
 from structures import presets
-from studio.session import AUTOSAVE, Session
+from studio.session import AUTOSAVE_DIR, Session
 
 
 @pytest.fixture(scope="module")
@@ -73,12 +73,13 @@ def test_invalid_edit_is_refused_and_the_design_kept(session):
 def test_autosave_after_every_edit_and_restore(session, tmp_path):
     session.click_node(2)
     session.toggle_pin()
-    saved = json.loads((tmp_path / AUTOSAVE).read_text())
+    assert session.autosave_path.parent == tmp_path / AUTOSAVE_DIR  # the session's own file
+    saved = json.loads(session.autosave_path.read_text())
     assert saved["format"] == "tensegrity-scenario/1" and saved["structure"]["pinned"] == [2]
-    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]  # no temporary left
+    assert not [p for p in session.autosave_path.parent.iterdir() if ".tmp" in p.name]  # no temporary left
     restored = Session.read_autosave(tmp_path)
     assert restored is not None and restored[0].pinned == (2,) and restored[1]["objectives"][0]["nodes"] == [0, 1]
-    (tmp_path / AUTOSAVE).write_text("{ broken")
+    session.autosave_path.write_text("{ broken")
     assert Session.read_autosave(tmp_path) is None  # a broken autosave is ignored, not a crash
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..text import md_text
 from . import Context
 
 
@@ -108,7 +109,7 @@ def build(ctx: Context) -> None:
             parts.append("bars " + ", ".join(f"b{i + 1}" for i in session.selected_bars))
         if session.selected_strings:
             parts.append("strings " + ", ".join(f"s{j + 1}" for j in session.selected_strings))
-        sel.content = "selected: " + ("; ".join(parts) if parts else "nothing")
+        sel.content = "selected: " + md_text("; ".join(parts) if parts else "nothing")  # labels come from files
         labels = ["-"] + _string_labels(session)
         if list(strings.options) != labels:
             strings.options = labels

@@ -13,6 +13,7 @@ import numpy as np
 
 from structures.model import StructureError
 
+from ..text import md_text
 from . import Context
 
 
@@ -27,7 +28,7 @@ def build(ctx: Context) -> None:
 
     def send(event, name: str, data: bytes) -> None:
         event.client.send_file_download(name, data, save_immediately=True)
-        status.content = f"sent {name} ({len(data) / 1e3:.0f} kB)"
+        status.content = md_text(f"sent {name} ({len(data) / 1e3:.0f} kB)")
 
     def frame():
         """The structure, node positions and tensions of the frame on screen."""
@@ -100,7 +101,7 @@ def build(ctx: Context) -> None:
                         write_replay_html(traj, path)
                     send(event, path.name, path.read_bytes())
             except (StructureError, OSError, ImportError) as exc:
-                status.content = f"export failed: {exc}"
+                status.content = f"export failed: {md_text(exc)}"
 
         threading.Thread(target=work, daemon=True).start()
 

@@ -10,6 +10,7 @@ import numpy as np
 from structures.diagnostics import diagnose
 from structures.model import StructureError
 
+from ..text import md_text
 from . import Context
 
 TRAJECTORIES = ["hold", "minjerk", "ramp", "half-cosine", "deployment"]
@@ -19,7 +20,7 @@ AXES = ["x", "y", "z", "xy", "xz", "yz", "xyz"]
 def build(ctx: Context) -> None:
     gui, session = ctx.gui, ctx.session
     with gui.add_folder("Objectives"):
-        summary = gui.add_markdown(_summary(session))
+        summary = gui.add_markdown(md_text(_summary(session)))
         kind = gui.add_dropdown("kind", ["position", "velocity", "acceleration"], initial_value="position")
         axes = gui.add_dropdown("axes", AXES, initial_value="xy")
         traj = gui.add_dropdown("trajectory", TRAJECTORIES, initial_value="minjerk")
@@ -109,10 +110,10 @@ def build(ctx: Context) -> None:
                 diag.content = "checking ..."
                 d = diagnose(session.structure, spec, suggest=True, max_candidates=400)
             except StructureError as exc:
-                diag.content = f"refused: {exc}"
+                diag.content = f"refused: {md_text(exc)}"
                 return
             lines = d.lines()
-            diag.content = "  \n".join(lines[:14])
+            diag.content = "  \n".join(md_text(line) for line in lines[:14])
             state["suggestions"] = [sg.nodes for sg in d.suggestions[:8]]
             fixes.options = ["-"] + [f"{a}-{b}" for a, b in state["suggestions"]]
 
@@ -131,7 +132,7 @@ def build(ctx: Context) -> None:
         if session.add_member("string"):
             run_check()
 
-    ctx.refreshers.append(lambda: setattr(summary, "content", _summary(session)))
+    ctx.refreshers.append(lambda: setattr(summary, "content", md_text(_summary(session))))
 
 
 def _summary(session) -> str:

@@ -8,6 +8,7 @@ import numpy as np
 from structures.export.colors import colormap
 
 from ..session import SPEEDS
+from ..text import md_text
 from . import Context
 
 
@@ -42,7 +43,7 @@ def flagged_marks(session, most: int = 12) -> tuple:
 def build(ctx: Context) -> None:
     gui, session = ctx.gui, ctx.session
     with gui.add_folder("Simulation"):
-        status = gui.add_markdown(session.status_line())
+        status = gui.add_markdown(md_text(session.status_line()))
         mode = gui.add_dropdown("run", ["closed loop", "free response"],
                                 initial_value="closed loop" if session.run_settings.get("closed_loop", True)
                                 else "free response")
@@ -85,7 +86,7 @@ def build(ctx: Context) -> None:
             session.seek(float(timeline.value))
 
     def refresh() -> None:
-        status.content = session.status_line()
+        status.content = md_text(session.status_line())  # it carries error messages
         legend.content = legend_markdown(session.vmax)
         marks = flagged_marks(session)
         if marks != guard.get("marks"):

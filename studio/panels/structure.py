@@ -4,12 +4,15 @@ download of JSON, and a read-out of the design."""
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
-from structures import formats, presets, statics
-from structures.model import StructureError
+from structures import formats, limits, presets, statics
+from structures.model import Structure, StructureError
 
 from ..session import arm_control
+from ..text import md_text
 from . import Context
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets"
@@ -25,8 +28,69 @@ PRESET_MENU = {
 }
 
 
-def asset_files() -> list[str]:
-    return sorted(p.name for p in ASSETS.glob("*.json")) if ASSETS.is_dir() else []
+def asset_files() -> dict[str, Path]:
+    """The menu's own files: name -> path of every ``assets/*.json``. Only these are ever read from the
+    server's disk on a client's behalf (the "file: NAME" presets, and the files an uploaded scenario may
+    name)."""
+    if not ASSETS.is_dir():
+        return {}
+    return {p.name: p for p in sorted(ASSETS.glob("*.json")) if p.is_file()}
+
+
+def design_from_json(d: Any, source: str, files: Mapping[str, Path]) -> Structure | formats.Scenario:
+    """A structure or a scenario from parsed JSON (an upload or a menu file), whichever its ``format`` tag
+    says; a scenario's ``structure`` may name only ``files`` (or be inline, or a preset). Errors start with
+    ``source`` and never show a server path."""
+    if isinstance(d, dict) and d.get("format") == formats.SCENARIO_FORMAT:
+        return formats.scenario_from_dict(d, ASSETS, source, structure_files=files)
+    return formats.structure_from_dict(d, source)
+
+
+def limit_uploads(client, handle, limit: int, refuse: Callable[[str], None]) -> bool:
+    """Refuse uploads to ``handle`` larger than ``limit`` bytes as they start, before viser buffers any of
+    their parts, and drop the tab's transfers once more than ``limit`` bytes are in flight (a client that
+    understates the size); ``refuse(message)`` says why. The page's upload button is released (its
+    progress acknowledged) so the next upload works.
+
+    viser 1.1 buffers a whole upload in memory before ``on_upload`` fires and has no size limit, so this
+    hooks the tab's connection and its transfer bookkeeping (private API). Returns whether the hook is in
+    place; without it the ``on_upload`` check still refuses, only after the bytes arrived.
+    """
+    from viser import _messages
+
+    conn = getattr(client, "_websock_connection", None)
+    states = getattr(client.gui, "_current_file_upload_states", None)
+    uuid = getattr(getattr(handle, "_impl", None), "uuid", None)
+    if conn is None or not isinstance(states, dict) or uuid is None:
+        return False
+
+    def drop(transfer_uuid: str, size: int) -> None:
+        states.pop(transfer_uuid, None)  # later parts of it are ignored by viser
+        conn.queue_message(_messages.FileTransferPartAck(source_component_uuid=uuid, transfer_uuid=transfer_uuid,
+                                                         transferred_bytes=max(size, 0), total_bytes=max(size, 0)))
+
+    def on_start(_client_id, message) -> None:
+        size = message.size_bytes
+        if message.source_component_uuid != uuid:
+            return
+        if not isinstance(size, int) or size > limit:
+            drop(message.transfer_uuid, size if isinstance(size, int) else 0)
+            shown = limits.format_bytes(size) if isinstance(size, int) else "of no stated size"
+            refuse(f"{message.filename}: too large ({shown}; the limit is {limits.format_bytes(limit)}); "
+                   f"nothing was kept")
+
+    def on_part(client_id, message) -> None:
+        if message.source_component_uuid != uuid or message.transfer_uuid not in states:
+            return
+        mine = {k: v for k, v in states.items() if v.get("client_id", client_id) == client_id}
+        if sum(v["transferred_bytes"] for v in mine.values()) > limit:
+            for k, v in mine.items():
+                drop(k, int(v["total_bytes"]))
+            refuse(f"uploads of more than {limits.format_bytes(limit)} at a time are refused; nothing was kept")
+
+    conn.register_handler(_messages.FileTransferStartUpload, on_start)
+    conn.register_handler(_messages.FileTransferPart, on_part)
+    return True
 
 
 _READOUT: dict[int, tuple[object, str]] = {}  # id -> (structure, text): the structure is kept so its id is not reused
@@ -43,8 +107,9 @@ def readout(session) -> str:
         res = statics.equilibrium_residual(s)
         eq = f"in equilibrium (residual {res:.1e} N)" if res < 1e-6 else f"**not** in equilibrium ({res:.3g} N)"
     except StructureError as exc:
-        eq = f"equilibrium unknown ({exc})"
-    text = (f"**{s.name or 'design'}** — {s.n} nodes, {s.beta} bars, {s.alpha} strings, {len(s.pinned)} pinned  \n"
+        eq = f"equilibrium unknown ({md_text(exc)})"
+    text = (f"**{md_text(s.name or 'design', 200)}** — {s.n} nodes, {s.beta} bars, {s.alpha} strings, "
+            f"{len(s.pinned)} pinned  \n"
             f"class {s.class_k} · DOF {s.dof} (mechanism {s.mechanism_dof}) · mass {s.total_mass:.3g} kg  \n"
             f"{eq}")
     _READOUT[id(s)] = (s, text)
@@ -55,7 +120,8 @@ def build(ctx: Context) -> None:
     gui, session = ctx.gui, ctx.session
     with gui.add_folder("Structure"):
         info = gui.add_markdown(readout(session))
-        preset = gui.add_dropdown("Preset", list(PRESET_MENU) + ["file: " + f for f in asset_files()],
+        files = asset_files()
+        preset = gui.add_dropdown("Preset", list(PRESET_MENU) + ["file: " + f for f in files],
                                   initial_value="T2D1 arm (Sec. 4.3)")
         with gui.add_folder("T_kD_1 parameters", expand_by_default=False):
             k = gui.add_slider("k (stages)", 1, 4, 1, 2)
@@ -66,15 +132,21 @@ def build(ctx: Context) -> None:
         upload = gui.add_upload_button("Load JSON", mime_type="application/json", icon=None)
         download = gui.add_button("Save JSON")
 
+    def refuse(title: str, body: str) -> None:  # notifications are plain text: no escaping
+        ctx.client.add_notification(title=title, body=body, color="red", auto_close_seconds=8)
+
     def load_preset(label: str) -> None:
-        if label.startswith("file: "):
-            path = ASSETS / label[len("file: "):]
+        file = label[len("file: "):] if isinstance(label, str) and label.startswith("file: ") else None
+        if file is not None and file in files:  # only what the menu offered: a crafted value never reads
             try:
-                obj = formats.load_any(path)
+                obj = design_from_json(limits.read_json(files[file], label=file), file, files)
             except StructureError as exc:
-                ctx.client.add_notification(title="load refused", body=str(exc), color="red", auto_close_seconds=8)
+                refuse("load refused", str(exc))
                 return
-            _set_loaded(ctx, obj, path.name)
+            _set_loaded(ctx, obj, file)
+            return
+        if label not in PRESET_MENU:
+            refuse("preset refused", f"{str(label)[:80]!r} is not one of the menu's entries")
             return
         name, params = PRESET_MENU[label]
         if name == "tkd1":
@@ -83,7 +155,7 @@ def build(ctx: Context) -> None:
         try:
             s = presets.build(name, params)
         except StructureError as exc:
-            ctx.client.add_notification(title="preset refused", body=str(exc), color="red", auto_close_seconds=8)
+            refuse("preset refused", str(exc))
             return
         control = arm_control() if name == "t2d1-arm" else None
         session.set_design(s, control, f"preset {name}")
@@ -98,20 +170,16 @@ def build(ctx: Context) -> None:
             if preset.value.startswith("T_kD_1"):
                 load_preset(preset.value)
 
+    limit_uploads(ctx.client, upload, limits.MAX_UPLOAD_BYTES, lambda body: refuse("upload refused", body))
+
     @upload.on_upload
     def _(event) -> None:
-        f = upload.value
-        try:
-            text = f.content.decode("utf-8")
-            d = json.loads(text)
-            obj = (formats.scenario_from_dict(d, ASSETS, f.name) if isinstance(d, dict)
-                   and d.get("format") == "tensegrity-scenario/1" else formats.structure_from_dict(d, f.name))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            ctx.client.add_notification(title="upload refused", body=f"{f.name}: not JSON ({exc})", color="red",
-                                        auto_close_seconds=8)
-            return
+        f = event.target.value
+        try:  # size (again: the hook may be missing), UTF-8, nesting depth and duplicate keys, then the format
+            d = limits.parse_json(f.content, f.name, limits.MAX_UPLOAD_BYTES)
+            obj = design_from_json(d, f.name, files)
         except StructureError as exc:
-            ctx.client.add_notification(title="upload refused", body=str(exc), color="red", auto_close_seconds=8)
+            refuse("upload refused", str(exc))
             return
         _set_loaded(ctx, obj, f.name)
 
@@ -124,8 +192,6 @@ def build(ctx: Context) -> None:
 
 
 def _set_loaded(ctx: Context, obj, source: str) -> None:
-    from structures.model import Structure
-
     if isinstance(obj, Structure):
         ctx.session.set_design(obj, None, f"load {source}")
     else:

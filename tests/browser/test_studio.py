@@ -259,7 +259,7 @@ def test_glb_download_and_malformed_upload(open_tab, tmp_path):
     page.locator("input[type=file]").set_input_files(
         files=[{"name": "broken.json", "mimeType": "application/json", "buffer": b'{"nodes": [1, 2,'}])
     page.get_by_text("upload refused").wait_for(timeout=10000)
-    page.get_by_text(re.compile(r"broken\.json: not JSON")).wait_for(timeout=2000)
+    page.get_by_text(re.compile(r"broken\.json: invalid JSON at line 1")).wait_for(timeout=2000)
     time.sleep(0.3)
     assert session.structure is s and len(session.history) == history
     assert tab.node_positions().shape == (s.n, 3)
