@@ -22,7 +22,7 @@ import numpy as np
 from .model import StructureError
 
 __all__ = [
-    "MAX_JSON_BYTES", "MAX_UPLOAD_BYTES", "MAX_JSON_DEPTH",
+    "MAX_JSON_BYTES", "MAX_UPLOAD_BYTES", "MAX_JSON_DEPTH", "MAX_WS_MESSAGE_BYTES",
     "read_bounded", "check_json_depth", "parse_json", "read_json", "format_bytes",
     "MAX_STUDIO_RUN_BYTES", "run_sample_bytes",
     "MAX_RUN_STEPS", "MAX_RUN_BYTES", "trajectory_sample_bytes", "check_run_size",
@@ -33,6 +33,7 @@ __all__ = [
 MAX_JSON_BYTES = 64 * 2**20  # a structure or scenario file read from disk (the T2D1 arm is ~20 kB)
 MAX_UPLOAD_BYTES = 8 * 2**20  # a file uploaded into the studio
 MAX_JSON_DEPTH = 64  # nesting of lists and objects (the formats need 4; meta and params a few more)
+MAX_WS_MESSAGE_BYTES = 8 * 2**20  # one message a studio page may send (viser sends uploads in 512 KiB parts)
 
 _STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
 

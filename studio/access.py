@@ -35,6 +35,7 @@ import websockets.asyncio.server
 from websockets.asyncio.server import ServerConnection
 from websockets.http11 import Request, Response
 
+from structures import limits
 from structures.model import StructureError
 
 __all__ = ["Gate", "guarded", "check_bindable", "new_token", "is_loopback", "is_wildcard", "url_host",
@@ -197,7 +198,7 @@ _HOOK = threading.Lock()
 @contextlib.contextmanager
 def guarded(gate: Gate) -> Iterator[None]:
     """While the block runs (constructing a ``viser.ViserServer``), every ``websockets`` server started
-    answers through ``gate``. viser starts its server on its own thread and waits until it listens, so the
+    answers through ``gate`` and reads messages of at most ``limits.MAX_WS_MESSAGE_BYTES``. viser starts its server on its own thread and waits until it listens, so the
     server is behind the gate by the end of the block (check ``gate.installed``: if viser ever stopped
     calling ``websockets.asyncio.server.serve``, the caller must refuse to run rather than run open).
     The library's ``serve`` is restored afterwards; one construction at a time."""
@@ -205,6 +206,9 @@ def guarded(gate: Gate) -> Iterator[None]:
         original = websockets.asyncio.server.serve
 
         def serve(*args: Any, process_request: ProcessRequest | None = None, **kwargs: Any) -> Any:
+            # one message is read whole before any handler runs: viser allows 50 MiB, the studio far less
+            kwargs["max_size"] = min(kwargs.get("max_size") or limits.MAX_WS_MESSAGE_BYTES,
+                                     limits.MAX_WS_MESSAGE_BYTES)
             return original(*args, process_request=gate.wrap(process_request), **kwargs)
 
         websockets.asyncio.server.serve = serve  # type: ignore[assignment,misc]

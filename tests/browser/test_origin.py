@@ -101,6 +101,21 @@ def test_websocket_needs_the_token_and_the_own_origin(studio):
     assert _handshake_status(studio, good, f"http://localhost:{studio.port}") == 101  # the control: it opens
 
 
+def test_one_oversize_message_closes_the_connection_unread(studio):
+    """viser would read a 50 MiB message whole before any handler runs; the studio reads at most
+    MAX_WS_MESSAGE_BYTES: a larger frame closes the connection (1009, message too big), the server lives."""
+    from structures.limits import MAX_WS_MESSAGE_BYTES
+
+    with connect(f"ws://127.0.0.1:{studio.port}/?token={studio.token}", subprotocols=[PROTOCOL], open_timeout=10,
+                 additional_headers={"Origin": _base(studio)}, max_size=None) as ws:
+        ws.send(b"\0" * (MAX_WS_MESSAGE_BYTES + 1))
+        with pytest.raises(websockets.exceptions.ConnectionClosed) as closed:
+            while True:
+                ws.recv(timeout=30)
+    assert closed.value.rcvd is not None and closed.value.rcvd.code == 1009
+    assert _handshake_status(studio, f"/?token={studio.token}", _base(studio)) == 101  # still serving
+
+
 def test_the_page_without_the_token_says_so(studio):
     for url in (_base(studio) + "/", _base(studio) + "/?token=wrong", _base(studio) + "/index.html"):
         with pytest.raises(urllib.error.HTTPError) as err:
