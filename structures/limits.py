@@ -14,7 +14,6 @@ import math
 import os
 import re
 import stat
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -54,25 +53,11 @@ def read_bounded(path: str | os.PathLike, limit: int, label: str | None = None) 
     StructureError starting with ``label`` (default: the path).
     """
     label = str(path) if label is None else label
-    p = Path(path)
-    try:
-        st = p.stat()
-    except FileNotFoundError:
-        raise StructureError(f"{label}: file not found") from None
-    except OSError as exc:
-        raise StructureError(f"{label}: cannot read ({exc.strerror or exc})") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise StructureError(f"{label}: is a folder, not a file")
-    if not stat.S_ISREG(st.st_mode):
-        raise StructureError(f"{label}: not a regular file (devices and pipes are not read)")
-    if st.st_size > limit:
-        raise StructureError(f"{label}: file too large ({format_bytes(st.st_size)}; the limit is "
-                             f"{format_bytes(limit)})")
-    try:
-        with open(p, "rb") as f:
+    with open_bounded(path, limit, label) as f:
+        try:
             data = f.read(limit + 1)
-    except OSError as exc:
-        raise StructureError(f"{label}: cannot read ({exc.strerror or exc})") from None
+        except OSError as exc:
+            raise StructureError(f"{label}: cannot read ({exc.strerror or exc})") from None
     if len(data) > limit:  # grew while we looked
         raise StructureError(f"{label}: file too large (more than {format_bytes(limit)})")
     return data
