@@ -33,6 +33,7 @@ from scipy import sparse
 
 from .dynamics import Dynamics
 from .model import Structure, StructureError
+from .strings import rest_lengths as string_rest_lengths
 
 __all__ = ["Objective", "ControlSpec", "Controller", "ControlStep", "AffineMap", "affine_map",
            "as_gain", "COSTS", "MODES"]
@@ -357,10 +358,6 @@ class ControlStep:
     solve_ms: float
     Gamma: np.ndarray
     mu: np.ndarray
-
-    @property
-    def flagged(self) -> bool:
-        return self.status == "fallback"
 
 
 def _dense_csc(rows: int, cols: int, extra: Sequence[tuple[int, int, float]] = ()) -> sparse.csc_matrix:
@@ -751,19 +748,19 @@ class Controller:
 
     # -- actuation --------------------------------------------------------------------------------------
     def rest_lengths(self, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray, dt: float = 0.0) -> np.ndarray:
-        """(alpha,) rest-length commands, m, that make the elastic strings deliver gamma (Eq. A.2 inverted):
-        rho = L (1 - (gamma - z L'/L) / k), with L the string's length predicted at mid-step,
-        L + dt/2 L', so that the force density held over a step of dt averages to the command (with
-        L = |s| now, stiff strings would deliver a biased gamma while they shorten or stretch).
-        Clamped at 0."""
+        """(alpha,) rest-length commands, m, that make the elastic strings deliver gamma (the string law
+        solved for rho, :func:`structures.strings.rest_lengths`): held over a step of dt while each string's
+        length changes at its present rate L', the force density they give averages to the command over the
+        step, slack parts included (with dt = 0: at this instant, rho = L (1 - (gamma - z L'/L) / k)).
+        With rho from the length now, stiff strings against small commands go slack or double their force
+        within a step: the T-bar manoeuvre of the tests departs 0.7 mm from the ideal run, 5-9 cm with rho
+        from the mid-step length. Clamped at 0."""
         s = self.structure
         S = N[:, s.strings[:, 1]] - N[:, s.strings[:, 0]]
         Sd = Nd[:, s.strings[:, 1]] - Nd[:, s.strings[:, 0]]
         L = np.sqrt(np.sum(S * S, axis=0))
-        Ld = np.sum(S * Sd, axis=0) / L
-        L_mid = L + 0.5 * dt * Ld
-        elastic = gamma - s.damping * Ld / L
-        return np.maximum(L_mid * (1.0 - elastic / s.stiffness), 0.0)
+        Ld = np.divide(np.sum(S * Sd, axis=0), L, out=np.zeros_like(L), where=L > 0)
+        return string_rest_lengths(gamma, L, s.stiffness, s.damping, Ld, over=dt)
 
 
 def with_twist_damping(spec: ControlSpec, structure: Structure, *, psi: float = 10.0, weight: float = 0.1,

@@ -21,24 +21,24 @@ beta x beta system splits into one small dense system per cluster. ``structures.
 thesis's split-node path literally; the tests show both give the same accelerations to 1e-10.
 
 For a Class-1 structure with no pins, the cluster systems are 1 x 1 and lambda reduces to Eq. 2.39d.
+
+The compiled kernels live in ``structures.kernels`` (all of them in one module, see there why); the string
+law (App. A) and its inverse in ``structures.strings``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .kernels import _accel
 from .model import Structure, StructureError
+from .strings import force_densities, string_arrays
 
 __all__ = ["Dynamics", "gravity_forces"]
-
-#: error_model "numpy": a float division by zero gives inf/NaN (caught by the integrators' finiteness check,
-#: which ends the run "diverged") instead of raising ZeroDivisionError out of the compiled loop
-_JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
 
 def gravity_forces(structure: Structure, g: np.ndarray) -> np.ndarray:
@@ -137,135 +137,6 @@ def _clusters(structure: Structure) -> _Clusters:
     )
 
 
-# ---------------------------------------------------------------------------------------------- kernels
-# Every kernel takes the model as the same positional arrays (see Dynamics._model):
-#   e0, e1, lsq        bar ends and squared lengths (all bars; only clustered ones are used)
-#   s0, s1, k, z, rho  string ends, stiffness, damping, rest length (App. A)
-#   cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch    cluster tables (_Clusters)
-
-
-@nb.njit(**_JIT)
-def _string_gamma(N, Nd, s0, s1, k, z, rho, gamma):
-    """Force densities of the elastic strings, Eq. A.2, written into gamma (alpha,); slack -> 0."""
-    for j in range(s0.shape[0]):
-        a, b = s0[j], s1[j]
-        sx = N[0, b] - N[0, a]
-        sy = N[1, b] - N[1, a]
-        sz = N[2, b] - N[2, a]
-        ss = sx * sx + sy * sy + sz * sz
-        if ss <= 0.0:
-            gamma[j] = 0.0
-            continue
-        sd = sx * (Nd[0, b] - Nd[0, a]) + sy * (Nd[1, b] - Nd[1, a]) + sz * (Nd[2, b] - Nd[2, a])
-        g = k[j] * (1.0 - rho[j] / np.sqrt(ss)) + z[j] * sd / ss  # Eq. A.2
-        gamma[j] = g if g > 0.0 else 0.0  # a string cannot push (App. A)
-
-
-@nb.njit(**_JIT)
-def _cluster_matrix(N, e0, e1, bars, g_blk, nb_c):
-    """A = (B^T B) o G for one cluster: the bar-multiplier matrix (beta_c, beta_c)."""
-    A = np.empty((nb_c, nb_c))
-    for p in range(nb_c):
-        ip = bars[p]
-        bpx = N[0, e1[ip]] - N[0, e0[ip]]
-        bpy = N[1, e1[ip]] - N[1, e0[ip]]
-        bpz = N[2, e1[ip]] - N[2, e0[ip]]
-        for q in range(p, nb_c):
-            iq = bars[q]
-            dot = (bpx * (N[0, e1[iq]] - N[0, e0[iq]]) + bpy * (N[1, e1[iq]] - N[1, e0[iq]])
-                   + bpz * (N[2, e1[iq]] - N[2, e0[iq]]))
-            A[p, q] = dot * g_blk[p * nb_c + q]
-            A[q, p] = A[p, q]
-    return A
-
-
-@nb.njit(**_JIT)
-def _solve(A, r):
-    """Solve the (symmetric positive definite) cluster system A x = r; closed form for a single bar.
-
-    Never raises: a singular or non-finite system (a run blowing up) gives NaN, which the integrators'
-    finiteness check turns into the status "diverged".
-    """
-    if A.shape[0] == 1:
-        x = np.empty(1)
-        x[0] = r[0] / A[0, 0]
-        return x
-    try:
-        return np.linalg.solve(A, r)
-    except Exception:  # LinAlgError: singular, or infs/NaNs in A
-        return np.full(r.shape[0], np.nan)
-
-
-@nb.njit(**_JIT)
-def _apply_bar_forces(N, e0, e1, bars, lam, h_blk, nodes, nb_c, nn_c, out):
-    """out[:, nodes] += (B_c diag(lam)) H_c: the motion the bar forces lam cause (Eqs. 2.39a, 2.39c)."""
-    for p in range(nb_c):
-        ip = bars[p]
-        if lam[p] == 0.0:
-            continue
-        fx = (N[0, e1[ip]] - N[0, e0[ip]]) * lam[p]
-        fy = (N[1, e1[ip]] - N[1, e0[ip]]) * lam[p]
-        fz = (N[2, e1[ip]] - N[2, e0[ip]]) * lam[p]
-        row = p * nn_c
-        for q in range(nn_c):
-            h = h_blk[row + q]
-            if h != 0.0:
-                j = nodes[q]
-                out[0, j] += fx * h
-                out[1, j] += fy * h
-                out[2, j] += fz * h
-
-
-@nb.njit(**_JIT)
-def _accel(N, Nd, gamma, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, Ndd, lam_out):
-    """Node accelerations N'' (3, n) into Ndd and bar force densities lambda (beta,) into lam_out."""
-    n = N.shape[1]
-    F = W.copy()
-    for j in range(s0.shape[0]):  # F = W - S diag(gamma) Cs  (Eq. 2.37)
-        a, b = s0[j], s1[j]
-        g = gamma[j]
-        if g == 0.0:
-            continue
-        for d in range(3):
-            t = g * (N[d, b] - N[d, a])
-            F[d, a] += t
-            F[d, b] -= t
-    for j in range(n):
-        Ndd[0, j] = 0.0
-        Ndd[1, j] = 0.0
-        Ndd[2, j] = 0.0
-    for c in range(cnp.shape[0] - 1):
-        n0, nn_c = cnp[c], cnp[c + 1] - cnp[c]
-        b0, nb_c = cbp[c], cbp[c + 1] - cbp[c]
-        nodes = cn[n0:n0 + nn_c]
-        minv = cm[cmp[c]:cmp[c + 1]]
-        # Y = F_f M_ff^-1 on this cluster (the motion without bar forces), written into Ndd
-        for q in range(nn_c):
-            jq = nodes[q]
-            for d in range(3):
-                acc = 0.0
-                for p in range(nn_c):
-                    acc += F[d, nodes[p]] * minv[p * nn_c + q]
-                Ndd[d, jq] = acc
-        if nb_c == 0:
-            continue
-        bars = cb[b0:b0 + nb_c]
-        A = _cluster_matrix(N, e0, e1, bars, cg[cgp[c]:cgp[c + 1]], nb_c)
-        r = np.empty(nb_c)
-        for p in range(nb_c):  # r_i = -|b_i'|^2 - b_i . (Y Cb^T)_i   (Eq. 2.17)
-            i = bars[p]
-            a, b = e0[i], e1[i]
-            acc = 0.0
-            for d in range(3):
-                bd = Nd[d, b] - Nd[d, a]
-                acc -= bd * bd + (N[d, b] - N[d, a]) * (Ndd[d, b] - Ndd[d, a])
-            r[p] = acc
-        lam = _solve(A, r)
-        for p in range(nb_c):
-            lam_out[bars[p]] = lam[p]
-        _apply_bar_forces(N, e0, e1, bars, lam, ch[chp[c]:chp[c + 1]], nodes, nb_c, nn_c, Ndd)
-
-
 # ---------------------------------------------------------------------------------------------- API
 class Dynamics:
     """The equations of motion of one structure under constant external forces, built once per run.
@@ -294,9 +165,8 @@ class Dynamics:
         #: (e0, e1, l^2): bar ends and squared lengths, (beta,) each
         self.bar_args = (np.ascontiguousarray(s.bars[:, 0]), np.ascontiguousarray(s.bars[:, 1]),
                          np.ascontiguousarray(s.bar_lengths**2))
-        #: (s0, s1, k, z, rho): string ends and properties, (alpha,) each
-        self.string_args = tuple(np.ascontiguousarray(a) for a in (
-            s.strings[:, 0], s.strings[:, 1], s.stiffness, s.damping, s.rest_length))
+        #: (s0, s1, k, z, rho): string ends and properties, (alpha,) each (structures.strings.string_arrays)
+        self.string_args = string_arrays(s)
         #: cluster tables (see _Clusters)
         self.cluster_args = (cl.node_ptr, cl.nodes, cl.bar_ptr, cl.bars, cl.minv_ptr, cl.minv,
                              cl.g_ptr, cl.g, cl.h_ptr, cl.h)
@@ -326,16 +196,14 @@ class Dynamics:
                                rest_length: np.ndarray | None = None) -> np.ndarray:
         """(alpha,) force densities of the elastic strings, N/m (Eq. A.2; slack strings 0), with the
         structure's rest lengths or the (alpha,) ``rest_length`` given, m."""
-        gamma = np.empty(self.structure.alpha)
-        args = self.string_args if rest_length is None else (
-            *self.string_args[:4], np.ascontiguousarray(rest_length, dtype=float))
-        _string_gamma(np.ascontiguousarray(N, float), np.ascontiguousarray(Nd, float), *args, gamma)
-        return gamma
+        return force_densities(N, Nd, *self.string_args_with(rest_length))
 
-    def tensions(self, N: np.ndarray, gamma: np.ndarray) -> np.ndarray:
-        """(alpha,) string tensions ||t_i|| = gamma_i ||s_i||, N."""
-        s = self.structure
-        return np.asarray(gamma) * np.linalg.norm(N[:, s.strings[:, 1]] - N[:, s.strings[:, 0]], axis=0)
+    def string_args_with(self, rest_length: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        """:attr:`string_args` with the (alpha,) rest lengths ``rest_length``, m, in place of the structure's
+        (None: unchanged)."""
+        if rest_length is None:
+            return self.string_args
+        return (*self.string_args[:4], np.require(rest_length, dtype=float, requirements=["C", "W"]))
 
     def accelerations(self, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray | None = None,
                       return_lambda: bool = False):
@@ -360,16 +228,16 @@ class Dynamics:
                Ndd, lam)
 
     # -- invariants ----------------------------------------------------------------------------------
-    def energy(self, N: np.ndarray, Nd: np.ndarray) -> tuple[float, float]:
-        """(kinetic, potential) energy, J: 1/2 tr(N' M N'^T); 1/2 sum k (|s| - rho)_+^2 - tr(W^T N)."""
+    def energy(self, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(kinetic, potential) energy, J, of states N, Nd (..., 3, n) (one state or a block of samples):
+        1/2 tr(N' M N'^T); 1/2 sum k (|s| - rho)_+^2 - tr(W^T N). The one implementation (the trajectory's
+        ``energy`` and ``kinetic`` columns are computed with it)."""
         s = self.structure
-        T = 0.5 * float(np.sum(Nd * (s.mass_matrix_sparse @ Nd.T).T))
-        L = np.linalg.norm(N[:, s.strings[:, 1]] - N[:, s.strings[:, 0]], axis=0)
-        V = 0.5 * float(np.sum(s.stiffness * np.maximum(L - s.rest_length, 0.0) ** 2)) - float(np.sum(self.W * N))
+        N, Nd = np.asarray(N, dtype=float), np.asarray(Nd, dtype=float)
+        P = (s.mass_matrix_sparse @ Nd.reshape(-1, s.n).T).T.reshape(Nd.shape)  # N' M (M symmetric)
+        T = 0.5 * np.einsum("...dj,...dj->...", Nd, P)
+        L = np.linalg.norm(N[..., s.strings[:, 1]] - N[..., s.strings[:, 0]], axis=-2)
+        V = 0.5 * np.sum(s.stiffness * np.maximum(L - s.rest_length, 0.0) ** 2, axis=-1) \
+            - np.einsum("dj,...dj->...", self.W, N)
         return T, V
 
-    def momentum(self, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Linear momentum N' M 1 (3,), kg m/s, and angular momentum about the origin
-        sum_ij M_ij n_i x n_j' (3,), kg m^2/s (bar translation plus J b x b', Section 2.3)."""
-        P = (self.structure.mass_matrix_sparse @ Nd.T).T  # (3, n): column i is sum_j M_ij n_j' (M symmetric)
-        return P.sum(axis=1), np.cross(N.T, P.T).sum(axis=0)

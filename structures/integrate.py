@@ -6,6 +6,12 @@ The constraints are the bar lengths |b_i| = l_i (Eq. 2.16) and, at the velocity 
 The projection is the M-metric one (the smallest change in kinetic-energy norm): a Newton iteration
 dN = B diag(mu) Cb_f M^-1 for the positions, then one linear correction of the same form for the velocities
 — the same matrices the multiplier solve uses, so it costs one small solve per cluster.
+
+The compiled parts (the RK4 loop, the projection) are in ``structures.kernels``. The RK4 loop holds each
+string's branch of the law (pulling or not) over the stages and cuts a step where one switches, so the law's
+jump (a slack string turning taut while lengthening) and kink (the clamp at 0) keep it fourth-order: RK4 at
+dt 1e-4 s follows an independent App. A reference through slack transitions to 1e-9 m (tests/
+test_string_law.py). DOP853's step control handles them by itself.
 """
 
 from __future__ import annotations
@@ -13,149 +19,17 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
-import numba as nb
 import numpy as np
 from scipy.integrate import DOP853
 
-from .dynamics import _JIT, Dynamics, _accel, _apply_bar_forces, _cluster_matrix, _solve, _string_gamma
+from .dynamics import Dynamics
+from .kernels import _project, _rk4_steps, string_gammas
 
 __all__ = ["project_state", "rk4", "dop853", "StepResult", "DIVERGED_BAR_ERROR"]
 
 
 #: a relative bar-length error above this after projection means the run has diverged
 DIVERGED_BAR_ERROR = 1e-6
-
-@nb.njit(**_JIT)
-def _bar_error(N, e0, e1, lsq, bars, rhs):
-    """Largest relative error | |b_i|^2 / l_i^2 - 1 | over the cluster's bars (inf when one is NaN: a state
-    blowing up never passes for converged); rhs gets -(|b_i|^2 - l_i^2)/2."""
-    err = 0.0
-    for p in range(bars.shape[0]):
-        i = bars[p]
-        ss = 0.0
-        for d in range(3):
-            bd = N[d, e1[i]] - N[d, e0[i]]
-            ss += bd * bd
-        rhs[p] = -0.5 * (ss - lsq[i])
-        e = abs(ss - lsq[i]) / lsq[i]
-        if not e <= err:
-            err = e if e == e else np.inf
-    return err
-
-
-@nb.njit(**_JIT)
-def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_iter):
-    """Project positions onto |b_i| = l_i and velocities onto b_i . b_i' = 0, in the M metric.
-
-    Newton steps dN = (B diag(mu)) Cb_f M^-1 with [(B^T B) o G] mu = -c, c_i = (|b_i|^2 - l_i^2)/2; then the
-    velocity correction of the same form. Returns the largest relative bar-length error left, |b|/l - 1.
-    """
-    worst = 0.0
-    for c in range(cnp.shape[0] - 1):
-        n0, nn_c = cnp[c], cnp[c + 1] - cnp[c]
-        b0, nb_c = cbp[c], cbp[c + 1] - cbp[c]
-        if nb_c == 0:
-            continue
-        nodes = cn[n0:n0 + nn_c]
-        bars = cb[b0:b0 + nb_c]
-        g_blk = cg[cgp[c]:cgp[c + 1]]
-        h_blk = ch[chp[c]:chp[c + 1]]
-        rhs = np.empty(nb_c)
-        for it in range(max_iter):
-            if _bar_error(N, e0, e1, lsq, bars, rhs) <= tol:
-                break
-            A = _cluster_matrix(N, e0, e1, bars, g_blk, nb_c)
-            mu = _solve(A, rhs)
-            _apply_bar_forces(N.copy(), e0, e1, bars, mu, h_blk, nodes, nb_c, nn_c, N)
-        A = _cluster_matrix(N, e0, e1, bars, g_blk, nb_c)
-        for p in range(nb_c):
-            i = bars[p]
-            acc = 0.0
-            for d in range(3):
-                acc += (N[d, e1[i]] - N[d, e0[i]]) * (Nd[d, e1[i]] - Nd[d, e0[i]])
-            rhs[p] = -acc
-        nu = _solve(A, rhs)
-        _apply_bar_forces(N, e0, e1, bars, nu, h_blk, nodes, nb_c, nn_c, Nd)
-        e = np.sqrt(1.0 + _bar_error(N, e0, e1, lsq, bars, rhs)) - 1.0  # | |b|/l - 1 | to first order
-        if e > worst:
-            worst = e
-    return worst
-
-
-@nb.njit(**_JIT)
-def _rhs_gamma(N, Nd, gamma, use_strings, s0, s1, k, z, rho):
-    if use_strings:
-        _string_gamma(N, Nd, s0, s1, k, z, rho, gamma)
-
-
-@nb.njit(**_JIT)
-def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
-               e0, e1, lsq, s0, s1, k, z, rho, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch,
-               out_every, N_out, Nd_out, gamma_out, lam_scratch, bar_error_limit):
-    """Take nsteps classical RK4 steps of (N, N') in place, projecting onto the constraints after each.
-
-    gamma_in holds gamma for the control mode (use_strings False: zero-order hold over the steps);
-    with use_strings True the strings' elastic law (Eq. A.2) gives gamma at every stage.
-    Every out_every steps the state is written to N_out/Nd_out/gamma_out (row m for the m-th sample).
-    Returns (steps taken, samples written, status): status 0 ok, 1 non-finite state, 2 constraint blow-up.
-    """
-    n = N.shape[1]
-    alpha = s0.shape[0]
-    g = gamma_in.copy()
-    kx = np.empty((4, 3, n))  # stage slopes of N (velocities) and of N' (accelerations)
-    kv = np.empty((4, 3, n))
-    Nt = np.empty((3, n))
-    Ndt = np.empty((3, n))
-    advance = (0.5, 0.5, 1.0)  # classical RK4: stages at t + dt/2, t + dt/2, t + dt
-    pinned = np.ones(n, dtype=np.bool_)
-    for j in cn:
-        pinned[j] = False
-    written = 0
-    for step in range(nsteps):
-        Nt[:, :] = N
-        Ndt[:, :] = Nd
-        for stage in range(4):
-            _rhs_gamma(Nt, Ndt, g, use_strings, s0, s1, k, z, rho)
-            _accel(Nt, Ndt, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, kv[stage],
-                   lam_scratch)
-            kx[stage] = Ndt
-            if stage < 3:
-                c = advance[stage] * dt
-                for d in range(3):
-                    for j in range(n):
-                        Nt[d, j] = N[d, j] + c * kx[stage, d, j]
-                        Ndt[d, j] = Nd[d, j] + c * kv[stage, d, j]
-        finite = True
-        for d in range(3):
-            for j in range(n):
-                if pinned[j]:
-                    continue
-                N[d, j] += dt / 6.0 * (kx[0, d, j] + 2.0 * kx[1, d, j] + 2.0 * kx[2, d, j] + kx[3, d, j])
-                Nd[d, j] += dt / 6.0 * (kv[0, d, j] + 2.0 * kv[1, d, j] + 2.0 * kv[2, d, j] + kv[3, d, j])
-                if not (np.isfinite(N[d, j]) and np.isfinite(Nd[d, j])):
-                    finite = False
-        if not finite:
-            return step, written, 1
-        if project:
-            err = _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, 8)
-            if not err < bar_error_limit:
-                return step + 1, written, 2
-        if out_every > 0 and (step + 1) % out_every == 0:
-            _rhs_gamma(N, Nd, g, use_strings, s0, s1, k, z, rho)
-            for d in range(3):
-                for j in range(n):
-                    N_out[written, d, j] = N[d, j]
-                    Nd_out[written, d, j] = Nd[d, j]
-                    if not (np.isfinite(N[d, j]) and np.isfinite(Nd[d, j])):
-                        finite = False
-            for j in range(alpha):
-                gamma_out[written, j] = g[j]
-                if not np.isfinite(g[j]):
-                    finite = False
-            if not finite:  # a sample is kept only when all of it is finite
-                return step + 1, written, 1
-            written += 1
-    return nsteps, written, 0
 
 
 # ---------------------------------------------------------------------------------------------- API
@@ -218,8 +92,7 @@ def rk4(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, dt: float, nsteps: int, *,
             raise ValueError(f"rk4: out buffers hold fewer than the {m} samples asked for")
     use_strings = gamma is None
     g = np.zeros(s.alpha) if gamma is None else np.ascontiguousarray(gamma, float)
-    strings = dyn.string_args if rest_length is None else (
-        *dyn.string_args[:4], np.ascontiguousarray(rest_length, dtype=float))
+    strings = dyn.string_args_with(rest_length)
     taken, written, status = _rk4_steps(
         N, Nd, g, use_strings, dyn.W, float(dt), int(nsteps), bool(project), float(tol),
         *dyn.bar_args, *strings, *dyn.cluster_args, int(out_every), N_out, Nd_out, g_out,
@@ -263,7 +136,7 @@ def dop853(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, t_out: np.ndarray, *, t
         counter[0] += 1
         Nx, Ndx = unpack(y)
         if gamma is None:
-            _string_gamma(Nx, Ndx, *dyn.string_args, g)
+            string_gammas(Nx, Ndx, *dyn.string_args, g)
         dyn.accelerations_into(Nx, Ndx, g, Ndd, lam)
         return np.concatenate([y[3 * nf:], Ndd[:, free].ravel()])
 
@@ -299,7 +172,7 @@ def dop853(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, t_out: np.ndarray, *, t
                 Nx, Ndx, _ = projected(dense(t_out[i]))
                 N_out[i], Nd_out[i] = Nx, Ndx
                 if gamma is None:
-                    _string_gamma(Nx, Ndx, *dyn.string_args, g)
+                    string_gammas(Nx, Ndx, *dyn.string_args, g)
                 g_out[i] = g
                 i += 1
             Nx, Ndx, err = projected(solver.y)

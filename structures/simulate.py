@@ -19,9 +19,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
-from . import limits
+from . import limits, strings
 from .dynamics import Dynamics
 from .fileio import atomic_write, json_default
+from .formats import INTEGRATORS  # one list of the integrators, the scenario format's
 from .integrate import StepResult, dop853, project_state, rk4
 from .model import Structure, StructureError
 
@@ -30,7 +31,6 @@ if TYPE_CHECKING:
 
 __all__ = ["Trajectory", "simulate", "INTEGRATORS"]
 
-INTEGRATORS = ("rk4", "dop853")
 #: an adaptive run may take at most this many steps per dt of the run (at least DOP853_MIN_STEPS): a stiffer
 #: system (1e15 N/m strings shrink the steps to ~1e-8 s) ends "diverged" with what was computed, not in hours
 DOP853_STEPS_PER_DT = 10
@@ -74,18 +74,16 @@ class Trajectory:
         return self.status == "ok"
 
     @property
-    def joint_error(self) -> float:
-        """Largest distance between bar ends that share a joint, m: zero by construction, since a shared
-        node is one column of N (the thesis's split copies never separate)."""
-        return 0.0
-
-    @property
     def pin_error(self) -> float:
-        """Largest displacement of a pinned node from its support, m."""
+        """Largest distance of a pinned node from its support over the run, m (0 when nothing is pinned).
+
+        There is no joint counterpart: a Class-k joint is one column of N shared by its bars, so bar ends
+        that meet there cannot separate (the thesis's split copies, N P = D, hold by construction); what the
+        integrator can get wrong is the bar lengths, reported as ``bar_error``."""
         p = list(self.structure.pinned)
         if not p or len(self.t) == 0:
             return 0.0
-        return float(np.abs(self.N[:, :, p] - self.structure.N[None, :, p]).max())
+        return float(np.linalg.norm(self.N[:, :, p] - self.structure.N[None, :, p], axis=1).max())
 
     def summary(self) -> dict[str, Any]:
         """Counts, status and quality figures (what summary.json holds), sealed with the SHA-256 of the
@@ -106,7 +104,6 @@ class Trajectory:
             "steps": self.steps,
             "evaluations": self.evaluations,
             "max_bar_length_error_m": float(self.bar_error.max()) if len(self.bar_error) else 0.0,
-            "max_joint_error_m": self.joint_error,
             "max_pin_error_m": self.pin_error,
             "energy_initial_J": E0,
             "energy_drift_J": drift,
@@ -280,7 +277,7 @@ _SUMMARY_FIELDS = {
     "warnings": "texts", "structure_sha256": "sha256", "arrays_sha256": "sha256",
 }
 #: figures summary.json may hold that load does not use, type-checked all the same
-_SUMMARY_FIGURES = ("simulated_s", "max_bar_length_error_m", "max_joint_error_m", "max_pin_error_m",
+_SUMMARY_FIGURES = ("simulated_s", "max_bar_length_error_m", "max_pin_error_m",
                     "energy_initial_J", "energy_drift_J", "energy_drift_relative")
 
 
@@ -730,15 +727,12 @@ def _trajectory(dyn: Dynamics, t: np.ndarray, N: np.ndarray, Nd: np.ndarray, gam
         for a in range(0, T, _BLOCK):
             b = min(T, a + _BLOCK)
             Nb, Ndb = N[a:b], Nd[a:b]
-            L = np.linalg.norm(Nb[:, :, s.strings[:, 1]] - Nb[:, :, s.strings[:, 0]], axis=1)
-            tension[a:b] = gamma[a:b] * L
+            tension[a:b] = strings.tensions(s, Nb, gamma[a:b])
             if len(act):
                 Bv = Nb[:, :, s.bars[act, 1]] - Nb[:, :, s.bars[act, 0]]
                 bar_error[a:b] = np.abs(np.linalg.norm(Bv, axis=1) - s.bar_lengths[act]).max(axis=1)
             P = (M @ Ndb.reshape(-1, s.n).T).T.reshape(Ndb.shape)  # (block, 3, n): N' M (M symmetric)
-            kinetic[a:b] = 0.5 * np.einsum("tdj,tdj->t", Ndb, P)
-            potential[a:b] = 0.5 * np.sum(s.stiffness * np.maximum(L - s.rest_length, 0.0) ** 2, axis=1) \
-                - np.einsum("dj,tdj->t", dyn.W, Nb)
+            kinetic[a:b], potential[a:b] = dyn.energy(Nb, Ndb)
             momentum[a:b] = P.sum(axis=2)
             ang[a:b] = np.cross(np.moveaxis(Nb, 1, 2), np.moveaxis(P, 1, 2)).sum(axis=1)
     return Trajectory(structure=s, t=t, N=N, Nd=Nd, gamma=gamma, tension=tension, bar_error=bar_error,

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from . import strings as string_law
 from .model import Structure, StructureError, member_lengths
 
 __all__ = [
@@ -48,56 +49,33 @@ def _member_vectors(N: np.ndarray, members: np.ndarray) -> np.ndarray:
 def force_densities(structure: Structure, N: np.ndarray | None = None, Nd: np.ndarray | None = None) -> np.ndarray:
     """String force densities gamma (alpha,), N/m, at node positions ``N`` and velocities ``Nd``.
 
-    Eq. A.2: ``gamma_j = k_j (1 - rho_j/||s_j||) + z_j s_j.sd_j / ||s_j||^2``, clamped at 0 (a slack string
-    carries no tension). ``N`` (3, n) m defaults to ``structure.N``; ``Nd`` (3, n) m/s defaults to zero.
+    The string law of App. A (:mod:`structures.strings`): ``gamma_j = k_j (1 - rho_j/||s_j||) + z_j
+    s_j.sd_j / ||s_j||^2`` (Eq. A.2) for a taut string, 0 for a slack one (``rho_j > ||s_j||``) whatever its
+    rate, and never negative. ``N`` (3, n) m defaults to ``structure.N``; ``Nd`` (3, n) m/s defaults to zero.
     A string of zero length exerts no force; its gamma is reported as 0.
     """
     N = structure.N if N is None else np.asarray(N, dtype=float)
     _check_shape(N, (3, structure.n), "N")
-    if structure.alpha == 0:
-        return np.zeros(0)
-    S = _member_vectors(N, structure.strings)
-    length2 = np.einsum("ij,ij->j", S, S)
-    length = np.sqrt(length2)
-    ok = length > 0
-    safe = np.where(ok, length, 1.0)
-    with np.errstate(over="ignore"):  # a rest length of 1e308 m: -inf, a slack string (clamped below)
-        gamma = structure.stiffness * (1.0 - structure.rest_length / safe)  # Eq. A.2, elastic part
     if Nd is not None:
         Nd = np.asarray(Nd, dtype=float)
         _check_shape(Nd, (3, structure.n), "Nd")
-        Sd = _member_vectors(Nd, structure.strings)
-        gamma = gamma + structure.damping * np.einsum("ij,ij->j", S, Sd) / np.where(ok, length2, 1.0)  # damping
-    return np.where(ok, np.maximum(gamma, 0.0), 0.0)
+    return string_law.force_densities(N, Nd, *string_law.string_arrays(structure))
 
 
 def rest_lengths_from_gamma(structure: Structure, gamma: np.ndarray, N: np.ndarray | None = None) -> np.ndarray:
     """Rest lengths rho (alpha,), m, that give force densities ``gamma`` (alpha,) N/m at rest in ``N`` (3, n) m.
 
-    Inverts Eq. A.2 with ``sd = 0``: ``rho_j = ||s_j|| (1 - gamma_j / k_j)``. A string with ``k_j = 0`` and
-    ``gamma_j = 0`` keeps its length as rest length. Raises :class:`StructureError` naming ``strings[j]`` when
-    ``gamma_j < 0``, when ``gamma_j >= k_j`` (the rest length would be <= 0) or when ``k_j = 0 < gamma_j``.
+    Eq. A.2 solved for rho at ``sd = 0`` (:func:`structures.strings.rest_lengths`): ``rho_j = ||s_j|| (1 -
+    gamma_j / k_j)``. A string with ``k_j = 0`` and ``gamma_j = 0`` keeps its length as rest length. Raises
+    :class:`StructureError` naming ``strings[j]`` when ``gamma_j < 0``, when ``gamma_j >= k_j`` (the rest
+    length would be <= 0) or when ``k_j = 0 < gamma_j``.
     """
     N = structure.N if N is None else np.asarray(N, dtype=float)
     _check_shape(N, (3, structure.n), "N")
     gamma = np.asarray(gamma, dtype=float).reshape(-1)
     if gamma.shape != (structure.alpha,):
         raise StructureError(f"gamma: expected {structure.alpha} values, got {gamma.shape[0]}")
-    length = member_lengths(N, structure.strings)
-    k = structure.stiffness
-    for j in range(structure.alpha):
-        g, kj = gamma[j], k[j]
-        if not np.isfinite(g):
-            raise StructureError(f"strings[{j}]: force density must be finite, got {g}")
-        if g < 0:
-            raise StructureError(f"strings[{j}]: force density must not be negative, got {g:.6g} N/m")
-        if kj == 0 and g > 0:
-            raise StructureError(f"strings[{j}]: zero stiffness cannot carry a force density of {g:.6g} N/m")
-        if kj > 0 and g >= kj:
-            raise StructureError(
-                f"strings[{j}]: force density {g:.6g} N/m >= stiffness {kj:.6g} N/m needs a rest length <= 0")
-    ratio = np.divide(gamma, k, out=np.zeros_like(gamma), where=k > 0)
-    return length * (1.0 - ratio)  # Eq. A.2 inverted
+    return string_law.rest_lengths(gamma, member_lengths(N, structure.strings), structure.stiffness, check=True)
 
 
 # ---------------------------------------------------------------------------------------------- equilibrium

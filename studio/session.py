@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from structures import formats, limits, presets, statics
+from structures import formats, limits, presets, statics, strings
 from structures.dynamics import Dynamics
 from structures.export.colors import tension_range
 from structures.fileio import atomic_write_text
@@ -429,7 +429,7 @@ class Session:
                 self.live = None
                 self.notify("run: refused", "out of memory while preparing the run; shorten it or raise dt", True)
                 return False
-            self.vmax = max(1.0, float(np.max(self.live.gamma[0] * s.string_lengths)) if s.alpha else 1.0)
+            self.vmax = max(1.0, float(np.max(strings.tensions(s, s.N, self.live.gamma[0]))) if s.alpha else 1.0)
             self.play_t = 0.0
             self.playing = True
             self.computing = True
@@ -488,11 +488,9 @@ class Session:
                     continue
                 if taken:
                     self._wall_rate = taken * live.dt / max(wall, 1e-9)
-                    g = live.gamma[-1]
                     s = live.dyn.structure
                     if s.alpha:
-                        L = np.linalg.norm(live.N[:, s.strings[:, 1]] - live.N[:, s.strings[:, 0]], axis=0)
-                        self.vmax = max(self.vmax, float(np.max(g * L)))
+                        self.vmax = max(self.vmax, float(np.max(strings.tensions(s, live.N, live.gamma[-1]))))
                 if live.status != "ok":
                     self.sim_status = live.status
                     self.computing = False
@@ -545,14 +543,12 @@ class Session:
             k = self.frame_index()
             if live is not None and k >= 0 and live.dyn.structure is s:
                 N = live.N_samples[k]
-                L = np.linalg.norm(N[:, s.strings[:, 1]] - N[:, s.strings[:, 0]], axis=0) if s.alpha else None
-                tension = live.gamma[k] * L if s.alpha else None
+                tension = strings.tensions(s, N, live.gamma[k]) if s.alpha else None
                 ref = live.reference[k] if live.reference else None
                 vmax = self.vmax
             else:
                 N = s.N
-                gamma = statics.force_densities(s) if s.alpha else np.zeros(0)
-                tension = gamma * s.string_lengths if s.alpha else None
+                tension = strings.static_tensions(s) if s.alpha else None
                 ref = self.rest_reference()
                 vmax = tension_range(tension) if tension is not None else 1.0
             self.view.show(s, N, tension, vmax, selected_nodes=self.selected_nodes,

@@ -188,19 +188,35 @@ def test_other_costs_meet_the_objectives(cost):
 
 
 def test_rest_length_actuation_tracks_the_ideal_run():
-    """Driving the strings through rest lengths (Eq. A.2 inverted at the mid-step length) instead of gamma:
-    the same manoeuvre, 5 cm off the ideal run at worst. A hard case: k = 100 N/m against commands of
-    0.5 N/m, and string s1 (n1-n2) shrinks towards zero length as both nodes go to (0.5, 0.5)."""
+    """Driving the strings through rest lengths (the string law solved for rho so that gamma averages to the
+    command over each step, ``strings.rest_lengths(over=dt)``) instead of gamma: the same manoeuvre, 0.7 mm
+    off the ideal run at worst (5 cm when rho came from the mid-step length, 15 cm from the step's start). A
+    hard case: k = 100 N/m against commands of 0.5 N/m, and string s1 (n1-n2) shrinks towards zero length as
+    both nodes go to (0.5, 0.5)."""
     s = presets.build("tbar", {"numbering": "rotated"})
     ideal = simulate(s, duration=10.0, dt=0.01, control=tbar_spec())
     real = simulate(s, duration=10.0, dt=0.01, control=tbar_spec(actuation="rest_length"))
     assert real.ok
     gap = np.abs(real.N - ideal.N).max()
-    assert gap <= 0.06  # 0.050 m here (0.15 m when rho is taken from the length at the step's start)
-    assert np.abs(real.N[-1][:2, :2] - 0.5).max() <= 0.05
+    assert gap <= 0.002  # 0.00072 m here
+    assert np.abs(real.N[-1][:2, :2] - 0.5).max() <= 0.015  # 0.0128 m, as the ideal run
     rho = real.extra["rest_length_command"]
     L = np.linalg.norm(real.N[:, :, s.strings[:, 1]] - real.N[:, :, s.strings[:, 0]], axis=1)
     assert np.all(rho > 0) and np.all(rho <= 1.05 * L)  # taut: rest lengths just under the lengths
+
+
+def test_rest_length_actuation_with_damped_strings_and_thick_bars():
+    """The same with damped strings (z = 1 N s/m: Eq. A.2's damping term is inverted along with the rest)
+    and thick bars (r = 0.05 m): 4.6 mm off the ideal run at worst, and at the target as closely as the
+    ideal run (12.8 mm at t = 10 s). Inverting the law without its damping term is 0.14 m off the ideal
+    run, with it negated 0.46 m."""
+    s = presets.build("tbar", {"numbering": "rotated"})
+    s = s.replace(damping=np.full(s.alpha, 1.0), bar_radius=np.full(s.beta, 0.05))
+    ideal = simulate(s, duration=10.0, dt=0.01, control=tbar_spec())
+    real = simulate(s, duration=10.0, dt=0.01, control=tbar_spec(actuation="rest_length"))
+    assert ideal.ok and real.ok
+    assert np.abs(real.N - ideal.N).max() <= 0.01
+    assert np.abs(real.N[-1][:2, :2] - 0.5).max() <= 0.015
 
 
 # ------------------------------------------------------------------------------------ the T2D1 arm
@@ -234,7 +250,12 @@ def test_arm_deployment_with_feedforward():
     s, spec = arm_case()
     tr = simulate(s, duration=5.0, dt=0.01, control=spec)
     assert tr.ok
-    assert abs(tr.N[-1][0, 22] - 7.0) <= 0.01  # end effector n23 (1e-5 m here)
+    assert abs(tr.N[-1][0, 22] - 7.0) <= 3e-5  # end effector n23 (1.04e-5 m here)
+    # tracking along the whole manoeuvre: every free node's x against the reference at every sample
+    # (6.2e-4 m at worst, at t = 1.37 s: the lag of the zero-order hold; without feed-forward 1.8 m)
+    track = np.abs(tr.N[:, 0, s.free] - tr.extra["reference"][:, 0, s.free])
+    assert track.max() <= 1e-3
+    assert track[tr.t >= 4.0].max() <= 1e-4  # settled during the hold (1.5e-5 m here)
     assert tr.extra["residual"].max() <= 1e-8  # every step
     mids = [1, 8, 15, 19]  # n2, n9, n16, n20: from z = 1 to z = 0.5 in the y = 0 plane (Sec. 4.3)
     np.testing.assert_allclose(tr.N[-1][2, mids], 0.5, atol=1e-3)
@@ -251,6 +272,8 @@ def test_arm_deployment_thesis_form():
     k, j = np.unravel_index(np.argmax(tr.gamma), tr.gamma.shape)
     assert 44.0 <= tr.gamma.max() <= 50.0 and 0.5 <= tr.t[k] <= 0.9
     assert 0.02 <= abs(tr.N[-1][0, 22] - 7.0) <= 0.06  # 0.037 m here
+    track = np.abs(tr.N[:, 0, s.free] - tr.extra["reference"][:, 0, s.free]).max()
+    assert 1.0 <= track <= 2.5  # 1.8 m at worst, at t = 2 s: what the feed-forward removes
 
 
 def test_arm_trap_rank_21():
@@ -313,6 +336,67 @@ def test_fast_solvers_agree_with_clarabel(seed):
     refs, st = _ClarabelQP(n, 0, lo, hi, dense_P=True).solve(None, None, P, -2 * C.T @ (w * d2))
     assert ok and st == "Solved"
     assert np.abs(xs - refs).max() <= 1e-6
+
+
+def _kkt_violation(C: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray, x: np.ndarray) -> float:
+    """How far x is from the minimiser of 1/2 ||x||^2 s.t. C x = d, lo <= x <= hi (Eq. 3.28), by its KKT
+    conditions: x = C^T y + z with z = 0 on the strings strictly inside their bounds, z >= 0 at lo, z <= 0
+    at hi (y by least squares on the inside strings); the largest violation, N/m (with C x - d and the
+    bounds' own violations)."""
+    tol = 1e-7
+    inside = (x > lo + tol) & (x < hi - tol)
+    y = np.linalg.lstsq(C[:, inside].T, x[inside], rcond=None)[0]
+    z = x - C.T @ y
+    worst = [np.abs(C @ x - d).max(), np.abs(z[inside]).max(initial=0.0),
+             (-z[~inside & (x <= lo + tol)]).max(initial=0.0), z[~inside & (x >= hi - tol)].max(initial=0.0),
+             (lo - x).max(), (x - hi).max()]
+    return float(max(worst))
+
+
+def test_clarabel_answers_when_newton_fails(monkeypatch):
+    """Newton made to report failure: Controller.solve's Clarabel path (with its polish) gives the minimiser
+    of Eq. 3.28 on a reachable random program whose answer sits on both bounds: KKT met to 2e-8, the same
+    point as an independent OSQP solve, status "solved". Then a closed loop run that way (the T-bar with
+    gamma_max at 0.5 N/m, which its answers reach) matches the normal one."""
+    import cvxpy as cp
+
+    import structures.control as control
+
+    calls = []
+
+    def failing(C, d, lo, hi, y, **kw):
+        calls.append(1)
+        return np.zeros(C.shape[1]), y, False
+
+    s = random_structure(12, class_k=1, seed=3)
+    spec = ControlSpec((Objective.make("position", [0, 1, 2], "xyz", hold(np.zeros((3, 3)))),),
+                       gamma_min=0.5, gamma_max=3.0)
+    ctrl = Controller(Dynamics(s), spec)
+    rng = np.random.default_rng(0)
+    m, a = spec.rows, s.alpha
+    C = rng.normal(size=(m, a))
+    d = C @ np.where(rng.random(a) < 0.7, 3.0, rng.uniform(0.5, 3.0, a))  # reachable within the bounds
+    lo, hi = np.full(a, 0.5), np.full(a, 3.0)
+    monkeypatch.setattr(control, "projection_l2", failing)
+    g, status, solver = ctrl.solve(C, d)
+    assert calls and status == "solved" and solver == "Solved"
+    assert np.sum(g - 0.5 <= 1e-9) >= 3 and np.sum(3.0 - g <= 1e-9) >= 3  # both bounds active (5 and 4)
+    assert _kkt_violation(C, d, lo, hi, g) <= 2e-8  # 4.2e-9 N/m here (an interior point's accuracy)
+    x = cp.Variable(a)
+    cp.Problem(cp.Minimize(cp.sum_squares(x)), [C @ x == d, x >= lo, x <= hi]).solve(
+        solver="OSQP", eps_abs=1e-11, eps_rel=1e-11, max_iter=200000, polishing=True)
+    assert np.abs(g - x.value).max() <= 1e-6
+    # the closed loop with Clarabel alone: the same run as with Newton (the minimiser is unique)
+    rot = presets.build("tbar", {"numbering": "rotated"})
+    monkeypatch.undo()
+    newton = simulate(rot, duration=1.0, dt=0.01, control=tbar_spec(gamma_max=0.5))
+    monkeypatch.setattr(control, "projection_l2", failing)
+    before = len(calls)
+    clar = simulate(rot, duration=1.0, dt=0.01, control=tbar_spec(gamma_max=0.5))
+    assert len(calls) - before == 101  # Newton "failed" at every step: Clarabel answered them all
+    assert not np.any(clar.extra["control_status"])
+    assert np.abs(clar.N - newton.N).max() <= 1e-8
+    assert clar.extra["residual"].max() <= 1e-8
 
 
 def test_run_directory_round_trip(tmp_path):

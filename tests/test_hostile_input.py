@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from structures import presets
-from structures.dynamics import Dynamics, _solve
+from structures.dynamics import Dynamics
+from structures.kernels import _solve
 from structures.formats import load_scenario, scenario_from_dict, structure_from_dict, structure_to_dict
 from structures.generators import random_structure
 from structures.model import Structure, StructureError

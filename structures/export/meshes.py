@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import trimesh
 
+from .. import strings
 from ..fileio import atomic_write
 from ..model import Structure, StructureError
 from . import colors
@@ -112,10 +113,7 @@ def member_radii(structure: Structure, *, min_radius: float = 0.01,
 
 def static_tensions(structure: Structure, N: np.ndarray) -> np.ndarray:
     """(alpha,) elastic string tensions at rest in ``N``, N: k max(|s| - rho, 0) (Eq. A.1)."""
-    if structure.alpha == 0:
-        return np.zeros(0)
-    L = np.linalg.norm(N[:, structure.strings[:, 1]] - N[:, structure.strings[:, 0]], axis=0)
-    return structure.stiffness * np.maximum(L - structure.rest_length, 0.0)
+    return strings.static_tensions(structure, N)
 
 
 def frame_scene(structure: Structure, N: np.ndarray, tension: np.ndarray | None = None, *,

@@ -29,9 +29,13 @@ Encoding (one MJCF element per part of the thesis's model, Sections 2.4-2.6):
 - **String** j -> spatial tendon ``string{j}`` between the two node sites, ``stiffness = k``,
   ``damping = z`` and ``springlength = "0 rho"``: MuJoCo's two-value spring length is a dead band, zero force
   for ``0 <= |s| <= rho`` and tension ``k (|s| - rho)`` for ``|s| > rho`` (a string cannot push), as
-  Eq. A.2. One difference remains: MuJoCo's tendon damping ``-z d|s|/dt`` acts at every length, whereas
-  Eq. A.2 clips the whole force density at zero (no damping force while slack, no push while shortening).
-  Undamped strings (``z = 0``) agree exactly.
+  App. A. **How the exported model differs**: MuJoCo's tendon damping ``-z d|s|/dt`` acts at every length,
+  slack or taut, so a damped string (``z > 0``) in MuJoCo pulls while slack and lengthening and pushes while
+  shortening; App. A (``structures.strings``) gives a slack string no force at all, however fast it
+  lengthens, and never a push (measured: two 1 kg point masses on a string 0.5 m slack, separating at
+  2 m/s with z = 5 N s/m, get 10 N from MuJoCo's tendon, 0 from App. A). The exporter does not work around
+  it: compare damped structures only while every string stays taut with a positive force density.
+  Undamped strings (``z = 0``) follow the same law exactly.
 
 Gravity is a model option (our ``simulate(..., gravity=g)``); constant node forces ``W`` are not encoded
 (apply them through ``data.xfrc_applied`` / ``qfrc_applied``). Contacts are disabled: bars pass through each

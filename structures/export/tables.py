@@ -5,10 +5,10 @@ float64 values exactly. Units are in the column names (``x_m``, ``gamma_N_per_m`
 ``units`` block.
 
 The rest-length column is the motor schedule: ``rest_length_command`` of a closed-loop run when the run
-holds it, otherwise Eq. A.2 inverted at each sample,
-``rho_j = |s_j| (1 - (gamma_j - z_j s_j.s'_j / |s_j|^2) / k_j)``: the rest length that delivers gamma_j
-(for a free run, the strings' constant rest lengths while taut; for a slack string, gamma = 0, the shortest
-rest length that keeps it slack). Strings with k = 0 report their structure rest length.
+holds it, otherwise the string law solved for rho at each sample (:func:`structures.strings.rest_lengths`,
+``rho_j = |s_j| (1 - gamma_j / k_j) + z_j (s_j.s'_j / |s_j|) / k_j``): the rest length that delivers gamma_j
+(for a free run, the strings' constant rest lengths while taut; for a slack string, gamma = 0, its own
+length, the shortest rest length that keeps it slack). Strings with k = 0 report their structure rest length.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .. import strings
 from ..fileio import atomic_write_text
 from ..model import StructureError
 from .meshes import frame_indices
@@ -59,14 +60,11 @@ def rest_length_schedule(traj: Trajectory) -> np.ndarray:
         return np.zeros((len(traj.t), 0))
     a, b = s.strings[:, 0], s.strings[:, 1]
     S = traj.N[:, :, b] - traj.N[:, :, a]  # (T, 3, alpha)
-    Sd = traj.Nd[:, :, b] - traj.Nd[:, :, a]
-    L2 = np.einsum("tdj,tdj->tj", S, S)
-    L = np.sqrt(L2)
-    k, z = s.stiffness, s.damping
-    damp = z * np.einsum("tdj,tdj->tj", S, Sd) / np.where(L2 > 0, L2, 1.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rho = L * (1.0 - (traj.gamma - damp) / k)  # Eq. A.2 inverted
-    return np.where(k > 0, rho, s.rest_length)
+    L = np.sqrt(np.einsum("tdj,tdj->tj", S, S))
+    rate = np.divide(np.einsum("tdj,tdj->tj", S, traj.Nd[:, :, b] - traj.Nd[:, :, a]), L,
+                     out=np.zeros_like(L), where=L > 0)  # m/s: s.s'/||s||
+    rho = strings.rest_lengths(traj.gamma, L, s.stiffness, s.damping, rate)  # Eq. A.2 solved for rho
+    return np.where(s.stiffness > 0, rho, s.rest_length)
 
 
 def _num(x: float) -> str:

@@ -1,0 +1,460 @@
+"""Every compiled kernel of the package, in this one module: the string law (App. A), the accelerations
+(Eqs. 2.37-2.41, merged nodes), the constraint projection and the RK4 loop.
+
+Why one module: with ``cache=True`` numba keeps each kernel's machine code on disk and discards it only when
+the source file of THAT kernel changes; a kernel that calls a kernel of another module keeps the callee's old
+copy compiled into it. Here a kernel only ever calls kernels of this file, so editing any of them invalidates
+the cached code of all of them (tests/test_kernel_cache.py edits the string law in a scratch copy and sees
+the change in an RK4 run; it also checks no other module of the package compiles anything).
+
+The numpy-facing forms live elsewhere: ``structures.strings`` (the string law and its inverse),
+``structures.dynamics.Dynamics`` (accelerations) and ``structures.integrate`` (steppers).
+
+Every kernel takes the model as the same positional arrays (see ``Dynamics``):
+  e0, e1, lsq        bar ends and squared lengths (all bars; only clustered ones are used)
+  s0, s1, k, z, rho  string ends, stiffness N/m, damping N s/m, rest length m (App. A)
+  cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch    cluster tables (``dynamics._Clusters``)
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+#: error_model "numpy": a float division by zero gives inf/NaN (caught by the integrators' finiteness check,
+#: which ends the run "diverged") instead of raising ZeroDivisionError out of the compiled loop
+_JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+
+
+# ---------------------------------------------------------------------------------------------- strings
+@nb.njit(**_JIT)
+def _string_terms(ss, sd, k, z, rho):
+    """(||s|| - rho, m; the value of Eq. A.2, N/m) of one string from ss = ||s||^2 (m^2), sd = s.s' (m^2/s),
+    stiffness k (N/m), damping z (N s/m) and rest length rho (m). A string of zero length: (-rho, 0)."""
+    if ss <= 0.0:
+        return -rho, 0.0
+    L = np.sqrt(ss)
+    return L - rho, k * (1.0 - rho / L) + z * sd / ss  # Eq. A.2: k (1 - rho/||s||) + z s.s'/||s||^2
+
+
+@nb.njit(**_JIT)
+def _pulls(gap, value):
+    """App. A's rule: a string pulls only when taut (gap = ||s|| - rho >= 0; a slack string carries no force,
+    however fast it lengthens) and Eq. A.2's value is positive (a string cannot push)."""
+    return gap >= 0.0 and value > 0.0
+
+
+@nb.njit(**_JIT)
+def string_gamma(ss, sd, k, z, rho):
+    """Force density of one elastic string, N/m (arguments as :func:`_string_terms`): the string law of
+    App. A, Eq. A.2 where the string pulls (:func:`_pulls`), else 0. A string of zero length exerts no force;
+    a NaN state gives 0 (the integrators' finiteness checks catch the state itself)."""
+    gap, value = _string_terms(ss, sd, k, z, rho)
+    return value if _pulls(gap, value) else 0.0
+
+
+@nb.njit(**_JIT)
+def _string_state(N, Nd, a, b):
+    """(||s||^2 m^2, s.s' m^2/s) of the string from node a to node b."""
+    sx = N[0, b] - N[0, a]
+    sy = N[1, b] - N[1, a]
+    sz = N[2, b] - N[2, a]
+    sd = sx * (Nd[0, b] - Nd[0, a]) + sy * (Nd[1, b] - Nd[1, a]) + sz * (Nd[2, b] - Nd[2, a])
+    return sx * sx + sy * sy + sz * sz, sd
+
+
+@nb.njit(**_JIT)
+def string_gammas(N, Nd, s0, s1, k, z, rho, gamma):
+    """Force densities (alpha,) of the strings (s0[j], s1[j]) at node positions N (3, n) m and velocities
+    Nd (3, n) m/s, by :func:`string_gamma`, written into gamma (alpha,) N/m."""
+    for j in range(s0.shape[0]):
+        ss, sd = _string_state(N, Nd, s0[j], s1[j])
+        gamma[j] = string_gamma(ss, sd, k[j], z[j], rho[j])
+
+
+@nb.njit(**_JIT)
+def _string_gammas_held(N, Nd, s0, s1, k, z, rho, on, gamma):
+    """The string law with each string's branch held: Eq. A.2's value where on[j] (pulling), 0 elsewhere —
+    what the RK4 stages use between two switches, so that no stage straddles the law's jump or kink."""
+    for j in range(s0.shape[0]):
+        if on[j]:
+            ss, sd = _string_state(N, Nd, s0[j], s1[j])
+            gamma[j] = _string_terms(ss, sd, k[j], z[j], rho[j])[1]
+        else:
+            gamma[j] = 0.0
+
+
+@nb.njit(**_JIT)
+def _string_switches(N, Nd, s0, s1, k, z, rho, gap, value, on):
+    """Every string's two switching functions, ||s|| - rho (gap, m) and Eq. A.2's value (N/m), and its
+    branch: on when it pulls (:func:`_pulls`)."""
+    for j in range(s0.shape[0]):
+        ss, sd = _string_state(N, Nd, s0[j], s1[j])
+        gap[j], value[j] = _string_terms(ss, sd, k[j], z[j], rho[j])
+        on[j] = _pulls(gap[j], value[j])
+
+
+# ---------------------------------------------------------------------------------------------- accelerations
+@nb.njit(**_JIT)
+def _cluster_matrix(N, e0, e1, bars, g_blk, nb_c):
+    """A = (B^T B) o G for one cluster: the bar-multiplier matrix (beta_c, beta_c)."""
+    A = np.empty((nb_c, nb_c))
+    for p in range(nb_c):
+        ip = bars[p]
+        bpx = N[0, e1[ip]] - N[0, e0[ip]]
+        bpy = N[1, e1[ip]] - N[1, e0[ip]]
+        bpz = N[2, e1[ip]] - N[2, e0[ip]]
+        for q in range(p, nb_c):
+            iq = bars[q]
+            dot = (bpx * (N[0, e1[iq]] - N[0, e0[iq]]) + bpy * (N[1, e1[iq]] - N[1, e0[iq]])
+                   + bpz * (N[2, e1[iq]] - N[2, e0[iq]]))
+            A[p, q] = dot * g_blk[p * nb_c + q]
+            A[q, p] = A[p, q]
+    return A
+
+
+@nb.njit(**_JIT)
+def _solve(A, r):
+    """Solve the (symmetric positive definite) cluster system A x = r; closed form for a single bar.
+
+    Never raises: a singular or non-finite system (a run blowing up) gives NaN, which the integrators'
+    finiteness check turns into the status "diverged".
+    """
+    if A.shape[0] == 1:
+        x = np.empty(1)
+        x[0] = r[0] / A[0, 0]
+        return x
+    try:
+        return np.linalg.solve(A, r)
+    except Exception:  # LinAlgError: singular, or infs/NaNs in A
+        return np.full(r.shape[0], np.nan)
+
+
+@nb.njit(**_JIT)
+def _apply_bar_forces(N, e0, e1, bars, lam, h_blk, nodes, nb_c, nn_c, out):
+    """out[:, nodes] += (B_c diag(lam)) H_c: the motion the bar forces lam cause (Eqs. 2.39a, 2.39c)."""
+    for p in range(nb_c):
+        ip = bars[p]
+        if lam[p] == 0.0:
+            continue
+        fx = (N[0, e1[ip]] - N[0, e0[ip]]) * lam[p]
+        fy = (N[1, e1[ip]] - N[1, e0[ip]]) * lam[p]
+        fz = (N[2, e1[ip]] - N[2, e0[ip]]) * lam[p]
+        row = p * nn_c
+        for q in range(nn_c):
+            h = h_blk[row + q]
+            if h != 0.0:
+                j = nodes[q]
+                out[0, j] += fx * h
+                out[1, j] += fy * h
+                out[2, j] += fz * h
+
+
+@nb.njit(**_JIT)
+def _accel(N, Nd, gamma, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, Ndd, lam_out):
+    """Node accelerations N'' (3, n) into Ndd and bar force densities lambda (beta,) into lam_out."""
+    n = N.shape[1]
+    F = W.copy()
+    for j in range(s0.shape[0]):  # F = W - S diag(gamma) Cs  (Eq. 2.37)
+        a, b = s0[j], s1[j]
+        g = gamma[j]
+        if g == 0.0:
+            continue
+        for d in range(3):
+            t = g * (N[d, b] - N[d, a])
+            F[d, a] += t
+            F[d, b] -= t
+    for j in range(n):
+        Ndd[0, j] = 0.0
+        Ndd[1, j] = 0.0
+        Ndd[2, j] = 0.0
+    for c in range(cnp.shape[0] - 1):
+        n0, nn_c = cnp[c], cnp[c + 1] - cnp[c]
+        b0, nb_c = cbp[c], cbp[c + 1] - cbp[c]
+        nodes = cn[n0:n0 + nn_c]
+        minv = cm[cmp[c]:cmp[c + 1]]
+        # Y = F_f M_ff^-1 on this cluster (the motion without bar forces), written into Ndd
+        for q in range(nn_c):
+            jq = nodes[q]
+            for d in range(3):
+                acc = 0.0
+                for p in range(nn_c):
+                    acc += F[d, nodes[p]] * minv[p * nn_c + q]
+                Ndd[d, jq] = acc
+        if nb_c == 0:
+            continue
+        bars = cb[b0:b0 + nb_c]
+        A = _cluster_matrix(N, e0, e1, bars, cg[cgp[c]:cgp[c + 1]], nb_c)
+        r = np.empty(nb_c)
+        for p in range(nb_c):  # r_i = -|b_i'|^2 - b_i . (Y Cb^T)_i   (Eq. 2.17)
+            i = bars[p]
+            a, b = e0[i], e1[i]
+            acc = 0.0
+            for d in range(3):
+                bd = Nd[d, b] - Nd[d, a]
+                acc -= bd * bd + (N[d, b] - N[d, a]) * (Ndd[d, b] - Ndd[d, a])
+            r[p] = acc
+        lam = _solve(A, r)
+        for p in range(nb_c):
+            lam_out[bars[p]] = lam[p]
+        _apply_bar_forces(N, e0, e1, bars, lam, ch[chp[c]:chp[c + 1]], nodes, nb_c, nn_c, Ndd)
+
+
+# ---------------------------------------------------------------------------------------------- integration
+@nb.njit(**_JIT)
+def _bar_error(N, e0, e1, lsq, bars, rhs):
+    """Largest relative error | |b_i|^2 / l_i^2 - 1 | over the cluster's bars (inf when one is NaN: a state
+    blowing up never passes for converged); rhs gets -(|b_i|^2 - l_i^2)/2."""
+    err = 0.0
+    for p in range(bars.shape[0]):
+        i = bars[p]
+        ss = 0.0
+        for d in range(3):
+            bd = N[d, e1[i]] - N[d, e0[i]]
+            ss += bd * bd
+        rhs[p] = -0.5 * (ss - lsq[i])
+        e = abs(ss - lsq[i]) / lsq[i]
+        if not e <= err:
+            err = e if e == e else np.inf
+    return err
+
+
+@nb.njit(**_JIT)
+def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_iter):
+    """Project positions onto |b_i| = l_i and velocities onto b_i . b_i' = 0, in the M metric.
+
+    Newton steps dN = (B diag(mu)) Cb_f M^-1 with [(B^T B) o G] mu = -c, c_i = (|b_i|^2 - l_i^2)/2; then the
+    velocity correction of the same form. Returns the largest relative bar-length error left, |b|/l - 1.
+    """
+    worst = 0.0
+    for c in range(cnp.shape[0] - 1):
+        n0, nn_c = cnp[c], cnp[c + 1] - cnp[c]
+        b0, nb_c = cbp[c], cbp[c + 1] - cbp[c]
+        if nb_c == 0:
+            continue
+        nodes = cn[n0:n0 + nn_c]
+        bars = cb[b0:b0 + nb_c]
+        g_blk = cg[cgp[c]:cgp[c + 1]]
+        h_blk = ch[chp[c]:chp[c + 1]]
+        rhs = np.empty(nb_c)
+        for it in range(max_iter):
+            if _bar_error(N, e0, e1, lsq, bars, rhs) <= tol:
+                break
+            A = _cluster_matrix(N, e0, e1, bars, g_blk, nb_c)
+            mu = _solve(A, rhs)
+            _apply_bar_forces(N.copy(), e0, e1, bars, mu, h_blk, nodes, nb_c, nn_c, N)
+        A = _cluster_matrix(N, e0, e1, bars, g_blk, nb_c)
+        for p in range(nb_c):
+            i = bars[p]
+            acc = 0.0
+            for d in range(3):
+                acc += (N[d, e1[i]] - N[d, e0[i]]) * (Nd[d, e1[i]] - Nd[d, e0[i]])
+            rhs[p] = -acc
+        nu = _solve(A, rhs)
+        _apply_bar_forces(N, e0, e1, bars, nu, h_blk, nodes, nb_c, nn_c, Nd)
+        e = np.sqrt(1.0 + _bar_error(N, e0, e1, lsq, bars, rhs)) - 1.0  # | |b|/l - 1 | to first order
+        if e > worst:
+            worst = e
+    return worst
+
+
+@nb.njit(**_JIT)
+def _rhs_gamma(N, Nd, gamma, use_strings, s0, s1, k, z, rho):
+    if use_strings:
+        string_gammas(N, Nd, s0, s1, k, z, rho, gamma)
+
+
+@nb.njit(**_JIT)
+def _first_switch(on, on1, gap0, val0, gap1, val1):
+    """(string, fraction of the step, switching function: 0 the gap, 1 the value) of the first branch change
+    between the start (gap0, val0) and the end (gap1, val1) of a step, by linear interpolation of the
+    function that changed sign; string -1 when no branch changed. A branch already out of date at the start
+    (neither function changed sign) switches at fraction 0."""
+    first, when, which = -1, 2.0, 0
+    for j in range(on.shape[0]):
+        if on1[j] == on[j]:
+            continue
+        th, q = 0.0, 0
+        gap_flips = (gap0[j] >= 0.0) != (gap1[j] >= 0.0)
+        if gap_flips:
+            th = gap0[j] / (gap0[j] - gap1[j])
+        if (val0[j] > 0.0) != (val1[j] > 0.0):
+            tv = val0[j] / (val0[j] - val1[j])
+            if not gap_flips or tv < th:
+                th, q = tv, 1
+        th = min(max(th, 0.0), 1.0)
+        if th < when:
+            first, when, which = j, th, q
+    return first, when, which
+
+
+#: branch switches of the string law located within one RK4 step at most (the step is then taken as is)
+_MAX_SWITCHES = 64
+#: regula falsi iterations locating one switch on the step's interpolant
+_LOCATE_ITERATIONS = 40
+
+
+@nb.njit(**_JIT)
+def _locate_switch(N, Nd, N1, Nd1, h, th, a, b, k, z, rho, which, f0, f1):
+    """Fraction of the step (from (N, Nd) over h, s, to (N1, Nd1)) at which switching function ``which``
+    (0: ||s|| - rho, m; 1: Eq. A.2's value, N/m) of the string from node a to node b crosses zero, f0 at the
+    start and f1 at the end: regula falsi (Illinois) from the linear estimate th, on the step's cubic Hermite
+    interpolant of the two nodes' positions (its derivative for the velocities)."""
+    lo, flo, hi, fhi = 0.0, f0, 1.0, f1
+    side = 0
+    for _ in range(_LOCATE_ITERATIONS):
+        if not (lo < th < hi) or hi - lo <= 1e-15:
+            break
+        h00 = (1.0 + 2.0 * th) * (1.0 - th) ** 2  # the Hermite basis at th, and its derivatives d/dth
+        h10 = th * (1.0 - th) ** 2
+        h01 = th * th * (3.0 - 2.0 * th)
+        h11 = th * th * (th - 1.0)
+        d00 = 6.0 * th * (th - 1.0)
+        d10 = (1.0 - th) * (1.0 - 3.0 * th)
+        d11 = th * (3.0 * th - 2.0)
+        ss, sd = 0.0, 0.0
+        for d in range(3):
+            p0, p1 = N[d, b] - N[d, a], N1[d, b] - N1[d, a]
+            v0, v1 = Nd[d, b] - Nd[d, a], Nd1[d, b] - Nd1[d, a]
+            p = h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1
+            ss += p * p
+            sd += p * (d00 * (p0 - p1) / h + d10 * v0 + d11 * v1)
+        gap, val = _string_terms(ss, sd, k, z, rho)
+        f = gap if which == 0 else val
+        if f == 0.0 or not np.isfinite(f):
+            break
+        if (f > 0.0) == (flo > 0.0):  # the switch is later than th
+            lo, flo = th, f
+            if side == -1:
+                fhi *= 0.5
+            side = -1
+        else:
+            hi, fhi = th, f
+            if side == 1:
+                flo *= 0.5
+            side = 1
+        th = lo + (hi - lo) * flo / (flo - fhi)
+    return min(max(th, 0.0), 1.0)
+
+
+@nb.njit(**_JIT)
+def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
+               e0, e1, lsq, s0, s1, k, z, rho, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch,
+               out_every, N_out, Nd_out, gamma_out, lam_scratch, bar_error_limit):
+    """Take nsteps classical RK4 steps of (N, N') in place, projecting onto the constraints after each.
+
+    gamma_in holds gamma for the control mode (use_strings False: zero-order hold over the steps); with
+    use_strings True the strings' elastic law (Eq. A.2) gives gamma at every stage. That law has a jump (a
+    slack string turning taut while it lengthens takes its damping term at once) and a kink (the clamp at 0),
+    and a fixed step straddling either is only first-order accurate; so each string's branch (pulling or not)
+    is held over the stages, and a step that ends with a branch changed is cut at the switch (located by
+    regula falsi on ||s|| - rho or on Eq. A.2's value) and continued with the branch flipped.
+    Every out_every steps the state is written to N_out/Nd_out/gamma_out (row m for the m-th sample).
+    Returns (steps taken, samples written, status): status 0 ok, 1 non-finite state, 2 constraint blow-up.
+    """
+    n = N.shape[1]
+    alpha = s0.shape[0]
+    g = gamma_in.copy()
+    kx = np.empty((4, 3, n))  # stage slopes of N (velocities) and of N' (accelerations)
+    kv = np.empty((4, 3, n))
+    Nt, Ndt, N1, Nd1 = np.empty((3, n)), np.empty((3, n)), np.empty((3, n)), np.empty((3, n))
+    advance = (0.5, 0.5, 1.0)  # classical RK4: stages at t + h/2, t + h/2, t + h
+    on = np.zeros(alpha, dtype=np.bool_)  # each string's branch, held over the stages
+    on1 = np.zeros(alpha, dtype=np.bool_)
+    spare = np.zeros(alpha, dtype=np.bool_)
+    gap0, val0, gap1, val1 = np.empty(alpha), np.empty(alpha), np.empty(alpha), np.empty(alpha)
+    if use_strings:
+        _string_switches(N, Nd, s0, s1, k, z, rho, gap0, val0, on)
+    pinned = np.ones(n, dtype=np.bool_)
+    for j in cn:
+        pinned[j] = False
+    written = 0
+    for step in range(nsteps):
+        left = dt
+        h = dt
+        target = -1  # the string whose located switch the trial step ends at
+        for _ in range(2 * _MAX_SWITCHES + 2):
+            # one classical RK4 step of h from (N, Nd) into (N1, Nd1), pinned nodes held; the strings' branches
+            # held over the stages (with use_strings), else g held (written inline: compiled once)
+            Nt[:, :] = N
+            Ndt[:, :] = Nd
+            for stage in range(4):
+                if use_strings:
+                    _string_gammas_held(Nt, Ndt, s0, s1, k, z, rho, on, g)
+                _accel(Nt, Ndt, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, kv[stage],
+                       lam_scratch)
+                kx[stage] = Ndt
+                if stage < 3:
+                    c = advance[stage] * h
+                    for d in range(3):
+                        for i in range(n):
+                            Nt[d, i] = N[d, i] + c * kx[stage, d, i]
+                            Ndt[d, i] = Nd[d, i] + c * kv[stage, d, i]
+            finite = True
+            for d in range(3):
+                for i in range(n):
+                    if pinned[i]:
+                        N1[d, i] = N[d, i]
+                        Nd1[d, i] = Nd[d, i]
+                        continue
+                    N1[d, i] = N[d, i] + h / 6.0 * (kx[0, d, i] + 2.0 * kx[1, d, i] + 2.0 * kx[2, d, i] + kx[3, d, i])
+                    Nd1[d, i] = Nd[d, i] + h / 6.0 * (kv[0, d, i] + 2.0 * kv[1, d, i] + 2.0 * kv[2, d, i]
+                                                      + kv[3, d, i])
+                    if not (np.isfinite(N1[d, i]) and np.isfinite(Nd1[d, i])):
+                        finite = False
+            if not finite:
+                return step, written, 1
+            if not use_strings:
+                break
+            if target >= 0:  # up to the switch: take it, flip the branch, go on with the rest of the step
+                N[:, :] = N1
+                Nd[:, :] = Nd1
+                on[target] = not on[target]
+                target = -1
+                left -= h
+                h = left
+                if left <= 0.0:
+                    break
+                continue
+            _string_switches(N1, Nd1, s0, s1, k, z, rho, gap1, val1, on1)
+            same = True
+            for j in range(alpha):
+                if on1[j] != on[j]:
+                    same = False
+                    break
+            if same:
+                break
+            _string_switches(N, Nd, s0, s1, k, z, rho, gap0, val0, spare)
+            j, th, which = _first_switch(on, on1, gap0, val0, gap1, val1)
+            if th <= 0.0:  # out of date at the start: flip it and try again
+                on[j] = not on[j]
+                continue
+            f0, f1 = (gap0[j], gap1[j]) if which == 0 else (val0[j], val1[j])
+            th = _locate_switch(N, Nd, N1, Nd1, h, th, s0[j], s1[j], k[j], z[j], rho[j], which, f0, f1)
+            h = th * h
+            target = j
+        else:  # too many switches in one step: the last trial stands, branches as they are at its end
+            _string_switches(N1, Nd1, s0, s1, k, z, rho, gap1, val1, on)
+        N[:, :] = N1
+        Nd[:, :] = Nd1
+        if project:
+            err = _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, 8)
+            if not err < bar_error_limit:
+                return step + 1, written, 2
+        if out_every > 0 and (step + 1) % out_every == 0:
+            _rhs_gamma(N, Nd, g, use_strings, s0, s1, k, z, rho)
+            finite = True
+            for d in range(3):
+                for j in range(n):
+                    N_out[written, d, j] = N[d, j]
+                    Nd_out[written, d, j] = Nd[d, j]
+                    if not (np.isfinite(N[d, j]) and np.isfinite(Nd[d, j])):
+                        finite = False
+            for j in range(alpha):
+                gamma_out[written, j] = g[j]
+                if not np.isfinite(g[j]):
+                    finite = False
+            if not finite:  # a sample is kept only when all of it is finite
+                return step + 1, written, 1
+            written += 1
+    return nsteps, written, 0
