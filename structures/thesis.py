@@ -4,8 +4,13 @@
 - :func:`classk_accelerations`: Eqs. 2.40-2.48 with Appendix C: every Class-k joint split into one node copy
   per bar, the copies tied by N P = D (pinned nodes too), the joint forces Omega from the 3c x 3c system
   of Eq. C.10/C.11, lambda from Eq. 2.41d, and N'' from the reduced-order model of Eq. 2.47.
+- :func:`lagrange_accelerations`: M (Eq. 2.39b) and the bar lengths (Eq. 2.16) as one dense saddle-point
+  system: the reference where the closed forms of lambda do not hold (point masses on bar nodes).
 
-Slow (dense, rebuilt per call) and meant for verification, not for simulation.
+Slow (dense, rebuilt per call) and meant for verification, not for simulation. It stands on its own: the
+bar lengths, the inertias J (Eq. 2.12) and the mass matrix M (Eq. 2.39b) are assembled here from the bar
+masses, radii and the reference node matrix, not taken from :class:`~structures.model.Structure`, so that a
+wrong inertia or mass matrix on the main path cannot pass the cross-checks.
 
 Typos of the thesis met on the way (the code follows the corrected form):
 - Eq. 2.27 prints ``B J^-2 |B'^T B'|``; it is ``B J l^-2 |B'^T B'|`` (Eqs. 2.26, 2.28).
@@ -21,7 +26,8 @@ import numpy as np
 
 from .model import Structure
 
-__all__ = ["class1_accelerations", "classk_accelerations", "SplitStructure", "split_nodes"]
+__all__ = ["class1_accelerations", "classk_accelerations", "class1_gamma_mu", "SplitStructure", "split_nodes",
+           "bar_lengths", "bar_inertia", "mass_matrix", "lagrange_accelerations"]
 
 
 def _diag_floor(X: np.ndarray) -> np.ndarray:
@@ -29,10 +35,44 @@ def _diag_floor(X: np.ndarray) -> np.ndarray:
     return np.diag(X).copy()
 
 
+def bar_lengths(structure: Structure) -> np.ndarray:
+    """(beta,) bar lengths l = ||b_i||, m, of the reference node matrix: the columns of B = N Cb^T (Eq. 2.16)."""
+    return np.sqrt(np.sum((structure.N @ structure.Cb.T) ** 2, axis=0))
+
+
+def bar_inertia(structure: Structure) -> np.ndarray:
+    """(beta,) J, kg (Section 2.3, Eq. 2.12): a bar of mass m_b, length l and radius r_b has the transverse
+    moment of inertia I_b = m_b l^2 / 12 + m_b r_b^2 / 4 about its centre, and h = I_b omega_b with
+    omega_b = b x b' / l^2 (Eq. 2.11) gives h = J b x b' with J = I_b / l^2."""
+    m, r, l = structure.bar_mass, structure.bar_radius, bar_lengths(structure)
+    I_b = m * l**2 / 12.0 + m * r**2 / 4.0  # kg m^2
+    return I_b / l**2
+
+
+def mass_matrix(Cb: np.ndarray, J: np.ndarray, m: np.ndarray, node_mass: np.ndarray | None = None) -> np.ndarray:
+    """M = Cb^T J^ Cb + Cr^T m^ Cr (Eq. 2.39b, Cr = |Cb| / 2 as in Eq. 2.22), kg, plus the point masses
+    ``node_mass`` on the diagonal (nodes of Cb's columns; none in the thesis)."""
+    Cr = np.abs(Cb) / 2.0
+    M = Cb.T @ np.diag(J) @ Cb + Cr.T @ np.diag(m) @ Cr
+    if node_mass is not None:
+        M = M + np.diag(node_mass)
+    return M
+
+
+def _check_bar_point_masses(s: Structure, what: str) -> None:
+    """The closed forms of lambda (Eqs. 2.39d, 2.41d) come from the bar's own dynamics (Eq. 2.14): a point
+    mass on a bar's node changes them, so it is refused (a point mass on a node of no bar is fine)."""
+    on_bar = np.flatnonzero((s.bars_per_node > 0) & (s.node_mass > 0))
+    if len(on_bar):
+        raise ValueError(f"{what} holds for bars without point masses (node {on_bar[0]} has one); "
+                         "use lagrange_accelerations")
+
+
 def _class1_setup(s: Structure, N: np.ndarray, Nd: np.ndarray, W: np.ndarray | None, what: str):
     """W (zeros if None), B, B', S (Section 2.4) for the Class-1 forms, which take no pins."""
     if s.class_k > 1 or s.pinned:
         raise ValueError(f"{what} holds for Class-1 structures without pins only")
+    _check_bar_point_masses(s, what)
     W = np.zeros_like(N) if W is None else W
     return W, N @ s.Cb.T, Nd @ s.Cb.T, N @ s.Cs.T
 
@@ -43,11 +83,11 @@ def class1_accelerations(structure: Structure, N: np.ndarray, Nd: np.ndarray, ga
     s = structure
     W, B, Bd, S = _class1_setup(s, N, Nd, W, "Eq. 2.39")
     Cb, Cs = s.Cb, s.Cs
-    l = s.bar_lengths
+    l, J = bar_lengths(s), bar_inertia(s)
     F = W - S @ np.diag(gamma) @ Cs  # Eq. 2.37
-    lam = -s.J / l**2 * _diag_floor(Bd.T @ Bd) - 0.5 / l**2 * _diag_floor(B.T @ F @ Cb.T)  # Eq. 2.39d
+    lam = -J / l**2 * _diag_floor(Bd.T @ Bd) - 0.5 / l**2 * _diag_floor(B.T @ F @ Cb.T)  # Eq. 2.39d
     K = Cs.T @ np.diag(gamma) @ Cs - Cb.T @ np.diag(lam) @ Cb  # Eq. 2.39c
-    return (W - N @ K) @ np.linalg.inv(s.M)  # Eq. 2.39a
+    return (W - N @ K) @ np.linalg.inv(mass_matrix(Cb, J, s.bar_mass, s.node_mass))  # Eq. 2.39a
 
 
 @dataclass(frozen=True)
@@ -124,8 +164,8 @@ def split_nodes(structure: Structure) -> SplitStructure:
                 dcols.append(np.zeros(3))
     P = np.array(cols).T if cols else np.zeros((n_s, 0))
     D = np.array(dcols).T if dcols else np.zeros((3, 0))
-    J = s.J
-    M = Cb.T @ np.diag(J) @ Cb + Cr.T @ np.diag(s.bar_mass) @ Cr  # Eq. 2.41b
+    J = bar_inertia(s)
+    M = mass_matrix(Cb, J, s.bar_mass)  # Eq. 2.41b
     M[first, first] += s.node_mass
     return SplitStructure(tuple(tuple(c) for c in copies), first, Cb, Cs, Cr, M, J, P, D)
 
@@ -138,6 +178,7 @@ def classk_accelerations(structure: Structure, N: np.ndarray, Nd: np.ndarray, ga
     and the constraint acceleration N''_s P (should vanish).
     """
     s = structure
+    _check_bar_point_masses(s, "Eq. 2.41d")
     sp = split_nodes(s)
     Ns, Nds = sp.split(N), sp.split(Nd)
     W = np.zeros_like(N) if W is None else W
@@ -145,7 +186,7 @@ def classk_accelerations(structure: Structure, N: np.ndarray, Nd: np.ndarray, ga
     Cb, Cs, M, P = sp.Cb, sp.Cs, sp.M, sp.P
     c = P.shape[1]
     B, Bd, S = Ns @ Cb.T, Nds @ Cb.T, Ns @ Cs.T
-    l = s.bar_lengths
+    l = bar_lengths(s)
     l2inv = np.diag(1.0 / l**2)
     Jh = np.diag(sp.J)
     G = np.diag(gamma)
@@ -185,6 +226,45 @@ def classk_accelerations(structure: Structure, N: np.ndarray, Nd: np.ndarray, ga
     return Ndd
 
 
+def lagrange_accelerations(structure: Structure, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray,
+                           W: np.ndarray | None = None) -> np.ndarray:
+    """(3, n) N'' from the kinetic energy 1/2 tr(N' M N'^T) (M of Eq. 2.39b with the point masses on its
+    diagonal) and the bar-length constraints |b_i|^2 = l_i^2 (Eq. 2.16) by Lagrange multipliers, as one dense
+    saddle-point system on the free node coordinates (pinned nodes fixed):
+
+        [ M_ff (x) I3   A^T ] [ vec N''_f ]   [ vec F_f   ]
+        [ A             0   ] [ nu        ] = [ -|b_i'|^2 ],   F = W - S diag(gamma) Cs  (Eq. 2.37),
+
+    A's row i holding b_i^T at bar i's free second end and -b_i^T at its free first end (b_i . b_i'' =
+    -|b_i'|^2, Eq. 2.17). Not the thesis's closed forms: valid with point masses on bar nodes too, which
+    Eqs. 2.39d and 2.41d assume away. Pinned nodes have N'' = 0.
+    """
+    s = structure
+    W = np.zeros_like(N) if W is None else W
+    free = np.flatnonzero(~s.pinned_mask)
+    col = np.full(s.n, -1)
+    col[free] = np.arange(len(free))
+    M = mass_matrix(s.Cb, bar_inertia(s), s.bar_mass, s.node_mass)[np.ix_(free, free)]
+    F = W - N @ s.Cs.T @ np.diag(gamma) @ s.Cs
+    bars = [i for i, (a, b) in enumerate(s.bars) if col[a] >= 0 or col[b] >= 0]
+    nf = 3 * len(free)
+    A = np.zeros((len(bars), nf))
+    rhs = np.zeros(len(bars))
+    for r, i in enumerate(bars):
+        a, b = s.bars[i]
+        bv, bdv = N[:, b] - N[:, a], Nd[:, b] - Nd[:, a]
+        if col[b] >= 0:
+            A[r, 3 * col[b]:3 * col[b] + 3] = bv
+        if col[a] >= 0:
+            A[r, 3 * col[a]:3 * col[a] + 3] = -bv
+        rhs[r] = -bdv @ bdv
+    K = np.block([[np.kron(M, np.eye(3)), A.T], [A, np.zeros((len(bars), len(bars)))]])
+    x = np.linalg.solve(K, np.concatenate([F[:, free].T.reshape(-1), rhs]))
+    Ndd = np.zeros_like(N, dtype=float)
+    Ndd[:, free] = x[:nf].reshape(len(free), 3).T
+    return Ndd
+
+
 def class1_gamma_mu(structure: Structure, N: np.ndarray, Nd: np.ndarray, L: np.ndarray, R: np.ndarray,
                     Ybar: np.ndarray, Psi: np.ndarray, Theta: np.ndarray,
                     W: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -198,8 +278,8 @@ def class1_gamma_mu(structure: Structure, N: np.ndarray, Nd: np.ndarray, L: np.n
     s = structure
     W, B, Bd, S = _class1_setup(s, N, Nd, W, "this literal form of Eq. 3.17")
     Cb, Cs = s.Cb, s.Cs
-    l, J = s.bar_lengths, s.J
-    Minv = np.linalg.inv(s.M)
+    l, J = bar_lengths(s), bar_inertia(s)
+    Minv = np.linalg.inv(mass_matrix(Cb, J, s.bar_mass, s.node_mass))
     beta = s.beta
     E = np.eye(beta)
     # Eq. 3.10: lambda = Lambda gamma + tau

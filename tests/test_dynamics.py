@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.integrate import quad, solve_ivp
+from scipy.integrate import cumulative_simpson, quad, solve_ivp
 from scipy.special import ellipk
 
 from structures import Structure, StructureError
@@ -12,7 +12,8 @@ from structures.dynamics import Dynamics, gravity_forces
 from structures.generators import random_structure
 from structures.integrate import project_state, rk4
 from structures.simulate import simulate
-from structures.thesis import class1_accelerations, classk_accelerations, split_nodes
+from structures.thesis import (bar_inertia, class1_accelerations, classk_accelerations, lagrange_accelerations,
+                               mass_matrix, split_nodes)
 
 R2 = np.sqrt(2.0) / 2.0
 
@@ -87,7 +88,7 @@ def test_double_pendulum_rk4_matches_lagrangian(pendulum_reference):
     err = np.abs(tr.N[1:] - ref).max()
     assert err <= 5e-10, err  # MOTES with its length correction: 4.1e-10
     assert tr.bar_error.max() <= 1e-12
-    assert tr.pin_error == 0.0 and tr.joint_error == 0.0
+    assert tr.pin_error == 0.0
 
 
 def test_double_pendulum_rk4_without_projection_is_worse(pendulum_reference):
@@ -198,6 +199,45 @@ def test_class1_equals_eq_2_39(seed):
     np.testing.assert_allclose(ours, classk_accelerations(s, N, Nd, gamma, W=dyn.W), atol=1e-10, rtol=0)
 
 
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_thick_bars_and_point_masses_equal_the_reference_paths(k):
+    """Thick bars (J's radius term, up to 30 % of the length) against the thesis path, which assembles its own
+    J (Eq. 2.12) and M (Eq. 2.39b); point masses on bar nodes (outside the closed forms of lambda, which
+    refuse them) against the dense Lagrange-multiplier solve on the same M. Both to 1e-10."""
+    s = random_structure(12, class_k=k, seed=7, pinned=k - 1)
+    rng = np.random.default_rng(7)
+    thick = s.replace(bar_radius=rng.uniform(0.1, 0.3, s.beta))
+    dyn, N, Nd, gamma = random_state(thick, 7)
+    ours = dyn.accelerations(N, Nd, gamma)
+    theirs = classk_accelerations(thick, N, Nd, gamma, W=dyn.W)
+    assert np.abs(ours - theirs).max() <= 1e-10 * max(1.0, np.abs(theirs).max())
+    if k == 1:
+        np.testing.assert_allclose(ours, class1_accelerations(thick, N, Nd, gamma, W=dyn.W), atol=1e-10, rtol=0)
+    massive = thick.replace(node_mass=rng.uniform(0.1, 1.0, s.n))
+    dyn = Dynamics(massive, W=dyn.W)
+    heavy = dyn.accelerations(N, Nd, gamma)
+    theirs = lagrange_accelerations(massive, N, Nd, gamma, W=dyn.W)
+    assert np.abs(heavy - theirs).max() <= 1e-10 * max(1.0, np.abs(theirs).max())
+    assert np.abs(heavy - ours).max() > 0.1 * np.abs(ours).max()  # the point masses matter
+    with pytest.raises(ValueError, match="without point masses"):
+        classk_accelerations(massive, N, Nd, gamma, W=dyn.W)
+
+
+def test_bar_inertia_and_mass_matrix_by_hand():
+    """Eq. 2.12 and Eq. 2.39b for one bar, by hand: m = 2 kg, l = 1.5 m, r = 0.1 m give
+    I_b = 2 (1.5^2 / 12 + 0.1^2 / 4) = 0.38 kg m^2 and J = I_b / l^2 = 0.38 / 2.25 kg;
+    M = J [[1, -1], [-1, 1]] + (m / 4) [[1, 1], [1, 1]], plus a 0.3 kg point mass on n1."""
+    s = Structure.from_points([[0, 0, 0], [0.9, 1.2, 0]], bars=[(0, 1)], bar_mass=2.0, bar_radius=0.1,
+                              node_mass=[0.3, 0.0])
+    J = 0.38 / 2.25
+    M = np.array([[J + 0.5 + 0.3, 0.5 - J], [0.5 - J, J + 0.5]])
+    np.testing.assert_allclose(bar_inertia(s), [J], rtol=1e-15)
+    np.testing.assert_allclose(mass_matrix(s.Cb, bar_inertia(s), s.bar_mass, s.node_mass), M, rtol=1e-15)
+    np.testing.assert_allclose(s.J, [J], rtol=1e-15)  # the main path's own
+    np.testing.assert_allclose(s.M, M, rtol=1e-15)
+    np.testing.assert_allclose(s.mass_matrix_sparse.toarray(), M, rtol=1e-15)
+
+
 def _class1_rk4_numpy(s: Structure, dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, dt: float,
                       steps: int) -> np.ndarray:
     """Plain numpy RK4 on Eq. 2.39 (Class-1 closed form), projected after each step; final N."""
@@ -276,6 +316,56 @@ def test_damping_dissipates():
     assert tr.energy[-1] - E_rest < 0.1 * (tr.energy[0] - E_rest)
 
 
+def test_damped_string_is_the_analytic_damped_oscillator():
+    """Eq. A.2 along a line is exactly the linear damped oscillator: a point mass m on a string (k, z, rho)
+    from a pinned node, pulled by a constant force F, has tension k (x - rho) + z x' (gamma ||s|| with
+    gamma = k (1 - rho/x) + z x x' / x^2), so m x'' = F - k (x - rho) - z x' about x_e = rho + F/k:
+    x - x_e = A e^(-zeta wn t) (cos wd t + zeta / sqrt(1 - zeta^2) sin wd t), wn = sqrt(k/m),
+    zeta = z / (2 sqrt(k m)), wd = wn sqrt(1 - zeta^2). Released at x_e + A with A < F/k the string stays
+    taut. Measured: 2.8e-12 m (DOP853), 9.2e-11 m (RK4, dt = 1 ms)."""
+    k, z, m, rho, F, A = 100.0, 2.0, 1.0, 1.5, 50.0, 0.3
+    x_e = rho + F / k  # 2 m: a law mis-scaled by |s| (z s.s'/|s| for z s.s'/|s|^2) is off by a factor 2
+    s = Structure.from_points([[0, 0, 0], [x_e + A, 0, 0]], strings=[(0, 1)], stiffness=k, damping=z,
+                              rest_length=rho, node_mass=[0.0, m], pinned=[0])
+    W = np.zeros((3, 2))
+    W[0, 1] = F
+    wn, zeta = np.sqrt(k / m), z / (2 * np.sqrt(k * m))
+    wd = wn * np.sqrt(1 - zeta**2)
+    for integrator, tol in (("dop853", 1e-10), ("rk4", 1e-9)):
+        tr = simulate(s, duration=3.0, dt=1e-3, W=W, integrator=integrator, rtol=1e-12, atol=1e-13)
+        t = tr.t
+        x = x_e + A * np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * t))
+        assert tr.N[:, 0, 1].min() > rho + 0.2  # taut all along
+        assert np.abs(tr.N[:, 0, 1] - x).max() <= tol, integrator
+        assert np.all(tr.N[:, 1:, 1] == 0.0)
+
+
+@pytest.mark.parametrize("name,params", [("tkd1", {"k": 2, "dim": 3}), ("tbar", {"dim": 3})])
+def test_damping_dissipates_at_the_rate_of_app_a(name, params):
+    """The energy lost equals the work of Eq. A.2's damping term: the string force on the ends is
+    -+gamma s, so its power is -gamma (s . s'); the elastic part k (1 - rho/||s||) s is the gradient of
+    1/2 k (||s|| - rho)^2 (in the energy), the bar forces do no work (b . b' = 0), so
+    dE/dt = -sum_j z_j (s_j . s_j')^2 / ||s_j||^2 while every string is taut. A prestressed Class-k structure
+    (thick bars) kicked gently, so no string goes slack; the dissipation integrated (Simpson) over 1 s
+    matches the energy drop to 2e-7 relative here."""
+    from structures import presets
+
+    rng = np.random.default_rng(1)
+    s = presets.build(name, params)
+    s = s.replace(damping=rng.uniform(0.2, 1.0, s.alpha), bar_radius=np.full(s.beta, 0.03))
+    tr = simulate(s, duration=1.0, dt=1e-3, initial_velocities=rng.normal(size=(3, s.n)) * 0.1,
+                  integrator="dop853", rtol=1e-12, atol=1e-13)
+    assert tr.ok
+    S = tr.N[:, :, s.strings[:, 1]] - tr.N[:, :, s.strings[:, 0]]
+    Sd = tr.Nd[:, :, s.strings[:, 1]] - tr.Nd[:, :, s.strings[:, 0]]
+    L = np.linalg.norm(S, axis=1)
+    assert (L - s.rest_length).min() > 0 and tr.gamma.min() > 0  # taut all along: no clamp involved
+    power = np.sum(s.damping * np.sum(S * Sd, axis=1) ** 2 / L**2, axis=1)  # W
+    dissipated = cumulative_simpson(power, x=tr.t, initial=0.0)
+    assert dissipated[-1] > 0.1 * tr.kinetic[0]  # the damping matters in this run
+    assert np.abs(tr.energy - tr.energy[0] + dissipated).max() <= 1e-6 * dissipated[-1]
+
+
 def test_free_fall_under_gravity():
     """With no strings every node of a free structure falls at g (bar forces cancel)."""
     s = random_structure(9, class_k=3, seed=1).replace(strings=np.zeros((0, 2), int), stiffness=[],
@@ -300,6 +390,30 @@ def test_bar_pinned_at_both_ends_is_left_out():
     assert s.beta == 2 and list(s.active_bars) == [1]
     tr = simulate(s, duration=0.5, dt=1e-3)
     assert tr.ok and tr.bar_error.max() <= 1e-12 and tr.pin_error == 0.0
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "dop853"])
+def test_pins_hold_exactly_and_pin_error_measures_them(integrator):
+    """The pinned D-bar of Sec. 3.8 under gravity, started with its pin off by 5e-13 m and moving at 1e-17 m/s
+    (round-off, accepted): the pin is put back on its support and stays there, at rest, exactly, while the
+    rest swings by decimetres. Then a pin moved by hand by (3, 4) mm is reported as 5 mm, in summary.json
+    too (whose old joint figure, zero by construction, is gone)."""
+    from structures import presets
+
+    s = presets.build("dbar", {"pinned": [0]})
+    N0, Nd0 = np.array(s.N), np.zeros((3, s.n))
+    N0[1, 0] += 5e-13
+    Nd0[0, 0] = 1e-17
+    tr = simulate(s, duration=1.0, dt=1e-3, gravity=[0, -9.81, 0], initial_nodes=N0, initial_velocities=Nd0,
+                  integrator=integrator)
+    assert tr.ok
+    assert np.abs(tr.N[:, :, 1:] - tr.N[0][None, :, 1:]).max() > 0.1  # the free nodes do move
+    assert np.all(tr.N[:, :, 0] == s.N[:, 0]) and np.all(tr.Nd[:, :, 0] == 0.0)
+    assert tr.pin_error == 0.0
+    tr.N[500, :2, 0] += [3e-3, 4e-3]
+    assert tr.pin_error == pytest.approx(5e-3, rel=1e-9)
+    summary = tr.summary()
+    assert summary["max_pin_error_m"] == tr.pin_error and "max_joint_error_m" not in summary
 
 
 def test_divergence_is_reported_not_returned_as_garbage():

@@ -10,6 +10,9 @@ every 10 ms, largest node-coordinate difference):
   1e10-fold in 1 s in our model too), so MuJoCo's round-off of ~1e-16 in z shows up as a ~4e-6 m fold
   at t = 1 s; ours stays exactly planar by symmetry. The test compares x, y and checks that z is that fold.
 - Double pendulum under gravity (Class 2 with a pin, assets/double_pendulum.json): 9.9e-10 m.
+- The same with damped strings (T-bar, z = 0.5 N s/m, all taut: 2.9e-10 m) and thick bars (D-bar, r = 0.1 m:
+  3.1e-9 m; double pendulum, r = 0.2 m: 9.5e-10 m). Damped cases keep every string taut: MuJoCo's tendon
+  damping also acts on a slack tendon, Eq. A.2 gives a slack string no force.
 
 The assertions sit a little above these figures.
 """
@@ -33,14 +36,19 @@ DT = 1e-4
 SAMPLE = 0.01  # s between compared samples
 
 
-def _compare(scenario: str, duration: float = 1.0):
+def _compare(scenario: str, duration: float = 1.0, **changes):
     """(ours (T, 3, n), MuJoCo's (T, 3, n)) node positions every SAMPLE s over ``duration``, and the largest
-    joint (connect) violation seen in MuJoCo, m."""
+    joint (connect) violation seen in MuJoCo, m; ``changes`` replace fields of the scenario's structure
+    (damping, bar_radius). Damped strings must stay taut in our run (checked): MuJoCo damps slack tendons,
+    Eq. A.2 does not."""
     sc = load_scenario(ASSETS / scenario)
-    s = sc.structure
+    s = sc.structure.replace(**changes) if changes else sc.structure
     tr = simulate(s, duration=duration, dt=DT, initial_nodes=sc.initial_nodes, gravity=sc.gravity,
                   output_dt=SAMPLE)
     assert tr.ok
+    if np.any(s.damping > 0):
+        L = np.linalg.norm(tr.N[:, :, s.strings[:, 1]] - tr.N[:, :, s.strings[:, 0]], axis=1)
+        assert (L - s.rest_length).min() > 0 and tr.gamma.min() > 0, "a damped string went slack"
     m = mujoco.MjModel.from_xml_string(structure_to_mjcf(s, timestep=DT, gravity=sc.gravity,
                                                          initial_nodes=tr.N[0]))
     d = mujoco.MjData(m)
@@ -80,6 +88,31 @@ def test_double_pendulum_class2_pinned_with_gravity():
     err = np.abs(ours - theirs).max()
     assert err < 5e-9, err  # measured 9.9e-10 m
     assert viol < 2e-9, viol
+
+
+def test_tbar_with_damped_strings_matches():
+    """Damped strings (z = 0.5 N s/m; every string stays taut, so MuJoCo's damping of slack tendons never
+    acts): measured 2.9e-10 m, as undamped (and 0.15 m from the undamped run)."""
+    ours, theirs, _ = _compare("tbar_free.json", damping=np.full(4, 0.5))
+    err = np.abs(ours - theirs).max()
+    assert err < 1e-8, err
+    undamped, _, _ = _compare("tbar_free.json")
+    assert np.abs(undamped - ours).max() > 0.05  # the damping matters in this run
+
+
+@pytest.mark.parametrize("scenario,radius,bound", [("dbar_free.json", 0.1, 1e-8),
+                                                   ("double_pendulum.json", 0.2, 5e-9)])
+def test_thick_bars_match(scenario, radius, bound):
+    """Thick bars (J's radius term, Eq. 2.12, against MuJoCo's diaginertia m l^2/12 + m r^2/4) in motions
+    that turn the bars (the T-bar's free response only translates them): the D-bar in its plane (3.1e-9 m;
+    9.6 mm from the thin-bar run) and the pinned double pendulum under gravity (9.5e-10 m; 27 mm)."""
+    sc = load_scenario(ASSETS / scenario)
+    ours, theirs, viol = _compare(scenario, bar_radius=np.full(sc.structure.beta, radius))
+    err = np.abs(ours[:, :2] - theirs[:, :2]).max()  # the D-bar's out-of-plane fold: see above
+    assert err < bound, err
+    assert viol < 1e-8, viol
+    thin, _, _ = _compare(scenario)
+    assert np.abs(thin - ours).max() > 1e-3  # the radius matters in this run
 
 
 def test_string_force_is_one_sided_and_matches_k_times_stretch():
