@@ -63,6 +63,9 @@ PIN_TOLERANCE = 1e-12
 #: ``initial_nodes`` must keep every bar's length to this relative tolerance (bars are rigid). Smaller
 #: mismatches (rounded coordinates) are left to ``simulate``, which projects onto the bar lengths and warns.
 BAR_LENGTH_RTOL = 1e-3
+#: A pinned node's ``initial_velocities`` up to this fraction of the scenario's velocity scale
+#: (max(1 m/s, its largest |v|)) is round-off (of a user's own projection, say) and is zeroed; more is refused.
+PIN_VELOCITY_RTOL = 1e-12
 
 STRUCTURE_FIELDS = ("format", "name", "nodes", "labels", "bars", "strings", "pinned", "node_mass", "meta")
 BAR_FIELDS = ("nodes", "mass", "radius")
@@ -781,6 +784,9 @@ class Scenario:
             _check_run(self)
         except StructureError as exc:
             raise _prefixed(self.source, exc) from None
+        if self.initial_velocities is not None:  # checked above: what a pin holds is round-off
+            object.__setattr__(self, "initial_velocities", _read_only(
+                _pinned_velocities_zeroed(self.structure, self.initial_velocities)))
         for f in ("duration", "dt", "rtol", "atol", "output_dt"):
             if getattr(self, f) is not None:
                 object.__setattr__(self, f, float(getattr(self, f)))
@@ -879,10 +885,21 @@ def _check_initial_state(sc: Scenario) -> None:
                 _fail("initial_nodes", f"bars[{i}] (nodes {a}-{b}) has length {float(s.bar_lengths[i])!r} m in "
                       f"the structure but {float(lengths[i])!r} m here; bars are rigid")
     if sc.initial_velocities is not None:
-        for p in s.pinned:
-            if np.any(sc.initial_velocities[:, p] != 0):
-                _fail(f"initial_velocities[{p}]", f"node {p} is pinned but given a velocity "
-                      f"{sc.initial_velocities[:, p].tolist()}")
+        _pinned_velocities_zeroed(s, sc.initial_velocities)
+
+
+def _pinned_velocities_zeroed(s: Structure, V: np.ndarray) -> np.ndarray:
+    """``V`` (3, n) m/s with the pinned nodes' columns set to zero, when what they hold is round-off: at most
+    :data:`PIN_VELOCITY_RTOL` times max(1 m/s, max |V|). A larger velocity of a pinned node is refused."""
+    tol = PIN_VELOCITY_RTOL * max(1.0, float(np.abs(V).max(initial=0.0)))
+    for p in s.pinned:
+        if np.abs(V[:, p]).max() > tol:
+            _fail(f"initial_velocities[{p}]", f"node {p} is pinned but given a velocity {V[:, p].tolist()}")
+    if not s.pinned or not np.any(V[:, list(s.pinned)]):
+        return V
+    out = np.array(V, dtype=float)
+    out[:, list(s.pinned)] = 0.0
+    return out
 
 
 def _scenario_structure(value: Any, base_dir: Path,
@@ -919,11 +936,6 @@ def _scenario_structure(value: Any, base_dir: Path,
         raise _prefixed("structure", exc) from None
 
 
-def _optional(obj: dict, key: str) -> Any:
-    """A field's value, None when absent or null."""
-    return obj.get(key)
-
-
 def scenario_from_dict(d: Any, base_dir: str | os.PathLike = ".", source: str = "<dict>", *,
                        structure_files: Mapping[str, str | os.PathLike] | None = None) -> Scenario:
     """Build a :class:`Scenario` from a ``tensegrity-scenario/1`` object.
@@ -942,14 +954,14 @@ def scenario_from_dict(d: Any, base_dir: str | os.PathLike = ".", source: str = 
         n = structure.n
         fields: dict[str, Any] = {}
         for key in ("initial_nodes", "initial_velocities", "external_forces"):
-            if _optional(obj, key) is not None:
+            if _opt(obj, key) is not None:
                 fields[key] = _points(obj[key], key, rows=n)
-        if _optional(obj, "gravity") is not None:
+        if _opt(obj, "gravity") is not None:
             fields["gravity"] = _vector3(obj["gravity"], "gravity")
         fields["duration"] = _number(_required(obj, "duration", ""), "duration")
         for key, default in (("dt", DEFAULT_DT), ("rtol", DEFAULT_RTOL), ("atol", DEFAULT_ATOL)):
-            fields[key] = _number(obj[key], key) if _optional(obj, key) is not None else default
-        if _optional(obj, "output_dt") is not None:
+            fields[key] = _number(obj[key], key) if _opt(obj, key) is not None else default
+        if _opt(obj, "output_dt") is not None:
             fields["output_dt"] = _number(obj["output_dt"], "output_dt")
         integrator = obj.get("integrator")
         fields["integrator"] = DEFAULT_INTEGRATOR if integrator is None else _string(integrator, "integrator")

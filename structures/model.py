@@ -86,12 +86,32 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _float_array(value: Any, field: str) -> np.ndarray:
+    """``value`` as a float array; anything that is not numbers (text, objects) is a StructureError naming
+    ``field``."""
+    if isinstance(value, (str, bytes)):
+        _fail(field, f"expected numbers, got {value!r:.40}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        _fail(field, f"expected numbers, got {type(value).__name__}")
+
+
+def _flat_vector(value: Any, field: str) -> np.ndarray:
+    """A stored per-member (or per-node) property as a 1-D float array: a scalar is one value; a matrix
+    is refused (not flattened into a vector of the right length by accident)."""
+    arr = _float_array(value, field)
+    if arr.ndim > 1:
+        _fail(field, f"expected a list of values, got shape {arr.shape}")
+    return arr.reshape(-1)
+
+
 def _as_float_vector(value: Any, count: int, field: str, default: float | None) -> np.ndarray:
     if value is None:
         if default is None:
             raise StructureError(f"{field}: required")
         return np.full(count, float(default))
-    arr = np.asarray(value, dtype=float)
+    arr = _float_array(value, field)
     if arr.ndim == 0:
         arr = np.full(count, float(arr))
     if arr.shape != (count,):
@@ -212,9 +232,11 @@ class Structure:
         Nm = _as_node_matrix(N, "N")
         pairs = []
         for field, C in (("Cb", Cb), ("Cs", Cs)):
-            C = np.asarray(C, dtype=float).reshape(-1, Nm.shape[1]) if np.size(C) else np.zeros((0, Nm.shape[1]))
-            if C.shape[1] != Nm.shape[1]:
-                _fail(field, f"expected {Nm.shape[1]} columns (one per node), got {C.shape[1]}")
+            C = _float_array(C, field) if np.size(C) else np.zeros((0, Nm.shape[1]))
+            if C.ndim == 1:
+                C = C[None, :]  # one member
+            if C.ndim != 2 or C.shape[1] != Nm.shape[1]:
+                _fail(field, f"expected {Nm.shape[1]} columns (one per node), got shape {C.shape}")
             rows = []
             for i, row in enumerate(C):
                 neg, pos = np.flatnonzero(row == -1), np.flatnonzero(row == 1)
@@ -230,9 +252,10 @@ class Structure:
         object.__setattr__(self, "N", _frozen(np.asarray(self.N, dtype=float)))
         for f in ("bars", "strings"):
             object.__setattr__(self, f, _frozen(np.asarray(getattr(self, f), dtype=np.int64).reshape(-1, 2)))
-        for f in ("bar_mass", "bar_radius", "stiffness", "damping", "rest_length"):
-            object.__setattr__(self, f, _frozen(np.asarray(getattr(self, f), dtype=float).reshape(-1)))
-        object.__setattr__(self, "node_mass", _frozen(np.asarray(nm, dtype=float).reshape(-1)))
+        for f, field in (("bar_mass", "bars.mass"), ("bar_radius", "bars.radius"), ("stiffness", "strings.stiffness"),
+                         ("damping", "strings.damping"), ("rest_length", "strings.rest_length")):
+            object.__setattr__(self, f, _frozen(_flat_vector(getattr(self, f), field)))
+        object.__setattr__(self, "node_mass", _frozen(_flat_vector(nm, "node_mass")))
         object.__setattr__(self, "pinned", tuple(int(p) for p in self.pinned))
         if not self.labels:
             object.__setattr__(self, "labels", tuple(f"n{i + 1}" for i in range(n)))

@@ -30,7 +30,8 @@ Preset notes (choices the thesis leaves open are marked *):
   satisfied its software's need for one string and exert no force.
 - ``tkd1``: see :func:`_tkd1_layout`; the T-bar radial bars all attach at the centre node in 2D as in 3D
   (2D: two bars, up and down)*, so the centres are Class-6 (2D) / Class-9 (3D) joints; counts in
-  :func:`tkd1_counts`.
+  :func:`tkd1_counts`. k runs over [1, 6] (:data:`TKD1_K_MAX`); in 2D the default stiffness holds k <= 5
+  (:data:`TKD1_K_MAX_2D`: the force densities double per stage).
 - ``t2d1-arm``: tkd1(k=2, dim=3) renumbered as in Sec. 4.3, plus a pinned base n27-n29 (x = 0, radius 1, at
   the radial-tip angles 150/270/30 deg) with a bar triangle and three strings n27-n6, n28-n7, n29-n8 to the
   first T-bar's tips at the same angles*; n1 is pinned. Stowed: D-bar span 0.25 m, middle radius 1; deployed:
@@ -338,7 +339,12 @@ def _with_prestress(s: Structure, gamma_min: float) -> Structure:
 
 
 # ============================================================================================== geometry
-SQRT2 = math.sqrt(2.0)
+#: Largest T_kD_1 stage count offered. k = 7 (3D: 1655 members) is where the prestress program (a dense
+#: equilibrium matrix of rank 1273 among 1533 rows) makes Clarabel fail, and 6 already takes seconds.
+TKD1_K_MAX = 6
+#: Largest k a 2D T_kD_1 reaches with the default stiffness: its axial strings need a force density of
+#: 2^(k+1) - 1 N/m at gamma_min = 1 N/m, at k = 6 127 N/m, beyond 100 N/m (no positive rest length).
+TKD1_K_MAX_2D = 5
 _THESIS_SQUARE = np.array([[-1.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])  # Secs. 2.8, 2.9
 
 
@@ -748,7 +754,9 @@ PRESETS: dict[str, Preset] = {
                _double_pendulum),
         Preset("tkd1", "Self-similar T_kD_1 (Sec. 4.1, Fig. 4.2): k T-bar stages, last axial members D-bars; "
                "prestressed",
-               (Param("k", "int", 2, "", "T-bar complexity q_T (stages)", lo=1, hi=8),
+               (Param("k", "int", 2, "", "T-bar complexity q_T (stages); the force densities double per "
+                      f"stage, so dim=2 with the default stiffness builds k <= {TKD1_K_MAX_2D} (k = 6 needs "
+                      "stiffness > 127 N/m)", lo=1, hi=TKD1_K_MAX),
                 _DIM,
                 Param("alpha_T", "floats", [45.0], "deg", "T-bar angle per stage (k values, or one for all): "
                       "radial length = half-span * tan(alpha_T)", lo=0.0, hi=90.0, open_lo=True, open_hi=True),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import subprocess
@@ -130,12 +131,34 @@ def test_info_on_the_tbar_asset(capsys):
     assert m and float(m.group(1)) < 1e-9
 
 
-def test_info_on_a_scenario_reports_the_initial_imbalance(capsys):
-    statics = pytest.importorskip("structures.statics")
-    from structures.formats import load_scenario
+def unbalanced_force(N: np.ndarray, bars, strings, stiffness: float, rest: float) -> float:
+    """Largest free-node force component, N, in N (3, n) with the bars' axial forces chosen by least squares:
+    the strings pull with k (||s|| - rho)_+ along themselves (App. A at rest), written here member by member."""
+    n = N.shape[1]
+    F = np.zeros((3, n))
+    for a, b in strings:
+        s = N[:, b] - N[:, a]
+        L = np.linalg.norm(s)
+        f = stiffness * max(L - rest, 0.0) * s / L
+        F[:, a] += f  # a string pulls its end nodes towards each other
+        F[:, b] -= f
+    A = np.zeros((3 * n, len(bars)))  # a bar pushes (or pulls) its end nodes along itself, any magnitude
+    for i, (a, b) in enumerate(bars):
+        u = N[:, b] - N[:, a]
+        A[3 * a:3 * a + 3, i] -= u
+        A[3 * b:3 * b + 3, i] += u
+    f = F.T.reshape(-1)
+    lam = np.linalg.lstsq(A, -f, rcond=None)[0]
+    return float(np.abs(f + A @ lam).max())
 
-    sc = load_scenario(ASSETS / "tbar_free.json")
-    residual = statics.equilibrium_residual(sc.structure.with_nodes(sc.initial_nodes), W=np.zeros((3, 4)))
+
+def test_info_on_a_scenario_reports_the_initial_imbalance(capsys):
+    # the T-bar of Sec. 2.8 (k = 100 N/m, rho = sqrt(2)/2 m) with its vertical bar moved left by 0.5 m
+    N0 = np.array([[-1.0, -0.5, 1.0, -0.5], [0.0, -1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+    residual = unbalanced_force(N0, [(0, 2), (1, 3)], [(0, 1), (1, 2), (2, 3), (3, 0)], 100.0, math.sqrt(2) / 2)
+    # ... and at the reference square every string pulls equally: balanced by the bars
+    square = np.array([[-1.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+    assert unbalanced_force(square, [(0, 2), (1, 3)], [(0, 1), (1, 2), (2, 3), (3, 0)], 100.0, 0.7) < 1e-12
     code, out, _ = run(capsys, "info", ASSETS / "tbar_free.json")
     assert code == 0
     assert field(out, "file") == f"{ASSETS / 'tbar_free.json'} (scenario)"

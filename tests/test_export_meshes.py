@@ -17,7 +17,6 @@ import pytest
 
 trimesh = pytest.importorskip("trimesh")
 
-from structures.export import colors
 from structures.export.meshes import (
     Z_UP_TO_Y_UP,
     frame_indices,
@@ -34,6 +33,18 @@ from structures.model import StructureError
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = ROOT / "assets"
 TOL = 1e-6  # m: float32 storage in GLB
+
+# The documented colour map, written here independently of structures.export.colors: viridis (van der Walt
+# and Smith) at u = 0, 1/8, ..., 1, RGB 0-255, linear between samples; slack strings grey, pinned nodes red.
+VIRIDIS_9 = np.array([[68, 1, 84], [71, 44, 122], [59, 81, 139], [44, 113, 142], [33, 144, 141],
+                      [39, 173, 129], [92, 200, 99], [170, 220, 50], [253, 231, 37]], dtype=float)
+SLACK_GREY, PINNED_RED, NODE_DARK, BAR_GREY = (175, 175, 175), (200, 40, 40), (30, 30, 34), (70, 70, 78)
+
+
+def viridis(u: float) -> np.ndarray:
+    """RGB of u in [0, 1] on the documented map, by np.interp per channel."""
+    knots = np.linspace(0.0, 1.0, len(VIRIDIS_9))
+    return np.round([np.interp(u, knots, VIRIDIS_9[:, c]) for c in range(3)]).astype(np.uint8)
 
 
 @pytest.fixture(scope="module")
@@ -117,11 +128,12 @@ def test_colours_follow_tension_slack_grey_pinned_red(tbar, arm):
     tension = static_tensions(s, s.N)
     np.testing.assert_allclose(tension, [100 * (np.sqrt(2) - 0.5)] * 2 + [0.0, 100 * (np.sqrt(2) - 0.5)])
     scene = frame_scene(s, s.N, vmax=200.0)
-    want = colors.tension_colors(tension, 200.0)
-    for j in range(4):
+    # 91.42 N of 200 N: u = 0.457, 3.657 of the way along the 8 viridis intervals, 0.657 from (44, 113, 142)
+    # to (33, 144, 141): (36.77, 133.36, 141.34), rounded by hand
+    taut = (37, 133, 141)
+    for j, want in ((0, taut), (1, taut), (2, SLACK_GREY), (3, taut)):
         got = scene.geometry[f"string_{j}"].visual.vertex_colors[0, :3]
-        np.testing.assert_array_equal(got, want[j])
-    np.testing.assert_array_equal(scene.geometry["string_2"].visual.vertex_colors[0, :3], colors.SLACK)
+        np.testing.assert_array_equal(got, want)
     # slack strings are drawn at half the taut radius: 0.0025 vs 0.005 m (distance from the string's axis)
     for j, want_r in ((2, 0.0025), (0, 0.005)):
         a, b = s.strings[j]
@@ -132,10 +144,10 @@ def test_colours_follow_tension_slack_grey_pinned_red(tbar, arm):
         assert dist.max() == pytest.approx(want_r)
     arm_scene = frame_scene(arm, arm.N)
     np.testing.assert_array_equal(arm_scene.geometry[f"node_{arm.pinned[0]}"].visual.vertex_colors[0, :3],
-                                  colors.PINNED)
+                                  PINNED_RED)
     free = int(arm.free[0])
-    np.testing.assert_array_equal(arm_scene.geometry[f"node_{free}"].visual.vertex_colors[0, :3], colors.NODE)
-    np.testing.assert_array_equal(arm_scene.geometry["bar_0"].visual.vertex_colors[0, :3], colors.BAR)
+    np.testing.assert_array_equal(arm_scene.geometry[f"node_{free}"].visual.vertex_colors[0, :3], NODE_DARK)
+    np.testing.assert_array_equal(arm_scene.geometry["bar_0"].visual.vertex_colors[0, :3], BAR_GREY)
 
 
 def test_bad_inputs_raise_structure_errors(tbar):
@@ -170,10 +182,11 @@ def test_glb_reloads_named_y_up_with_the_frames_bounds(arm, tmp_path):
 def test_glb_materials_carry_the_member_colours(tbar, tmp_path):
     tension = np.array([10.0, 20.0, 0.0, 40.0])
     scene = load_glb(write_mesh(tbar, tbar.N, tmp_path / "t.glb", tension=tension))
-    want = colors.tension_colors(tension, 40.0)
+    # the scale is the largest tension, 40 N: 10, 20 and 40 N fall on viridis samples 2, 4 and 8 exactly
+    want = [(59, 81, 139), (33, 144, 141), SLACK_GREY, (253, 231, 37)]
     for j in range(4):
         np.testing.assert_array_equal(scene.geometry[f"string_{j}"].visual.material.baseColorFactor[:3], want[j])
-    np.testing.assert_array_equal(scene.geometry["bar_1"].visual.material.baseColorFactor[:3], colors.BAR)
+    np.testing.assert_array_equal(scene.geometry["bar_1"].visual.material.baseColorFactor[:3], BAR_GREY)
 
 
 @pytest.mark.parametrize("fmt", ["obj", "stl", "ply"])
@@ -236,8 +249,9 @@ def test_frames_zip_holds_numbered_frames_at_the_right_samples(tbar_run, tmp_pat
                                atol=TOL)
     # one colour scale for all frames: the largest tension of the exported samples
     vmax = traj.tension[::25].max()
-    want = colors.tension_colors(traj.tension[50], vmax)
-    np.testing.assert_array_equal(scene.geometry["string_1"].visual.material.baseColorFactor[:3], want[1])
+    assert 0 < traj.tension[50, 1] < vmax  # a colour inside the map, not an end of it
+    np.testing.assert_array_equal(scene.geometry["string_1"].visual.material.baseColorFactor[:3],
+                                  viridis(traj.tension[50, 1] / vmax))
 
 
 def test_frames_zip_out_of_range_writes_nothing(tbar_run, tmp_path):

@@ -3,7 +3,6 @@ mount the scene, draw bars and tension-coloured strings, and play."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +13,7 @@ from structures.formats import load_scenario
 from structures.simulate import simulate
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
+HANG_MS = 120_000  # ms: bounds a hang only; every wait below is for a condition
 
 @pytest.fixture(scope="module")
 def tbar_run():
@@ -71,34 +71,32 @@ def test_page_plays_in_headless_chromium_from_file(tbar_page, tbar_run, browser)
     import cv2  # core dependency (opencv-python-headless)
 
     path, _ = tbar_page
-    t0 = time.perf_counter()
     page = browser.new_page(viewport={"width": 1200, "height": 800})  # the session's browser (tests/conftest.py)
     try:
         page.goto(path.resolve().as_uri())
         page.wait_for_function("() => !!(window.__viserMutable && window.__viserMutable.camera && "
-                               "window.__viserMutable.canvas)", timeout=20_000)
+                               "window.__viserMutable.canvas)", timeout=HANG_MS)
         names = list(SCENE_NODES.values())
         page.wait_for_function("(names) => names.every(n => !!window.__viserMutable.nodeRefFromName[n])",
-                               arg=names, timeout=20_000)
+                               arg=names, timeout=HANG_MS)
         state_names = page.evaluate("() => Object.keys(window.__viserSceneTree.getState())")
         assert set(names) <= set(state_names)
         close = page.locator(".mantine-Notification-closeButton")
         if close.count():
             close.first.click()
-        # playing: the strings' points change between two reads
-        read = ("() => { const p = window.__viserSceneTree.getState()['%s'].message.props.points; "
-                "return ArrayBuffer.isView(p) ? Array.from(new Float32Array(p.buffer, p.byteOffset, "
-                "p.byteLength / 4)) : p; }" % SCENE_NODES["strings"])
-        first = np.asarray(page.evaluate(read), dtype=float).reshape(-1)
+        # playing: the strings' points change (waited for as a condition: a loaded machine plays slowly)
+        read = ("(name) => { const p = window.__viserSceneTree.getState()[name].message.props.points; "
+                "return Array.from(ArrayBuffer.isView(p) ? new Float32Array(p.buffer, p.byteOffset, "
+                "p.byteLength / 4) : p); }")
+        first = np.asarray(page.evaluate(read, SCENE_NODES["strings"]), dtype=float).reshape(-1)
         assert first.shape == (tbar_run.structure.alpha * 6,)
-        page.wait_for_timeout(400)
-        later = np.asarray(page.evaluate(read), dtype=float).reshape(-1)
+        page.wait_for_function(f"([name, first]) => ({read})(name).some((v, i) => Math.abs(v - first[i]) > 1e-3)",
+                               arg=[SCENE_NODES["strings"], first.tolist()], timeout=HANG_MS)
+        later = np.asarray(page.evaluate(read, SCENE_NODES["strings"]), dtype=float).reshape(-1)
         assert np.abs(later - first).max() > 1e-3  # the string end points moved: the page plays
         png = page.screenshot()
     finally:
         page.close()
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 30, elapsed
 
     img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1].astype(int)  # RGB
     img = img[:-60]  # leave out the playback bar at the bottom

@@ -1,9 +1,11 @@
 """MP4 export (structures.export.video): frame count, size and fps of the file, what the frames show (bar,
-pinned node and target pixels, projected with the renderer's own camera), and argument checks."""
+pinned node and target pixels, projected by a pinhole model written here from the camera's documented
+placement, not with the renderer's own projection), and argument checks."""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import cv2
@@ -25,6 +27,32 @@ MP4_TOL = 30  # per channel, 0-255: difference allowed after mp4v compression an
 
 def bgr(rgb) -> np.ndarray:
     return np.asarray(rgb, dtype=int)[::-1]
+
+
+# The documented placement (video.VIEWS): the camera sits in direction (cos el cos az, cos el sin az, sin el)
+# from its target, z up; top looks straight down with +x to the right and +y up on screen.
+VIEW_ANGLES = {"iso": (-45.0, math.degrees(math.atan(1 / math.sqrt(2)))), "front": (-90.0, 0.0),
+               "side": (0.0, 0.0), "top": (-90.0, 90.0)}
+
+
+def look_axes(view: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(right, up, forward) of a camera looking back along the view direction, by the usual look-at
+    construction with world up +z (for the top view, right = +x)."""
+    az, el = (math.radians(a) for a in VIEW_ANGLES[view])
+    forward = -np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    side = np.cross(forward, [0.0, 0.0, 1.0])
+    right = np.array([1.0, 0.0, 0.0]) if np.linalg.norm(side) < 1e-9 else side / np.linalg.norm(side)
+    return right, np.cross(right, forward), forward
+
+
+def pinhole(cam: V.Camera, view: str, P: np.ndarray, width: int = W, height: int = H):
+    """Pixel (u right, v down) and depth of points P (3, m): the camera's eye, focal length (a fraction of the
+    image height) and principal point (fractions of width - 1, height - 1) with this file's own axes."""
+    right, up, forward = look_axes(view)
+    d = np.asarray(P, dtype=float).reshape(3, -1) - np.asarray(cam.eye)[:, None]
+    x, y, z = right @ d, up @ d, forward @ d
+    f = cam.focal * height
+    return cam.center[0] * (width - 1) + f * x / z, cam.center[1] * (height - 1) - f * y / z, z
 
 
 @pytest.fixture(scope="module")
@@ -52,12 +80,13 @@ def read_all(path: Path) -> tuple[list[np.ndarray], float, float, int, int]:
     return frames, fps, count, w, h
 
 
-def bar_pixels(traj, k: float, cam: V.Camera, i: int = 0) -> tuple[tuple[int, int], tuple[int, int], int]:
-    """Pixel (x, y) of bar i's midpoint, a pixel 0.3 of the drawn thickness beside it (in the body, clear of
-    the core line), and the thickness, px."""
+def bar_pixels(traj, k: float, cam: V.Camera, view: str, i: int = 0) -> tuple[tuple[int, int], tuple[int, int], int]:
+    """Pixel (x, y) of bar i's midpoint at fractional sample k, a pixel 0.3 of the drawn thickness beside it
+    (in the body, clear of the core line), and the thickness, px."""
     a, b = traj.structure.bars[i]
-    N = V._interp(traj.N, k)
-    u, v, z = cam.project(N[:, [a, b]], W, H)
+    f = k - math.floor(k)
+    N = (1 - f) * traj.N[int(math.floor(k))] + f * traj.N[min(int(math.floor(k)) + 1, len(traj.t) - 1)]
+    u, v, z = pinhole(cam, view, N[:, [a, b]])
     mid = np.array([u.mean(), v.mean()])
     d = np.array([u[1] - u[0], v[1] - v[0]])
     perp = np.array([-d[1], d[0]]) / np.hypot(*d)
@@ -116,7 +145,7 @@ def test_bar_pixel_has_bar_colour_before_and_after_compression(tbar, tmp_path):
     frame_i = 6
     k = float(np.interp(times[frame_i], tbar.t, np.arange(len(tbar.t))))
     img = V.render_frame(tbar, k, cam, W, H)
-    (mx, my), (sx, sy), w = bar_pixels(tbar, k, cam)
+    (mx, my), (sx, sy), w = bar_pixels(tbar, k, cam, "iso")
     assert w >= 8  # the 5 cm bar is drawn by its projected diameter, well above the 4 px minimum
     assert np.abs(img[my, mx].astype(int) - core).max() <= 3
     assert np.abs(img[sy, sx].astype(int) - body).max() <= 3
@@ -140,13 +169,14 @@ def test_camera_presets_and_framing(tbar):
     np.testing.assert_allclose(fwd["front"], [0, 1, 0], atol=1e-12)
     np.testing.assert_allclose(fwd["side"], [-1, 0, 0], atol=1e-12)
     np.testing.assert_allclose(fwd["top"], [0, 0, -1], atol=1e-12)
+    assert set(V.VIEWS) == set(VIEW_ANGLES)
     for view in V.VIEWS:
         cam = V.make_camera(tbar, view, W, H)
-        np.testing.assert_allclose(np.cross(cam.right, cam.up), -cam.forward, atol=1e-12)  # z up, right-handed
-        assert cam.up[2] >= -1e-12
+        for got, want in zip((cam.right, cam.up, cam.forward), look_axes(view)):
+            np.testing.assert_allclose(got, want, atol=1e-12)  # the documented placement, z up
         # every node of the whole run projects inside the image, left of the colour bar
         P = np.moveaxis(tbar.N, 1, 0).reshape(3, -1)
-        u, v, z = cam.project(P, W, H)
+        u, v, z = pinhole(cam, view, P)
         assert z.min() > 0 and u.min() >= 0 and v.min() >= 0 and v.max() <= H - 1
         assert u.max() <= W - 1 - V._legend_width(tbar.structure, W, H)
     # overrides: azimuth 0, elevation 0 is the side view; elevation alone tilts the iso camera
@@ -158,17 +188,22 @@ def test_camera_presets_and_framing(tbar):
     cam = V.make_camera(tbar, "top", W, H)
     u, v, _ = cam.project(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]), W, H)
     assert u[1] > u[0] and abs(v[1] - v[0]) < 1e-9 and v[2] < v[0]
+    # the camera's own projection is the pinhole model of this file, for every view
+    P = np.moveaxis(tbar.N, 1, 0).reshape(3, -1)[:, ::37]
+    for view in V.VIEWS:
+        cam = V.make_camera(tbar, view, W, H)
+        np.testing.assert_allclose(np.array(cam.project(P, W, H)), np.array(pinhole(cam, view, P)), atol=1e-9)
 
 
 def test_pinned_node_and_slack_colours(tbar):
     pinned = dataclasses.replace(tbar, structure=tbar.structure.replace(pinned=(1,)))
     cam = V.make_camera(pinned, "top", W, H)
     img = V.render_frame(pinned, 0, cam, W, H)
-    u, v, _ = cam.project(pinned.N[0][:, [1]], W, H)
+    u, v, _ = pinhole(cam, "top", pinned.N[0][:, [1]])
     x, y = int(round(u[0])), int(round(v[0]))
     assert np.abs(img[y, x].astype(int) - bgr(colors.PINNED)).max() <= 3
     # free nodes are NODE-coloured dots
-    u, v, _ = cam.project(pinned.N[0][:, [3]], W, H)
+    u, v, _ = pinhole(cam, "top", pinned.N[0][:, [3]])
     assert np.abs(img[int(round(v[0])), int(round(u[0]))].astype(int) - bgr(colors.NODE)).max() <= 3
     # all strings slack: no string pixel has a colormap colour, slack grey appears
     slack = dataclasses.replace(tbar, tension=np.zeros_like(tbar.tension))
@@ -186,7 +221,7 @@ def test_reference_crosses_partial_axes(tbar):
     img = V.render_frame(traj, 0, cam, W, H).astype(int)
     target = traj.N[0][:, [0]].copy()
     target[0] = 0.3
-    u, v, _ = cam.project(target, W, H)
+    u, v, _ = pinhole(cam, "top", target)
     x, y = int(round(u[0])), int(round(v[0]))
     orange = np.abs(img - bgr(colors.REFERENCE)).max(axis=2) <= 40
     assert orange[y - 1:y + 2, x - 1:x + 2].any()

@@ -6,6 +6,7 @@ import copy
 import json
 import math
 import os
+import re
 import stat
 from pathlib import Path
 
@@ -533,6 +534,92 @@ def test_scenario_built_in_python_is_validated_too():
     assert sc.replace(duration=2.0).duration == 2.0
     with pytest.raises(StructureError, match="integrator: unknown integrator 'euler'"):
         sc.replace(integrator="euler")
+
+
+
+def test_pinned_velocity_round_off_is_zeroed_and_a_real_velocity_refused(tmp_path):
+    """A pinned node's 1e-17 m/s (round-off of a user's own projection) is accepted and zeroed; the bound is
+    1e-12 of the scenario's velocity scale max(1 m/s, max |v|), and anything above it is refused."""
+    write(tmp_path / "tbar.json", pinned_tbar())
+    v = [[0, 0, 0], [0.3, 0, 0], [1e-17, -1e-17, 0], [0, 0, 0]]  # node 2 is pinned
+    sc = load_scenario(write(tmp_path / "run.json", run_dict(initial_velocities=v)))
+    assert sc.initial_velocities[:, 2].tolist() == [0.0, 0.0, 0.0]
+    assert sc.initial_velocities[0, 1] == 0.3  # the free nodes' velocities are kept
+    # relative to the scale: with a 5e3 m/s node, 4e-9 m/s (< 1e-12 * 5e3 = 5e-9) is round-off too
+    fast = [[0, 0, 0], [5e3, 0, 0], [0, 4e-9, 0], [0, 0, 0]]
+    assert not load_scenario(write(tmp_path / "fast.json", run_dict(initial_velocities=fast))) \
+        .initial_velocities[:, 2].any()
+    # ... but 2e-12 m/s at the 1 m/s scale is a velocity, refused with the message it always had
+    slow = [[0, 0, 0], [0.3, 0, 0], [0, 2e-12, 0], [0, 0, 0]]
+    path = write(tmp_path / "slow.json", run_dict(initial_velocities=slow))
+    assert load_error(path, load_scenario) == \
+        f"{path}: initial_velocities[2]: node 2 is pinned but given a velocity [0.0, 2e-12, 0.0]"
+    # built in Python, the same: zeroed on construction and on replace
+    s = structure_from_dict(pinned_tbar())
+    V = np.zeros((3, 4))
+    V[1, 0] = -3e-17
+    sc = Scenario(structure=s, duration=1.0, initial_velocities=V)
+    assert not sc.initial_velocities.any() and V[1, 0] == -3e-17  # the caller's array is not touched
+    assert not sc.replace(duration=2.0, initial_velocities=V).initial_velocities.any()
+    with pytest.raises(StructureError, match=r"initial_velocities\[0\]: node 0 is pinned but given a velocity"):
+        sc.replace(initial_velocities=np.full((3, 4), 1e-3))
+
+
+NODE_MASS_ERRORS = [
+    ("negative", [0.0, -0.5, 0.0, 0.0], "node_mass[1]: must not be negative, got -0.5"),
+    ("NaN", [0.0, 0.0, np.nan, 0.0], "node_mass[2]: must be a finite number, got nan"),
+    ("infinite", [np.inf, 0.0, 0.0, 0.0], "node_mass[0]: must be a finite number, got inf"),
+    ("too short", [1.0, 1.0, 1.0], "node_mass: expected 4 values"),
+    ("too long", [1.0] * 5, "node_mass: expected 4 values"),
+    ("a matrix", [[1.0, 1.0], [1.0, 1.0]], "node_mass: expected"),
+    ("text", "heavy", "node_mass: expected numbers, got 'heavy'"),
+    ("an object", {"n1": 1.0}, "node_mass: expected numbers, got dict"),
+]
+
+
+@pytest.mark.parametrize("value, expected", [c[1:] for c in NODE_MASS_ERRORS], ids=[c[0] for c in NODE_MASS_ERRORS])
+def test_node_mass_is_validated_in_the_model(value, expected):
+    """Structure.build and Structure.replace both refuse bad node masses naming node_mass (a (2, 2)
+    matrix was flattened into 4 masses by replace, text raised a bare ValueError)."""
+    s = structure_from_dict(tbar_dict())
+    with pytest.raises(StructureError, match="^" + re.escape(expected)):
+        Structure.build(s.N, s.bars, s.strings, node_mass=value)
+    with pytest.raises(StructureError, match="^" + re.escape(expected)):
+        s.replace(node_mass=value)
+
+
+@pytest.mark.parametrize("mass, expected", [
+    (True, "node_mass[0].mass: expected a number, got true"),
+    ("0.5", "node_mass[0].mass: expected a number, got '0.5'"),
+    (None, "node_mass[0].mass: expected a number, got null"),
+    (1e400, "node_mass[0].mass: must be a finite number"),
+])
+def test_node_mass_is_validated_in_files(tmp_path, mass, expected):
+    d = tbar_dict()
+    d["node_mass"] = [{"node": 1, "mass": mass}]
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(d).replace("Infinity", "1e400"))
+    assert load_error(path).startswith(f"{path}: {expected}")
+
+
+def test_from_matrices_is_the_member_lists_of_cb_and_cs():
+    """Structure.from_matrices reads Cb, Cs (one -1 and one +1 a row) into the member lists, and refuses
+    rows that are not incidence rows or have the wrong width, naming the row."""
+    s = structure_from_dict(tbar_dict())
+    Cb = np.array([[-1, 0, 1, 0], [0, -1, 0, 1]])  # Sec. 2.8: b1 = n3 - n1, b2 = n4 - n2
+    Cs = np.array([[-1, 1, 0, 0], [0, -1, 1, 0], [0, 0, -1, 1], [1, 0, 0, -1]])
+    m = Structure.from_matrices(s.N, Cb, Cs, rest_length=s.rest_length)
+    assert m.bars.tolist() == [[0, 2], [1, 3]] and m.strings.tolist() == [[0, 1], [1, 2], [2, 3], [3, 0]]
+    np.testing.assert_array_equal(m.Cb, Cb)
+    np.testing.assert_array_equal(m.Cs, Cs)
+    np.testing.assert_array_equal(m.rest_length, s.rest_length)
+    with pytest.raises(StructureError, match=r"^Cs\[1\]: each row needs exactly one -1 and one \+1$"):
+        Structure.from_matrices(s.N, Cb, [[-1, 1, 0, 0], [0, 1, 1, 0]])
+    with pytest.raises(StructureError, match=r"^Cb\[0\]: each row needs"):
+        Structure.from_matrices(s.N, [[-1, 0, 2, 0]], Cs)
+    with pytest.raises(StructureError, match=r"^Cb: expected 4 columns"):
+        Structure.from_matrices(s.N, np.zeros((2, 3)), Cs)
+    assert Structure.from_matrices(s.N, Cb, np.zeros((0, 4))).alpha == 0
 
 
 # ====================================================================== atomic writes

@@ -134,6 +134,79 @@ def test_tkd1_counts_formula(k, dim):
     assert s.meta["prestress"]["all_taut"] is True
 
 
+# T_1D_1 of Sec. 4.1 with the defaults (ell_D = 1, alpha_D = 30 deg, alpha_T = 45 deg), derived by hand:
+# D-bar half-span h = cos 30 = sqrt(3)/2, middle radius r = sin 30 = 1/2, span L = 2 D-bars * 2h = 2 sqrt(3);
+# one T-bar centred at x = L/2 = sqrt(3) with radial length (L/2) tan 45 = sqrt(3).
+_H, _R3 = math.sqrt(3) / 2, math.sqrt(3)
+T1D1_2D_NODES = [  # axial n1, D-bar 1 middles up/down, axial n4 (the T-bar centre), tips up/down, D-bar 2, n9
+    (0, 0), (_H, 0.5), (_H, -0.5), (2 * _H, 0), (2 * _H, _R3), (2 * _H, -_R3), (3 * _H, 0.5), (3 * _H, -0.5),
+    (4 * _H, 0)]
+T1D1_2D_BARS = [(0, 1), (0, 2), (1, 3), (2, 3), (3, 4), (3, 5), (3, 6), (3, 7), (6, 8), (7, 8)]
+T1D1_2D_STRINGS = [(0, 3), (1, 2), (0, 4), (0, 5), (4, 8), (5, 8), (3, 8), (6, 7)]
+# 3D: middles at 90/210/330 deg (r = 1/2: (0, 1/2), (-sqrt(3)/4, -1/4), (sqrt(3)/4, -1/4) in (y, z)), the tips
+# 60 deg on, at 150/270/30 deg (radius sqrt(3): (-3/2, sqrt(3)/2), (0, -sqrt(3)), (3/2, sqrt(3)/2))
+_MID3 = [(0.0, 0.5), (-_R3 / 4, -0.25), (_R3 / 4, -0.25)]
+_TIP3 = [(-1.5, _R3 / 2), (0.0, -_R3), (1.5, _R3 / 2)]
+T1D1_3D_NODES = ([(0, 0, 0)] + [(_H, y, z) for y, z in _MID3] + [(2 * _H, 0, 0)] + [(2 * _H, y, z) for y, z in _TIP3]
+                 + [(3 * _H, y, z) for y, z in _MID3] + [(4 * _H, 0, 0)])
+
+
+def test_t1d1_2d_is_the_hand_derived_geometry():
+    s = P.build("tkd1", {"k": 1, "dim": 2})
+    np.testing.assert_allclose(s.N[:2].T, T1D1_2D_NODES, atol=1e-15, rtol=0)
+    assert not s.N[2].any()
+    assert [tuple(b) for b in s.bars.tolist()] == T1D1_2D_BARS
+    assert [tuple(x) for x in s.strings.tolist()] == T1D1_2D_STRINGS
+    # the T-bar's radial bars are perpendicular to the axis, the D-bar bars all ell_D = 1 long
+    np.testing.assert_allclose(s.bar_lengths, [1, 1, 1, 1, _R3, _R3, 1, 1, 1, 1], atol=1e-15)
+
+
+def test_t1d1_3d_is_the_hand_derived_geometry():
+    s = P.build("tkd1", {"k": 1, "dim": 3})
+    np.testing.assert_allclose(s.N.T, T1D1_3D_NODES, atol=1e-15, rtol=0)
+    # D-bar 1: n1 to each middle, each middle to n5; the T-bar at n5: three radial bars; D-bar 2 likewise
+    bars = [(0, 1), (0, 2), (0, 3), (1, 4), (2, 4), (3, 4), (4, 5), (4, 6), (4, 7),
+            (4, 8), (4, 9), (4, 10), (8, 11), (9, 11), (10, 11)]
+    assert [tuple(b) for b in s.bars.tolist()] == bars
+    strings = [(0, 4), (1, 2), (2, 3), (3, 1), (0, 5), (0, 6), (0, 7), (5, 11), (6, 11), (7, 11),
+               (5, 6), (6, 7), (7, 5), (4, 11), (8, 9), (9, 10), (10, 8)]
+    assert [tuple(x) for x in s.strings.tolist()] == strings
+
+
+def test_t2d1_2d_axial_nodes_and_t_bar_radii():
+    """T_2D_1: four D-bars (span 8h = 4 sqrt(3)), the stage-1 T-bar at L/2 (radius L/2 = 2 sqrt(3)) and the
+    two stage-2 T-bars at L/4 and 3L/4 (radius L/4 = sqrt(3)), each tip straight above / below its centre."""
+    s = P.build("tkd1", {"k": 2, "dim": 2})
+    on_axis = np.flatnonzero(np.abs(s.N[1]) < 1e-12)
+    np.testing.assert_allclose(s.N[0, on_axis], [0, 2 * _H, 4 * _H, 6 * _H, 8 * _H], atol=1e-12)
+    tips = {round(float(x), 9): sorted(np.round(s.N[1, np.abs(s.N[0] - x) < 1e-12], 9).tolist())
+            for x in (2 * _H, 4 * _H, 6 * _H)}
+    r1, r2 = round(2 * _R3, 9), round(_R3, 9)
+    assert tips == {round(2 * _H, 9): [-r2, 0.0, r2], round(4 * _H, 9): [-r1, 0.0, r1], round(6 * _H, 9): [-r2, 0.0, r2]}
+    # the stage-1 T-bar's strings run from its tips to the structure's ends n1 and the last axial node
+    tip_up = int(np.flatnonzero(np.isclose(s.N[1], r1, atol=1e-9))[0])
+    ends = {0, int(on_axis[-1])}
+    assert {a for a, b in s.strings.tolist() if b == tip_up} | {b for a, b in s.strings.tolist() if a == tip_up} == ends
+
+
+@pytest.mark.parametrize("dim, k", [(2, 5), (3, 6)])
+def test_tkd1_largest_advertised_k_builds(dim, k):
+    """The top of the advertised range builds with the default parameters (k = 6 in 3D; in 2D the default
+    stiffness holds k = 5, as the k parameter says)."""
+    s = P.build("tkd1", {"k": k, "dim": dim})
+    assert s.n == P.tkd1_counts(k, dim)["nodes"] and s.meta["prestress"]["all_taut"] is True
+    assert st.force_densities(s).max() < s.stiffness.min()
+    k_param = next(p for p in P.describe() if p["name"] == "tkd1")["params"][0]
+    assert k_param["range"] == f"in [1, {P.TKD1_K_MAX}]" and f"k <= {P.TKD1_K_MAX_2D}" in k_param["doc"]
+
+
+def test_tkd1_2d_k6_needs_a_stiffer_string_and_says_so():
+    with pytest.raises(StructureError, match=r"^preset tkd1: strings\[\d+\]: force density 127 N/m >= stiffness "
+                                             r"100 N/m"):
+        P.build("tkd1", {"k": 6, "dim": 2})
+    assert P.build("tkd1", {"k": 6, "dim": 2, "stiffness": 300}).meta["prestress"]["all_taut"] is True
+
+
 def test_tkd1_params():
     s = P.build("tkd1", {"k": "2", "dim": "3", "alpha_T": "30,40", "alpha_D": "45", "ell_D": "2",
                          "tip_phase_deg": 0, "gamma_min": "0.5"})
@@ -200,7 +273,8 @@ def test_prestressed_presets_in_equilibrium(name, params):
 
 
 @pytest.mark.parametrize("name, params, match", [
-    ("tkd1", {"k": 0}, r"preset tkd1: param 'k' must be an integer in \[1, 8\], got 0"),
+    ("tkd1", {"k": 0}, r"preset tkd1: param 'k' must be an integer in \[1, 6\], got 0"),
+    ("tkd1", {"k": 7}, r"preset tkd1: param 'k' must be an integer in \[1, 6\], got 7"),
     ("tkd1", {"k": "two"}, r"param 'k' must be an integer"),
     ("tkd1", {"k": 2.5}, r"param 'k'"),
     ("tkd1", {"alpha_T": "30,40,50"}, r"param 'alpha_T' needs 1 or k = 2 values, got 3"),

@@ -4,21 +4,13 @@ runs in the background thread. (tests/browser/ drives the same through real Chro
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
-import viser
 
 from structures import presets
 from studio.session import AUTOSAVE_DIR, Session
-
-
-@pytest.fixture(scope="module")
-def server():
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield s
-    s.stop()
+from tests.browser.conftest import wait_until  # polls a condition; its timeout only bounds a hang
 
 
 @pytest.fixture
@@ -85,9 +77,7 @@ def test_autosave_after_every_edit_and_restore(session, tmp_path):
 
 def test_run_computes_in_the_background_and_plays(session):
     assert session.start()
-    deadline = time.time() + 30
-    while session.computing and time.time() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: not session.computing, what="the run to finish")
     assert session.sim_status == "done"
     assert session.computed_t() == pytest.approx(2.0)
     traj = session.trajectory()
@@ -113,9 +103,8 @@ def test_infeasible_steps_are_flagged_on_the_timeline(session):
     control = dict(session.control, bounds={"gamma_max": 0.2})
     assert session.set_control(control)
     assert session.start()
-    deadline = time.time() + 30
-    while session.computing and time.time() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: not session.computing, what="the run to finish")
+    assert session.sim_status == "done"
     codes = np.array(session.live.control_status)
     assert (codes == 1).any()
     marks = flagged_marks(session)

@@ -203,13 +203,6 @@ def test_the_guard_is_in_place_on_a_real_viser_client():
 
 
 # ============================================================================ runs
-@pytest.fixture(scope="module")
-def server():
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    yield s
-    s.stop()
-
-
 @pytest.fixture
 def tab(server, tmp_path):
     messages = []

@@ -20,6 +20,10 @@ import pytest
 from tests.conftest import CHROMIUM, LAUNCH_ARGS  # noqa: F401  (the shared browser fixture lives there)
 
 VIEWPORT = {"width": 1280, "height": 900}  # >= 1000 px: below that viser switches to its mobile layout
+#: s: how long a wait may last before it counts as a hang. Waits are for conditions (a state reached), never
+#: for a time to pass, so this only bounds a hang: a loaded machine is slower, not failing.
+HANG_S = 120.0
+HANG_MS = int(HANG_S * 1000)
 
 
 @pytest.fixture
@@ -49,8 +53,9 @@ def on_screen(rgb: np.ndarray) -> np.ndarray:
 
 
 # ============================================================================ waiting and reading
-def wait_until(cond: Callable[[], Any], timeout: float = 10.0, interval: float = 0.05, what: str = "") -> Any:
-    """Poll ``cond`` until it returns something truthy (returned); fail after ``timeout`` seconds. An
+def wait_until(cond: Callable[[], Any], timeout: float = HANG_S, interval: float = 0.05, what: str = "") -> Any:
+    """Poll ``cond`` until it returns something truthy (returned); fail after ``timeout`` seconds (by
+    default :data:`HANG_S`: a hang, not a slow machine). An
     AssertionError inside ``cond`` (e.g. a scene node caught between removal and re-creation while the
     scene rebuilds) counts as "not yet"."""
     end = time.monotonic() + timeout
@@ -133,7 +138,7 @@ class Tab:
         before = list(self.session.selected_nodes)
         x, y = self.to_pixels("/design/nodes", self.node_positions()[[i]])[0]
         self.page.mouse.click(float(x), float(y))
-        wait_until(lambda: self.session.selected_nodes != before, 5.0, what=f"a click on node {i} to select it")
+        wait_until(lambda: self.session.selected_nodes != before, what=f"a click on node {i} to select it")
 
     # -- GUI -------------------------------------------------------------------------------------------
     def button(self, label: str):
@@ -177,11 +182,11 @@ def open_tab(browser, studio):
         known = set(studio.sessions)
         page.goto(studio.url)
         page.wait_for_function("() => !!(window.__viserMutable && window.__viserMutable.camera"
-                               " && window.__viserMutable.canvas)", timeout=30000)
+                               " && window.__viserMutable.canvas)", timeout=HANG_MS)
         (cid,) = wait_until(lambda: [c for c in list(studio.contexts) if c not in known and c in studio.sessions],
-                            15.0, what="the tab's session")  # a list: client id 0 is falsy
+                            what="the tab's session")  # a list: client id 0 is falsy
         tab = Tab(page, studio, cid)
-        page.wait_for_function("() => !!window.__viserMutable.nodeRefFromName['/design/nodes']", timeout=30000)
+        page.wait_for_function("() => !!window.__viserMutable.nodeRefFromName['/design/nodes']", timeout=HANG_MS)
         try:  # shown on software rendering (this machine), not on a GPU
             page.get_by_text("Software WebGL rendering detected").wait_for(timeout=3000)
         except Exception:  # noqa: BLE001
