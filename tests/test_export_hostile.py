@@ -85,29 +85,22 @@ def test_the_video_module_refuses_absurd_rates_before_allocating(run_dir, tmp_pa
     assert list(tmp_path.iterdir()) == []
 
 
-def test_opencv_messages_are_kept_off_the_terminal_and_quoted_in_the_refusal(capfd, run_dir, tmp_path,
+def test_ffmpeg_messages_are_kept_off_the_terminal_and_quoted_in_the_refusal(capfd, run_dir, tmp_path,
                                                                             monkeypatch):
+    import av
+
     from structures.export import video as V
 
-    class Noisy:
-        """A VideoWriter that fails the way OpenCV's FFmpeg backend does: C++ lines on fd 2, not opened."""
+    def noisy(*args, **kwargs):
+        """av.open failing the way FFmpeg does: C lines on fd 2, then an FFmpegError."""
+        os.write(2, b"[mp4 @ 0x55] Could not find tag for codec h264 in stream #0\n")
+        raise av.FFmpegError(-22, "Invalid argument")
 
-        def __init__(self, *args):
-            os.write(2, b"[mpeg4 @ 0x55] The encoder timebase is not set.\n"
-                        b"[ERROR:0@0.018] global cap_ffmpeg_impl.hpp:3736 open Could not open codec mpeg4\n")
-
-        def isOpened(self):
-            return False
-
-        def release(self):
-            pass
-
-    monkeypatch.setattr(V.cv2, "VideoWriter", Noisy)
+    monkeypatch.setattr(V.av, "open", noisy)
     code, out, err = export(capfd, run_dir, "--video", tmp_path / "v.mp4", "--width", "64", "--height", "64",
                             "--quiet")
-    assert_user_error(code, err, "--video", "cannot open an 'mp4v' video writer",
-                      "OpenCV said: [ERROR:0@0.018] global cap_ffmpeg_impl.hpp:3736 open Could not open codec mpeg4")
-    assert err.count("\n") == 1 and "timebase" not in err, err
+    assert_user_error(code, err, "--video", "cannot open a mp4 file for writing", "Invalid argument")
+    assert err.count("\n") == 1 and "Could not find tag" not in err, err
     assert list(tmp_path.iterdir()) == []
 
 

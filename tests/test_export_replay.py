@@ -109,3 +109,158 @@ def test_page_plays_in_headless_chromium_from_file(tbar_page, tbar_run, browser)
     # mapping lightens and desaturates; never red-dominant like the pinned-node red or the orange UI accent
     viridis_like = (spread > 30) & ((g >= 0.8 * r) | (b > r))
     assert viridis_like.sum() > 300, viridis_like.sum()
+
+
+@pytest.fixture(scope="module")
+def far_page(tbar_run, tmp_path_factory):
+    """The T-bar (2 m bars, no radius of its own) carried 10 m along x over its second: a run whose extent
+    (12 m) dwarfs its bars. The old visible minimum (1.2 % of the bar length) drew them about 2 px wide,
+    thinner than the 4 px strings."""
+    import dataclasses
+
+    shift = np.zeros_like(tbar_run.N)
+    shift[:, 0, :] = 10.0 * (tbar_run.t / tbar_run.t[-1])[:, None]
+    run = dataclasses.replace(tbar_run, N=tbar_run.N + shift)
+    path = tmp_path_factory.mktemp("replay_far") / "far.html"
+    write_replay_html(run, path, fps=10)
+    return path, run
+
+
+def _open(browser, path):
+    page = browser.new_page(viewport={"width": 1200, "height": 800})
+    page.goto(path.resolve().as_uri())
+    page.wait_for_function("(names) => !!(window.__viserMutable && window.__viserMutable.camera && "
+                           "window.__viserMutable.canvas) && names.every(n => !!window.__viserMutable."
+                           "nodeRefFromName[n])", arg=list(SCENE_NODES.values()), timeout=HANG_MS)
+    return page
+
+
+def test_bars_are_drawn_thicker_than_strings(far_page, browser):
+    """On screen (the page's own camera, projection and canvas, read from three.js), every bar of the first
+    frame is at least twice as wide as the strings' line width."""
+    path, run = far_page
+    page = _open(browser, path)
+    try:
+        got = page.evaluate("""([bars, strings]) => {
+            const m = window.__viserMutable, st = window.__viserSceneTree.getState();
+            const flat = (p) => Array.from(ArrayBuffer.isView(p) ? new Float32Array(p.buffer, p.byteOffset,
+                                                                                    p.byteLength / 4) : p);
+            const props = st[bars].message.props;
+            m.camera.updateMatrixWorld();
+            return {positions: flat(props.batched_positions), scales: flat(props.batched_scales),
+                    world: Array.from(m.nodeRefFromName[bars].matrixWorld.elements),
+                    view: Array.from(m.camera.matrixWorldInverse.elements),
+                    proj: Array.from(m.camera.projectionMatrix.elements),
+                    height: m.canvas.clientHeight, thickness: st[strings].message.props.thickness};
+        }""", [SCENE_NODES["bars"], SCENE_NODES["strings"]])
+    finally:
+        page.close()
+    beta = run.structure.beta
+    centres = np.asarray(got["positions"]).reshape(beta, 3)
+    radius = np.asarray(got["scales"]).reshape(beta, 3)[:, 0]  # (r, r, L) of the unit cylinder
+    M = np.asarray(got["world"]).reshape(4, 4).T  # three.js matrices are column-major
+    V = np.asarray(got["view"]).reshape(4, 4).T
+    P = np.asarray(got["proj"]).reshape(4, 4).T
+    cam = V @ M @ np.vstack([centres.T, np.ones(beta)])
+    depth = -cam[2]  # three.js cameras look down their -z
+    scale = np.linalg.norm(M[:3, 0])
+    width_px = 2 * radius * scale * P[1, 1] * (got["height"] / 2) / depth
+    assert (depth > 0).all()
+    assert width_px.min() >= 2 * got["thickness"], (width_px, got["thickness"])
+
+
+def test_page_has_a_tension_legend(far_page, browser):
+    from structures.export import colors
+    from structures.export.replay import LEGEND_ID
+
+    path, run = far_page
+    page = _open(browser, path)
+    try:
+        legend = page.locator(f"#{LEGEND_ID}")
+        box = legend.bounding_box()
+        text = legend.inner_text()
+        vmax_text = legend.locator('[data-role="vmax"]').inner_text()
+        gradient = legend.locator('[data-role="colorbar"]').evaluate("e => getComputedStyle(e).backgroundImage")
+    finally:
+        page.close()
+    assert box is not None and box["width"] > 100 and box["height"] > 60  # shown, not hidden
+    assert "tension" in text and "slack" in text and "bar" in text and "pinned" in text
+    assert float(vmax_text) == pytest.approx(float(np.max(run.tension)), rel=1e-3)  # the range drawn
+    lo, hi = colors.colormap(np.array([0.0, 1.0])).tolist()
+    assert gradient.startswith("linear-gradient")
+    assert f"rgb({lo[0]}, {lo[1]}, {lo[2]})" in gradient and f"rgb({hi[0]}, {hi[1]}, {hi[2]})" in gradient
+
+
+def test_labels_toggle_shows_n_b_s_labels_on_the_structure(tbar_page, tbar_run, browser):
+    """Off at first; ticked, every node, bar and string has its 1-based label, each node's label at the
+    node as the page's camera projects it (computed here from three.js's matrices); unticked, gone."""
+    from structures.export.replay import LABELS_ID
+
+    path, _ = tbar_page
+    s = tbar_run.structure
+    layer = f"#{LABELS_ID}-layer"
+    page = _open(browser, path)
+    try:
+        assert not page.locator(layer).is_visible()
+        page.locator(f"#{LABELS_ID}").check()
+        page.wait_for_function(f"(n) => document.querySelectorAll('{layer} span').length === n",
+                               arg=s.n + s.beta + s.alpha, timeout=HANG_MS)
+        got = page.evaluate(f"""(name) => {{
+            window.__tensegrityPlaceLabels();  // placed now, from the state read below (the page plays on)
+            const m = window.__viserMutable, st = window.__viserSceneTree.getState();
+            const p = st[name].message.props.batched_positions;
+            const flat = Array.from(ArrayBuffer.isView(p) ? new Float32Array(p.buffer, p.byteOffset,
+                                                                             p.byteLength / 4) : p);
+            m.camera.updateMatrixWorld();
+            const r = m.canvas.getBoundingClientRect();
+            const spans = Array.from(document.querySelectorAll('{layer} span'));
+            return {{positions: flat, world: Array.from(m.nodeRefFromName[name].matrixWorld.elements),
+                    view: Array.from(m.camera.matrixWorldInverse.elements),
+                    proj: Array.from(m.camera.projectionMatrix.elements), rect: [r.left, r.top, r.width, r.height],
+                    texts: spans.map(e => e.textContent), kinds: spans.map(e => e.dataset.kind),
+                    at: spans.map(e => [parseFloat(e.style.left), parseFloat(e.style.top)])}};
+        }}""", SCENE_NODES["nodes"])
+        page.locator(f"#{LABELS_ID}").uncheck()
+        page.wait_for_function(f"() => getComputedStyle(document.querySelector('{layer}')).display === 'none'",
+                               timeout=HANG_MS)
+    finally:
+        page.close()
+    expected = [f"n{i + 1}" for i in range(s.n)] + [f"b{k + 1}" for k in range(s.beta)] + \
+        [f"s{k + 1}" for k in range(s.alpha)]
+    assert sorted(got["texts"]) == sorted(expected)
+    M, V, P = (np.asarray(got[k]).reshape(4, 4).T for k in ("world", "view", "proj"))
+    X = np.vstack([np.asarray(got["positions"]).reshape(s.n, 3).T, np.ones(s.n)])
+    clip = P @ V @ M @ X
+    left, top, width, height = got["rect"]
+    px = np.stack([left + (clip[0] / clip[3] + 1) / 2 * width, top + (1 - clip[1] / clip[3]) / 2 * height], axis=1)
+    at = {t: xy for t, xy, k in zip(got["texts"], got["at"], got["kinds"]) if k == "nodes"}
+    for i, label in enumerate(s.labels):
+        assert np.hypot(*(np.asarray(at[label]) - px[i])) < 1.0, (label, at[label], px[i])
+
+
+def test_labels_are_text_not_markup(tbar_run, tmp_path, browser):
+    """A structure's labels are user text: a label that would close the script or open an element shows as
+    that text in the labels overlay and runs nothing."""
+    import dataclasses
+
+    from structures.export.replay import LABELS_ID
+
+    evil = '</script><script>window.__xss=1</script><img src=x onerror="window.__xss=2">'
+    hostile = (evil,) + tuple(tbar_run.structure.labels[1:])
+    run = dataclasses.replace(tbar_run, structure=tbar_run.structure.replace(labels=hostile))
+    out = tmp_path / "hostile.html"
+    write_replay_html(run, out, fps=5, max_frames=3)
+    text = out.read_text()
+    assert "window.__xss=1" in text  # the label is in the page, escaped ...
+    assert "<script>window.__xss" not in text and "<img src=x" not in text  # ... never as markup
+    page = _open(browser, out)
+    try:
+        page.locator(f"#{LABELS_ID}").check()
+        page.wait_for_function(f"() => document.querySelectorAll('#{LABELS_ID}-layer span').length > 0",
+                               timeout=HANG_MS)
+        texts = page.evaluate(f"() => Array.from(document.querySelectorAll('#{LABELS_ID}-layer span'), "
+                              f"e => e.textContent)")
+        assert evil in texts
+        assert page.evaluate("() => [window.__xss, document.querySelectorAll('img').length]") == [None, 0]
+    finally:
+        page.close()

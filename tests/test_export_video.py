@@ -1,6 +1,7 @@
-"""MP4 export (structures.export.video): frame count, size and fps of the file, what the frames show (bar,
-pinned node and target pixels, projected by a pinhole model written here from the camera's documented
-placement, not with the renderer's own projection), and argument checks."""
+"""Video export (structures.export.video): codec (H.264 / VP9, yuv420p, faststart), frame count, size and
+fps of the file, what the frames show (bar, pinned node and target pixels, projected by a pinhole model
+written here from the camera's documented placement, not with the renderer's own projection), and argument
+checks."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import dataclasses
 import math
 from pathlib import Path
 
+import av
 import cv2
 import numpy as np
 import pytest
@@ -22,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ASSETS = ROOT / "assets"
 W, H = 320, 240  # px: small, quick to encode
 BAR_RADIUS = 0.05  # m: thick enough on screen to sample a bar's body and core
-MP4_TOL = 30  # per channel, 0-255: difference allowed after mp4v compression and YUV 4:2:0 round trip
+MP4_TOL = 30  # per channel, 0-255: difference allowed after H.264 compression and YUV 4:2:0 round trip
 
 
 def bgr(rgb) -> np.ndarray:
@@ -254,21 +256,42 @@ def test_bad_paths(tbar, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_writer_that_cannot_open_raises_and_cleans_up(tbar, tmp_path, monkeypatch):
-    class Closed:
-        def __init__(self, *a):
-            pass
-
-        def isOpened(self):
-            return False
-
-        def release(self):
-            pass
-
-    monkeypatch.setattr(V.cv2, "VideoWriter", Closed)
-    with pytest.raises(StructureError, match=r"^path: .*mp4v"):
+def test_encoder_that_cannot_open_raises_and_cleans_up(tbar, tmp_path, monkeypatch):
+    monkeypatch.setitem(V.ENCODINGS, ".mp4", ("mp4", "no-such-codec", {}))
+    with pytest.raises(StructureError, match=r"^path: .*run\.mp4: FFmpeg has no no-such-codec encoder"):
         V.write_video(tbar, tmp_path / "run.mp4", width=W, height=H)
     assert list(tmp_path.iterdir()) == []
+
+
+def _boxes(data: bytes) -> list[str]:
+    """Top-level ISO-BMFF box types of an MP4 file, in file order (size 1: 64-bit size follows)."""
+    out, pos = [], 0
+    while pos + 8 <= len(data):
+        size, kind = int.from_bytes(data[pos:pos + 4], "big"), data[pos + 4:pos + 8].decode("latin-1")
+        if size == 1:
+            size = int.from_bytes(data[pos + 8:pos + 16], "big")
+        out.append(kind)
+        if size < 8:
+            break
+        pos += size
+    return out
+
+
+@pytest.mark.parametrize("name, codec", [("run.mp4", "h264"), ("run.mov", "h264"), ("run.webm", "vp9")])
+def test_codec_pixel_format_and_faststart(tbar, tmp_path, name, codec):
+    """What browsers need: H.264 or VP9 in yuv420p (Chromium refuses mp4v, readyState 0), and for MP4 the
+    index (moov) ahead of the media (mdat) so playback starts before the whole file has arrived."""
+    out = tmp_path / name
+    V.write_video(tbar, out, width=W, height=H, fps=30)
+    with av.open(str(out)) as c:
+        (stream,) = c.streams.video
+        assert stream.codec_context.name == codec
+        assert stream.codec_context.pix_fmt == "yuv420p"
+        assert (stream.codec_context.width, stream.codec_context.height) == (W, H)
+        assert sum(1 for _ in c.decode(stream)) == 15
+    if codec == "h264":
+        boxes = _boxes(out.read_bytes())
+        assert "moov" in boxes and "mdat" in boxes and boxes.index("moov") < boxes.index("mdat")
 
 
 def test_interrupt_leaves_old_file_and_no_temporary(tbar, tmp_path):

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import html
 import io
+import json
 import os
 import re
 from typing import TYPE_CHECKING
@@ -26,10 +27,73 @@ from . import colors
 if TYPE_CHECKING:
     from ..simulate import Trajectory
 
-__all__ = ["SCENE_NODES", "bar_poses", "page_title", "replay_html", "resample", "write_replay_html"]
+__all__ = ["SCENE_NODES", "STRING_WIDTH_PX", "BAR_MIN_PX", "LEGEND_ID", "LABELS_ID", "bar_poses",
+           "framing_distance", "labels_script", "legend_html", "min_bar_radius", "page_title", "replay_html",
+           "resample", "write_replay_html"]
 
 #: Scene-tree names of the page's nodes.
 SCENE_NODES = {"bars": "/structure/bars", "strings": "/structure/strings", "nodes": "/structure/nodes"}
+STRING_WIDTH_PX = 2.5  # px on screen: the strings' width, as the studio draws them
+BAR_MIN_PX = 8.0  # px: the smallest on-screen diameter of a bar at the page's framing (solid rods over lines)
+REFERENCE_HEIGHT_PX = 700  # px: the canvas height BAR_MIN_PX refers to (a laptop browser window)
+LEGEND_ID = "tensegrity-legend"  # id of the page's tension legend (an HTML overlay: viser records no GUI)
+LABELS_ID = "tensegrity-labels"  # id of the legend's "labels" checkbox; the labels are in LABELS_ID + "-layer"
+
+# The labels overlay: every animation frame, while the box is ticked, each n/b/s label is placed at its node,
+# bar centre or string midpoint as the page's three.js camera projects them (positions read from the
+# recorded scene, so the labels follow the playback). Labels are set as text (never parsed as HTML).
+_LABELS_JS = """(() => {
+const L = %s, box = document.getElementById("%s");
+const layer = document.createElement("div");
+layer.id = box.id + "-layer";
+layer.style.cssText = "position:fixed;left:0;top:0;width:100%%;height:100%%;pointer-events:none;z-index:999;"
+  + "overflow:hidden;display:none;font:11px sans-serif;color:#111";
+document.body.appendChild(layer);
+const made = {};
+const flat = (p) => Array.from(ArrayBuffer.isView(p) ? new Float32Array(p.buffer, p.byteOffset, p.byteLength / 4) : p);
+const mul = (M, x, y, z, w) => [0, 1, 2, 3].map(r => M[r] * x + M[4 + r] * y + M[8 + r] * z + M[12 + r] * w);
+function label(kind, i, text) {
+  const key = kind + i;
+  if (!made[key]) {
+    const e = document.createElement("span");
+    e.textContent = text;
+    e.dataset.kind = kind;
+    e.style.cssText = "position:absolute;transform:translate(-50%%,-130%%);padding:0 2px;border-radius:2px;"
+      + "background:rgba(255,255,255,0.75)";
+    layer.appendChild(e);
+    made[key] = e;
+  }
+  return made[key];
+}
+function place() {
+  layer.style.display = box.checked ? "" : "none";
+  const m = window.__viserMutable, tree = window.__viserSceneTree;
+  if (!box.checked || !m || !m.camera || !m.canvas || !tree) return;
+  const st = tree.getState(), cam = m.camera, rect = m.canvas.getBoundingClientRect();
+  cam.updateMatrixWorld();
+  for (const kind of ["nodes", "bars", "strings"]) {
+    const node = st[L.names[kind]], obj = m.nodeRefFromName[L.names[kind]];
+    if (!node || !obj) continue;
+    const props = node.message.props, a = flat(kind === "strings" ? props.points : props.batched_positions);
+    const k = kind === "strings" ? 6 : 3;
+    L[kind].forEach((text, i) => {
+      let [x, y, z] = [a[k * i], a[k * i + 1], a[k * i + 2]];
+      if (k === 6) { x = (x + a[6 * i + 3]) / 2; y = (y + a[6 * i + 4]) / 2; z = (z + a[6 * i + 5]) / 2; }
+      const w = mul(obj.matrixWorld.elements, x, y, z, 1);
+      const v = mul(cam.matrixWorldInverse.elements, ...w);
+      const c = mul(cam.projectionMatrix.elements, ...v);
+      const e = label(kind, i, text);
+      if (!(c[3] > 0)) { e.style.display = "none"; return; }
+      e.style.display = "";
+      e.style.left = (rect.left + (c[0] / c[3] + 1) / 2 * rect.width) + "px";
+      e.style.top = (rect.top + (1 - c[1] / c[3]) / 2 * rect.height) + "px";
+    });
+  }
+}
+window.__tensegrityPlaceLabels = place;  // one placement now (the page's tests call it)
+function tick() { requestAnimationFrame(tick); place(); }
+requestAnimationFrame(tick);
+})();"""
 
 
 def resample(traj: Trajectory, fps: float = 30.0, speed: float = 1.0,
@@ -83,6 +147,68 @@ def page_title(page: str, name: str) -> str:
     if _TITLE.search(page):
         return _TITLE.sub(lambda _: element, page, count=1)
     return page.replace("</head>", element + "</head>", 1)
+
+
+def framing_distance(size: np.ndarray, extent: float, fov_rad: float) -> float:
+    """Camera distance, m, from the centre of the run's bounding box of sides ``size`` (3,) m that keeps the
+    box's bounding sphere inside a vertical field of view ``fov_rad`` (rad) with a 10 % margin (at least
+    ``extent`` / 2, for a run that does not move)."""
+    radius = max(0.5 * float(np.linalg.norm(size)), 0.5 * extent)
+    return 1.1 * radius / np.sin(fov_rad / 2.0)
+
+
+def min_bar_radius(distance: float, fov_rad: float) -> float:
+    """The bar radius, m, that shows :data:`BAR_MIN_PX` wide on a :data:`REFERENCE_HEIGHT_PX` canvas seen from
+    ``distance`` m through a vertical field of view ``fov_rad`` (rad): the page's visible minimum, so bars
+    read as solid rods, thicker than the strings, however large the run's extent."""
+    metres_per_px = 2.0 * distance * np.tan(fov_rad / 2.0) / REFERENCE_HEIGHT_PX
+    return 0.5 * BAR_MIN_PX * metres_per_px
+
+
+def legend_html(vmax: float, *, strings: bool = True, bars: bool = True) -> str:
+    """The page's legend, an HTML overlay (top right): the tension colour bar over [0, ``vmax``] N (the colours
+    of :func:`structures.export.colors.colormap`, as the strings are drawn), slack strings, bars, nodes and
+    pinned nodes as swatches."""
+    stops = ", ".join(f"rgb({r},{g},{b}) {100 * u:.0f}%" for u, (r, g, b) in
+                      zip(np.linspace(0, 1, 9), colors.colormap(np.linspace(0, 1, 9)).tolist()))
+
+    def swatch(rgb: np.ndarray, text: str, shape: str) -> str:
+        r, g, b = (int(v) for v in rgb)
+        return (f'<div><span style="display:inline-block;width:14px;height:{shape};background:rgb({r},{g},{b});'
+                f'vertical-align:middle;margin-right:6px;border-radius:2px"></span>{text}</div>')
+
+    rows = []
+    if strings:
+        rows.append(f'<div>string tension, N</div><div data-role="colorbar" style="width:180px;height:12px;'
+                    f'background:linear-gradient(to right, {stops});border:1px solid #888"></div>'
+                    f'<div style="display:flex;justify-content:space-between;width:182px">'
+                    f'<span>0</span><span data-role="vmax">{vmax:.4g}</span></div>')
+        rows.append(swatch(colors.SLACK, "slack string", "3px"))
+    if bars:
+        rows.append(swatch(colors.BAR, "bar", "7px"))
+    rows.append(swatch(colors.NODE, "node", "10px"))
+    rows.append(swatch(colors.PINNED, "pinned node", "10px"))
+    rows.append(f'<label style="pointer-events:auto;cursor:pointer"><input type="checkbox" id="{LABELS_ID}"> '
+                f'labels n1.., b1.., s1..</label>')
+    return (f'<div id="{LEGEND_ID}" style="position:fixed;top:12px;right:12px;z-index:1000;padding:8px 10px;'
+            f'background:rgba(255,255,255,0.88);color:#222;font:12px/1.5 sans-serif;border-radius:6px;'
+            f'box-shadow:0 1px 4px rgba(0,0,0,0.25);pointer-events:none">{"".join(rows)}</div>')
+
+
+def labels_script(s) -> str:
+    """The ``<script>`` of the labels overlay of structure ``s``: node labels (``s.labels``), b1.., s1..
+    (1-based, as the thesis and the studio), shown while the legend's :data:`LABELS_ID` box is ticked."""
+    data = {"names": SCENE_NODES, "nodes": list(s.labels), "bars": [f"b{k + 1}" for k in range(s.beta)],
+            "strings": [f"s{k + 1}" for k in range(s.alpha)]}
+    text = json.dumps(data).replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+    return f"<script>{_LABELS_JS % (text, LABELS_ID)}</script>"
+
+
+def _with_legend(page: str, legend: str) -> str:
+    """``page`` with ``legend`` (HTML) as the last element of its body."""
+    if "</body>" in page:
+        return page.replace("</body>", legend + "</body>", 1)
+    return page + legend
 
 
 def bar_poses(N: np.ndarray, bars: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -152,10 +278,6 @@ def replay_html(traj: Trajectory, *, fps: float = 30.0, speed: float = 1.0,
     s = traj.structure
     tf, N, T, interval = resample(traj, fps, speed, max_frames)
     extent = float(np.ptp(N.transpose(1, 0, 2).reshape(3, -1), axis=1).max()) or 1.0
-    lmax = float(s.bar_lengths.max()) if s.beta else extent
-    rmin = 0.012 * min(lmax, extent)  # visible minimum bar radius, m
-    radius = np.maximum(s.bar_radius, rmin) if s.beta else np.zeros(0)
-    node_r = 1.6 * (float(radius.max()) if s.beta else rmin)
     vmax = colors.tension_range(traj.tension)
 
     with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner whatever ``verbose`` says
@@ -168,15 +290,19 @@ def replay_html(traj: Trajectory, *, fps: float = 30.0, speed: float = 1.0,
         sc.set_up_direction("+z")
         lo, hi = N.min(axis=(0, 2)), N.max(axis=(0, 2))
         centre = 0.5 * (lo + hi)
+        distance = framing_distance(hi - lo, extent, float(server.initial_camera.fov))
         if s.planar:  # the thesis's 2D cases: look straight down on the z = 0 plane, y up
-            cam = centre + np.array([0.0, 0.0, 1.1 * extent])
+            cam = centre + np.array([0.0, 0.0, distance])
             up = (0.0, 1.0, 0.0)
         else:
-            cam = centre + 1.3 * extent * np.array([0.9, -1.3, 0.7]) / np.linalg.norm([0.9, -1.3, 0.7])
+            cam = centre + distance * np.array([0.9, -1.3, 0.7]) / np.linalg.norm([0.9, -1.3, 0.7])
             up = (0.0, 0.0, 1.0)
         server.initial_camera.position = tuple(cam)
         server.initial_camera.look_at = tuple(centre)
         server.initial_camera.up = up
+        rmin = min_bar_radius(distance, float(server.initial_camera.fov))
+        radius = np.maximum(s.bar_radius, rmin) if s.beta else np.zeros(0)
+        node_r = 1.6 * (float(radius.max()) if s.beta else rmin)
 
         handles = {}
         if s.beta:
@@ -190,7 +316,7 @@ def replay_html(traj: Trajectory, *, fps: float = 30.0, speed: float = 1.0,
         if s.alpha:
             handles["strings"] = sc.add_line_segments(
                 SCENE_NODES["strings"], _segments(N[0], s.strings), _string_colors(T[0], vmax),
-                thickness=4.0, thickness_units="screen")
+                thickness=STRING_WIDTH_PX, thickness_units="screen")
         sv, sfaces = _sphere(1)
         node_colors = np.tile(colors.NODE, (s.n, 1))
         node_colors[s.pinned_mask] = colors.PINNED
@@ -211,7 +337,8 @@ def replay_html(traj: Trajectory, *, fps: float = 30.0, speed: float = 1.0,
                 handles["strings"].colors = _string_colors(T[k], vmax)
             handles["nodes"].batched_positions = N[k].T.astype(np.float32)
         rec.insert_sleep(interval)
-        return page_title(rec.as_html(dark_mode=dark_mode), f"{s.name or 'tensegrity'} (replay)")
+        page = page_title(rec.as_html(dark_mode=dark_mode), f"{s.name or 'tensegrity'} (replay)")
+        return _with_legend(page, legend_html(vmax, strings=bool(s.alpha), bars=bool(s.beta)) + labels_script(s))
     finally:
         with contextlib.redirect_stdout(io.StringIO()):
             server.stop()
@@ -231,9 +358,12 @@ def write_replay_html(traj: Trajectory, path: str | os.PathLike, *, fps: float =
     """Write a standalone replay page of ``traj`` to ``path`` (atomically); returns its size in bytes.
 
     The page (viser's client plus the recorded scene) plays the run with play, pause and a scrubber in any
-    WebGL browser, opened from ``file://`` with no server. Bars are grey cylinders (their radius, or a
-    visible minimum), nodes dark spheres (pinned ones red), strings lines coloured by tension over
-    [0, the run's largest tension] (slack strings grey), as in :mod:`structures.export.colors`.
+    WebGL browser, opened from ``file://`` with no server. Bars are solid grey cylinders (their radius, or
+    :func:`min_bar_radius`, :data:`BAR_MIN_PX` on screen: thicker than the strings), nodes dark spheres
+    (pinned ones red), strings :data:`STRING_WIDTH_PX` lines coloured by tension over [0, the run's largest
+    tension] (slack strings grey), as in :mod:`structures.export.colors`, with a legend of those colours
+    (:func:`legend_html`) and a "labels" box that shows n1.., b1.., s1.. on the moving structure
+    (:func:`labels_script`; an HTML overlay: viser's serializer records the scene, not its GUI).
 
     Args:
         traj: the run (``t`` (T,) s, ``N`` (T, 3, n) m, ``tension`` (T, alpha) N, ``structure``).

@@ -1,4 +1,6 @@
-"""MP4 video of a run, rendered headless with OpenCV.
+"""Video of a run: frames drawn headless with OpenCV, encoded with PyAV (FFmpeg) into a file browsers play —
+H.264 (libx264, yuv420p, moov atom first for progressive playback) in .mp4 / .m4v / .mov, VP9
+(libvpx-vp9, yuv420p) in .webm.
 
 A small perspective renderer: z is up; bars are thick shaded segments (a lighter core line gives a rod a
 3D look), strings are coloured by tension with :func:`structures.export.colors.tension_colors` over
@@ -15,13 +17,14 @@ trajectory (and of the targets), so the structure stays in view and the camera d
 Colours in :mod:`structures.export.colors` are RGB; OpenCV images (and everything returned here) are BGR.
 
 Public API: :class:`Camera`, :func:`make_camera`, :func:`render_frame`, :func:`frame_times`,
-:func:`write_video`, :func:`bar_width_px`, :func:`bar_core_color`, :data:`VIEWS`.
+:func:`write_video`, :func:`bar_width_px`, :func:`bar_core_color`, :data:`VIEWS`, :data:`ENCODINGS`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import fractions
 import math
 import os
 import sys
@@ -29,6 +32,7 @@ import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
+import av
 import cv2
 import numpy as np
 
@@ -38,7 +42,7 @@ from ..model import StructureError
 from . import colors
 
 __all__ = ["VIEWS", "Camera", "make_camera", "render_frame", "frame_times", "write_video", "VideoInfo",
-           "bar_core_color", "bar_width_px", "TRAIL", "SUFFIXES"]
+           "bar_core_color", "bar_width_px", "TRAIL", "SUFFIXES", "ENCODINGS"]
 
 #: Camera presets: name -> (azimuth, elevation) in degrees. The camera sits in direction
 #: (cos el cos az, cos el sin az, sin el) from the target and looks back at it; z is up.
@@ -51,8 +55,20 @@ VIEWS: dict[str, tuple[float, float]] = {
     "top": (-90.0, 90.0),
 }
 
-#: File name endings written (all with the "mp4v" codec).
-SUFFIXES = (".mp4", ".m4v", ".mov")
+#: File name ending -> (container format, codec, container options) of the file written.
+ENCODINGS: dict[str, tuple[str, str, dict[str, str]]] = {
+    ".mp4": ("mp4", "libx264", {"movflags": "+faststart"}),
+    ".m4v": ("mp4", "libx264", {"movflags": "+faststart"}),
+    ".mov": ("mov", "libx264", {"movflags": "+faststart"}),
+    ".webm": ("webm", "libvpx-vp9", {}),
+}
+#: Encoder options per codec: visually lossless enough for thin lines, quick on two cores.
+CODEC_OPTIONS: dict[str, dict[str, str]] = {
+    "libx264": {"preset": "veryfast", "crf": "18", "tune": "animation"},
+    "libvpx-vp9": {"crf": "24", "b": "0", "deadline": "realtime", "cpu-used": "8", "row-mt": "1"},
+}
+#: File name endings written.
+SUFFIXES = tuple(ENCODINGS)
 
 TRAIL = np.array([31, 119, 180], dtype=np.uint8)  # RGB: node trails, blue (not used by colors.py)
 TRAIL_SECONDS = 1.0  # s of history shown by a trail
@@ -520,11 +536,41 @@ class VideoInfo:
     duration_s: float
 
 
+def _encoder(tmp: Path, target: Path, fps: float, width: int,
+             height: int) -> tuple[av.container.OutputContainer, av.video.stream.VideoStream]:
+    """Open the temporary file ``tmp`` of ``target`` for writing in the container and codec of the target's
+    suffix (:data:`ENCODINGS`): (container, stream). Raises StructureError naming ``path`` when FFmpeg
+    refuses."""
+    fmt, codec, options = ENCODINGS[target.suffix.lower()]
+    try:
+        container = av.open(str(tmp), mode="w", format=fmt, options=options)
+    except (av.FFmpegError, OSError) as exc:
+        raise StructureError(f"path: {target}: cannot open a {fmt} file for writing ({exc})") from None
+    try:
+        rate = fractions.Fraction(float(fps)).limit_denominator(1001)
+        stream = container.add_stream(codec, rate=rate, options=CODEC_OPTIONS.get(codec, {}))
+        stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
+        stream.codec_context.time_base = 1 / rate
+    except (av.FFmpegError, ValueError) as exc:
+        container.close()
+        raise StructureError(f"path: {target}: FFmpeg has no {codec} encoder here ({exc})") from None
+    return container, stream
+
+
+def _encode(stream: av.video.stream.VideoStream, container: av.container.OutputContainer,
+            bgr: np.ndarray | None) -> None:
+    """Encode one BGR frame (None: flush the encoder) and mux the packets it gives."""
+    frame = None if bgr is None else av.VideoFrame.from_ndarray(bgr, format="bgr24")
+    for packet in stream.encode(frame):
+        container.mux(packet)
+
+
 def write_video(traj, path: str | os.PathLike, *, view: str = "iso", width: int = 1280, height: int = 720,
                 fps: float = 30, speed: float = 1.0, trails: Sequence[int | str] = (),
                 azimuth_deg: float | None = None, elevation_deg: float | None = None,
                 progress: Callable[[int, int], None] | None = None) -> VideoInfo:
-    """Write ``traj`` as an MP4 video ("mp4v" codec) at ``path`` (ending in .mp4, .m4v or .mov).
+    """Write ``traj`` as a video at ``path``: H.264 (yuv420p, faststart) for .mp4, .m4v, .mov, VP9
+    (yuv420p) for .webm (:data:`ENCODINGS`); Chromium, Firefox, Safari (H.264) and common players open it.
 
     Frames are taken at the playback times of :func:`frame_times` (``speed`` 1.0 plays in real time,
     2.0 twice as fast), N and tensions linearly interpolated between the trajectory's samples. The camera
@@ -550,30 +596,23 @@ def write_video(traj, path: str | os.PathLike, *, view: str = "iso", width: int 
     renderer = _Renderer(traj, camera, width, height, trails)
     t = renderer.t
     ks = np.interp(times, t, np.arange(len(t))) if len(t) > 1 else np.zeros(len(times))
-    writer = None
-    try:
-        with atomic_path(target, "path") as tmp:
-            said: list[str] = []
-            with _stderr_captured(said):
-                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (width, height))
-            if not writer.isOpened():
-                why = next((ln.strip() for ln in reversed(said) if ln.strip()), "")
-                raise StructureError(f"path: {target}: OpenCV cannot open an 'mp4v' video writer here "
-                                     f"(codec or container not available, or the folder is not writable)"
-                                     + (f"; OpenCV said: {why[:200]}" if why else ""))
+    with atomic_path(target, "path") as tmp:
+        with _stderr_captured([]):  # FFmpeg's C messages stay off the terminal
+            container, stream = _encoder(tmp, target, fps, width, height)
+        try:
             total = len(ks)
             if progress is not None:
                 progress(0, total)
             for i, k in enumerate(ks):
-                writer.write(renderer.frame(float(k)))
+                _encode(stream, container, renderer.frame(float(k)))
                 if progress is not None:
                     progress(i + 1, total)
-            writer.release()
-            writer = None
-            if os.path.getsize(tmp) == 0:
-                raise StructureError(f"path: {target}: the video writer produced an empty file")
-    finally:
-        if writer is not None:
-            writer.release()
+            _encode(stream, container, None)
+        except av.FFmpegError as exc:
+            raise StructureError(f"path: {target}: encoding failed ({exc})") from None
+        finally:
+            container.close()
+        if os.path.getsize(tmp) == 0:
+            raise StructureError(f"path: {target}: the video writer produced an empty file")
     return VideoInfo(path=target, frames=len(ks), fps=float(fps), width=width, height=height,
                      duration_s=len(ks) / float(fps))

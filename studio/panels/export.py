@@ -1,5 +1,5 @@
 """Export panel: the export module's formats as browser downloads — the frame's mesh (GLB/OBJ/STL), the
-trajectory (NPZ/CSV), a video (MP4), a replay page (HTML) and the scenario (JSON)."""
+trajectory (NPZ/CSV), a video (H.264 MP4 or VP9 WebM), a replay page (HTML) and the scenario (JSON)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def build(ctx: Context) -> None:
     with gui.add_folder("Export", expand_by_default=False):
         mesh = gui.add_button_group("Frame mesh", ["GLB", "OBJ", "STL"])
         table = gui.add_button_group("Trajectory", ["NPZ", "CSV nodes", "CSV strings"])
-        media = gui.add_button_group("Media", ["MP4", "HTML replay"])
+        media = gui.add_button_group("Media", ["MP4", "WebM", "HTML replay"])
         scenario = gui.add_button("Scenario (JSON)")
         status = gui.add_markdown("")
 
@@ -89,10 +89,10 @@ def build(ctx: Context) -> None:
         def work() -> None:  # off the callback thread: a video takes seconds
             try:
                 with tempfile.TemporaryDirectory() as d:
-                    if choice == "MP4":
+                    if choice in ("MP4", "WebM"):  # H.264 / VP9: both play in the browser
                         from structures.export.video import write_video
 
-                        path = Path(d) / "run.mp4"
+                        path = Path(d) / f"run.{choice.lower()}"
                         write_video(traj, path, width=960, height=540, fps=30)
                     else:
                         from structures.export.replay import write_replay_html
