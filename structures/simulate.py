@@ -653,16 +653,16 @@ class LiveRun:
         T = len(self.t)
         out = {"t": np.array(self.t[:T]), "N": np.array(self.N_samples[:T]).reshape(-1, 3, s.n),
                "Nd": np.array(self.Nd_samples[:T]).reshape(-1, 3, s.n),
-               "gamma": np.array(self.gamma[:T]).reshape(-1, s.alpha)}
+               "gamma": np.array(self.gamma[:T]).reshape(T, s.alpha)}
         if self.ctrl is not None:
             out.update(residual=np.array(self.residual[:T]), solve_ms=np.array(self.solve_ms[:T]),
                        assemble_ms=np.array(self.assemble_ms[:T]),
                        control_status=np.array(self.control_status[:T], dtype=np.int8),
-                       gamma_command=np.array(self.gamma_command[:T]).reshape(-1, s.alpha),
+                       gamma_command=np.array(self.gamma_command[:T]).reshape(T, s.alpha),
                        rest_length_command=np.array(
                            [rho if rho is not None else self.ctrl.rest_lengths(N, Nd, g, self.dt) for rho, N, Nd, g in
                             zip(self.rest_length_command[:T], self.N_samples[:T], self.Nd_samples[:T],
-                                self.gamma_command[:T])]).reshape(-1, s.alpha),
+                                self.gamma_command[:T])]).reshape(T, s.alpha),
                        reference=np.array(self.reference[:T]).reshape(-1, 3, s.n))
         return out
 

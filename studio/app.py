@@ -23,7 +23,7 @@ from structures.model import Structure, StructureError
 
 from . import access
 from .panels import Context, edit, export, objectives, plots, simulate, structure
-from .session import Autosaved, Session, read_autosaves
+from .session import Autosaved, Session, read_autosaves, run_settings_of
 from .text import md_text
 
 __all__ = ["Studio", "serve", "DEFAULT_WORKSPACE"]
@@ -69,8 +69,7 @@ class Studio:
         obj = formats.load_any(design)
         if isinstance(obj, Structure):
             return obj, None, {"closed_loop": False}
-        return obj.structure, obj.control, {"duration": obj.duration, "dt": obj.dt,
-                                            "closed_loop": obj.control is not None}
+        return obj.structure, obj.control, run_settings_of(obj)
 
     @property
     def port(self) -> int:
@@ -132,8 +131,7 @@ class Studio:
         @button.on_click
         def _(_) -> None:
             s, c, r = saved.design
-            ctx.session.set_design(s, c, "restore autosave")
-            ctx.session.run_settings.update(r)
+            ctx.session.set_design(s, c, "restore autosave", run=r)  # the whole scenario, autosaved again
             button.disabled = True
             note.content = Studio.restore_note(saved) + " — restored"
 

@@ -25,14 +25,13 @@ from structures import formats, limits, presets, statics, strings
 from structures.dynamics import Dynamics
 from structures.export.colors import tension_range
 from structures.fileio import atomic_write_text
-from structures.integrate import project_state
 from structures.model import Structure, StructureError
-from structures.simulate import LiveRun, Trajectory
+from structures.simulate import LiveRun, Trajectory, initial_state
 
 from .scene import StructureView
 
-__all__ = ["Session", "Autosaved", "default_design", "read_autosaves", "prune_autosaves", "AUTOSAVE",
-           "AUTOSAVE_DIR"]
+__all__ = ["Session", "Autosaved", "default_design", "read_autosaves", "prune_autosaves", "run_settings_of",
+           "AUTOSAVE", "AUTOSAVE_DIR", "SCENARIO_FIELDS"]
 
 AUTOSAVE = "autosave.json"  # the one shared autosave of earlier versions: still offered for restore
 AUTOSAVE_DIR = "autosave"  # one file per session (tab) in here: <session id>.json
@@ -51,6 +50,32 @@ def arm_control(x1: float = 7.0, T: float = 3.0, hold: float = 2.0) -> dict[str,
 
 
 Design = tuple[Structure, dict[str, Any] | None, dict[str, Any]]  # (structure, control, run settings)
+
+#: A scenario's fields a Session keeps in its run settings besides duration, dt and closed_loop (the
+#: structure and the control section are kept apart). Absent (or None) means the format's default: at rest
+#: at the reference shape, no gravity, no loads, rk4, the default tolerances, no name or description.
+SCENARIO_FIELDS = ("initial_nodes", "initial_velocities", "gravity", "external_forces", "integrator", "rtol",
+                   "atol", "output_dt", "name", "description")
+_DEFAULTS = {"integrator": formats.DEFAULT_INTEGRATOR, "rtol": formats.DEFAULT_RTOL,
+             "atol": formats.DEFAULT_ATOL, "name": "", "description": ""}
+#: The fields tied to the structure's nodes: dropped when an edit leaves them invalid for the new design.
+_STATE_FIELDS = ("initial_nodes", "initial_velocities", "external_forces")
+
+
+def run_settings_of(sc: formats.Scenario) -> dict[str, Any]:
+    """A scenario's run settings as a Session keeps them: duration (s), dt (s), closed_loop and every field of
+    :data:`SCENARIO_FIELDS` that differs from the format's default (node matrices (3, n) read-only)."""
+    run: dict[str, Any] = {"duration": sc.duration, "dt": sc.dt, "closed_loop": sc.control is not None}
+    for f in SCENARIO_FIELDS:
+        v = getattr(sc, f)
+        if v is not None and not (f in _DEFAULTS and v == _DEFAULTS[f]):
+            run[f] = v
+    return run
+
+
+def _scenario_part(run: dict[str, Any]) -> dict[str, Any]:
+    """The :data:`SCENARIO_FIELDS` set in ``run`` (what undo and redo restore with a design)."""
+    return {f: run[f] for f in SCENARIO_FIELDS if run.get(f) is not None}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,8 +124,7 @@ def read_autosaves(workspace: str | Path, most: int = OFFER_AUTOSAVES) -> list[A
         except (OSError, StructureError):
             continue
         seen.add(digest)
-        run = {"duration": sc.duration, "dt": sc.dt, "closed_loop": sc.control is not None}
-        out.append(Autosaved(path, (sc.structure, sc.control, run), st.st_size, st.st_mtime))
+        out.append(Autosaved(path, (sc.structure, sc.control, run_settings_of(sc)), st.st_size, st.st_mtime))
     return out
 
 
@@ -139,8 +163,9 @@ class Session:
         self.structure: Structure = structure if structure is not None else s0
         self.control: dict[str, Any] | None = copy.deepcopy(control if structure is not None else c0)
         self.run_settings: dict[str, Any] = dict(r0 | (run or {}))
-        self.history: list[tuple[Structure, Any]] = []
-        self.future: list[tuple[Structure, Any]] = []
+        # undo and redo: (structure, control, the scenario's fields of the run settings) before each change
+        self.history: list[tuple[Structure, Any, dict[str, Any]]] = []
+        self.future: list[tuple[Structure, Any, dict[str, Any]]] = []
         self.selected_nodes: list[int] = []
         self.selected_bars: list[int] = []
         self.selected_strings: list[int] = []
@@ -183,19 +208,50 @@ class Session:
             except StructureError as exc:
                 self.notify(f"{what}: refused", str(exc), True)
                 return False
-            self.history.append((self.structure, copy.deepcopy(self.control)))
+            self.history.append(self._snapshot())
             self.future.clear()
             self.structure = new
+            dropped = self._fit_initial_state(new)
             self._after_design_change()
+        if dropped:
+            self.notify(what, f"the scenario's initial state no longer fits the design ({dropped}); runs now "
+                              "start from the design at rest", False)
         return True
 
-    def set_design(self, structure: Structure, control: dict[str, Any] | None, what: str) -> None:
-        """Replace the whole design (a preset, a file); undoable."""
+    def _snapshot(self) -> tuple[Structure, Any, dict[str, Any]]:
+        """What undo and redo bring back: the structure, the objectives and the scenario's run fields."""
+        return self.structure, copy.deepcopy(self.control), _scenario_part(self.run_settings)
+
+    def _restore(self, snap: tuple[Structure, Any, dict[str, Any]]) -> None:
+        self.structure, self.control, part = snap
+        self.run_settings = {k: v for k, v in self.run_settings.items() if k not in SCENARIO_FIELDS} | part
+
+    def _fit_initial_state(self, structure: Structure) -> str:
+        """Drop the initial state and loads (``_STATE_FIELDS``) when they no longer fit ``structure`` (the
+        scenario format's own checks: shape, pins, bar lengths); returns why, or "" when they were kept."""
+        state = {f: self.run_settings[f] for f in _STATE_FIELDS if self.run_settings.get(f) is not None}
+        if not state:
+            return ""
+        try:
+            formats.Scenario(structure=structure, duration=1.0, dt=1.0, source="design", **state)
+        except StructureError as exc:
+            for f in state:
+                self.run_settings.pop(f, None)
+            return str(exc)
+        return ""
+
+    def set_design(self, structure: Structure, control: dict[str, Any] | None, what: str,
+                   run: dict[str, Any] | None = None) -> None:
+        """Replace the whole design (a preset, a file); undoable. ``run`` (see :func:`run_settings_of`) is
+        the new design's run settings: the scenario fields it lacks go back to the format's defaults (a
+        preset starts at rest, without gravity); duration, dt and closed_loop stay unless it sets them."""
         with self.lock:
-            self.history.append((self.structure, copy.deepcopy(self.control)))
+            self.history.append(self._snapshot())
             self.future.clear()
             self.structure = structure
             self.control = copy.deepcopy(control)
+            kept = {k: v for k, v in self.run_settings.items() if k not in SCENARIO_FIELDS}
+            self.run_settings = kept | dict(run or {})
             self.selected_nodes, self.selected_bars, self.selected_strings = [], [], []
             self._after_design_change()
 
@@ -203,8 +259,8 @@ class Session:
         with self.lock:
             if not self.history:
                 return False
-            self.future.append((self.structure, copy.deepcopy(self.control)))
-            self.structure, self.control = self.history.pop()
+            self.future.append(self._snapshot())
+            self._restore(self.history.pop())
             self._after_design_change()
             return True
 
@@ -212,8 +268,8 @@ class Session:
         with self.lock:
             if not self.future:
                 return False
-            self.history.append((self.structure, copy.deepcopy(self.control)))
-            self.structure, self.control = self.future.pop()
+            self.history.append(self._snapshot())
+            self._restore(self.future.pop())
             self._after_design_change()
             return True
 
@@ -370,7 +426,9 @@ class Session:
         """The ControlSpec of the current objectives, through the scenario parser (the files' rules)."""
         if not self.control:
             return None
-        return formats.control_from_dict(self.control, self.structure, source="studio")
+        r = self.run_settings  # references that move start where the scenario starts
+        return formats.control_from_dict(self.control, self.structure, r.get("initial_nodes"), "studio",
+                                         r.get("initial_velocities"))
 
     def set_control(self, control: dict[str, Any] | None, what: str = "objectives") -> bool:
         """New objectives; refused (with the reason) if the parser or the controller would refuse them."""
@@ -381,46 +439,55 @@ class Session:
             except StructureError as exc:
                 self.notify(f"{what}: refused", str(exc), True)
                 return False
-            self.history.append((self.structure, copy.deepcopy(self.control)))
+            self.history.append(self._snapshot())
             self.future.clear()
             self.control = copy.deepcopy(control)
             self._after_design_change()
         return True
 
-    def scenario_dict(self) -> dict[str, Any]:
-        """The design as a tensegrity-scenario/1 object (structure inline)."""
+    def scenario(self) -> formats.Scenario:
+        """The tab's whole scenario, validated as a file's would be (StructureError naming the field): the
+        structure, the objectives when the run is closed-loop, and every run setting (initial state,
+        gravity, loads, integrator, tolerances, output step, name, description)."""
         with self.lock:
-            d: dict[str, Any] = {"format": "tensegrity-scenario/1", "name": self.structure.name or "studio design",
-                                 "structure": formats.structure_to_dict(self.structure),
-                                 "duration": float(self.run_settings["duration"]),
-                                 "dt": float(self.run_settings["dt"]), "integrator": "rk4"}
-            if self.control and self.run_settings.get("closed_loop", True):
-                d["control"] = copy.deepcopy(self.control)
-            return d
+            r = self.run_settings
+            control = copy.deepcopy(self.control) if self.control and r.get("closed_loop", True) else None
+            fields = _scenario_part(r)
+            fields["name"] = fields.get("name") or self.structure.name or "studio design"
+            return formats.Scenario(structure=self.structure, duration=float(r["duration"]), dt=float(r["dt"]),
+                                    control=control, source="run", **fields)
+
+    def scenario_dict(self) -> dict[str, Any]:
+        """The design as a tensegrity-scenario/1 object (structure inline): :meth:`scenario` written as
+        ``formats.scenario_to_dict`` writes a file."""
+        return formats.scenario_to_dict(self.scenario())
 
     def start(self) -> bool:
-        """(Re)start the run from the design's configuration at rest; the simulation thread grows it."""
+        """(Re)start the run as ``tensegrity simulate`` runs the scenario (:meth:`scenario`): its initial
+        state (projected by :func:`structures.simulate.initial_state`), gravity, loads and objectives; the
+        simulation thread grows it, RK4 at dt, every step kept."""
+        notes: list[str] = []
         with self.lock:
-            s = self.structure
             try:
-                spec = self.control_spec() if self.run_settings.get("closed_loop", True) else None
-                dt = float(self.run_settings["dt"])
-                duration = float(self.run_settings["duration"])
-                if not (dt > 0 and duration >= dt):
-                    raise StructureError(f"run: dt must be positive and at most the duration, got {dt}")
+                sc = self.scenario()
+                s, spec = sc.structure, sc.control_spec
                 # the samples this tab would keep, against its memory budget, before anything is allocated
-                nsteps, _ = limits.check_run_size(duration, dt, 1, s.n, s.alpha, spec is not None,
+                nsteps, _ = limits.check_run_size(sc.duration, sc.dt, 1, s.n, s.alpha, spec is not None,
                                                   budget=limits.MAX_STUDIO_RUN_BYTES, live=True,
                                                   hint="a studio tab keeps every step: shorten the run or raise dt")
-                dyn = Dynamics(s)
-                N0, Nd0, _ = project_state(dyn, s.N, np.zeros((3, s.n)))
+                dyn = Dynamics(s, W=sc.external_forces, gravity=sc.gravity)
+                N0, Nd0 = initial_state(dyn, sc.initial_nodes, sc.initial_velocities, notes)
+                if sc.integrator != "rk4":
+                    notes.append(f"integrator {sc.integrator}: the studio steps with rk4 at dt = {sc.dt:g} s "
+                                 "(tensegrity simulate runs it as written)")
                 ctrl = None
                 if spec is not None:
                     from structures.control import Controller
 
                     ctrl = Controller(dyn, spec)
                 self.horizon = nsteps
-                self.live = LiveRun(dyn, ctrl, N0, Nd0, dt, horizon=self.horizon, budget=limits.MAX_STUDIO_RUN_BYTES)
+                self.live = LiveRun(dyn, ctrl, N0, Nd0, sc.dt, horizon=self.horizon,
+                                    budget=limits.MAX_STUDIO_RUN_BYTES)
             except StructureError as exc:
                 self.notify("run: refused", str(exc), True)
                 self.live = None
@@ -429,11 +496,13 @@ class Session:
                 self.live = None
                 self.notify("run: refused", "out of memory while preparing the run; shorten it or raise dt", True)
                 return False
-            self.vmax = max(1.0, float(np.max(strings.tensions(s, s.N, self.live.gamma[0]))) if s.alpha else 1.0)
+            self.vmax = max(1.0, float(np.max(strings.tensions(s, N0, self.live.gamma[0]))) if s.alpha else 1.0)
             self.play_t = 0.0
             self.playing = True
             self.computing = True
             self.sim_status = "computing"
+        for note in notes:  # what the CLI prints as warnings
+            self.notify("run", note, False)
         self.on_change()
         return True
 
@@ -546,9 +615,10 @@ class Session:
                 tension = strings.tensions(s, N, live.gamma[k]) if s.alpha else None
                 ref = live.reference[k] if live.reference else None
                 vmax = self.vmax
-            else:
-                N = s.N
-                tension = strings.static_tensions(s) if s.alpha else None
+            else:  # at rest: where the scenario starts (the reference shape while editing nodes)
+                N0 = self.run_settings.get("initial_nodes")
+                N = s.N if N0 is None or self.edit_mode else N0
+                tension = strings.static_tensions(s, N) if s.alpha else None
                 ref = self.rest_reference()
                 vmax = tension_range(tension) if tension is not None else 1.0
             self.view.show(s, N, tension, vmax, selected_nodes=self.selected_nodes,

@@ -51,3 +51,14 @@ def server():
     s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     yield s
     s.stop()
+
+
+def recording_session(server, workspace, structure, control=None, run=None):
+    """A studio Session on ``server``'s scene whose notifications are kept in ``session.messages``
+    (title, body, error); close it when done."""
+    from studio.session import Session
+
+    sess = Session(server.scene, workspace, structure, control, run)
+    sess.messages = []
+    sess.notify = lambda title, body, error: sess.messages.append((title, body, error))
+    return sess

@@ -19,6 +19,7 @@ The assertions sit a little above these figures.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -172,3 +173,94 @@ def test_free_point_mass_node_moves_under_gravity():
     mujoco.mj_step(m, d, nstep=1000)  # 0.1 s
     tr = simulate(s, duration=0.1, dt=1e-4, gravity=[0, 0, -9.81])
     assert np.abs(d.site("node1").xpos - tr.N[-1][:, 1]).max() < 1e-9
+
+
+# ============================================================================ a scenario's state and gravity
+def _mujoco_run(m, s: Structure, duration: float, key: bool = True) -> np.ndarray:
+    """(T, 3, n) node positions every SAMPLE s over ``duration`` in MuJoCo, from the model's keyframe
+    (``key``) or from qpos0."""
+    d = mujoco.MjData(m)
+    if key:
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)
+    ids = [m.site(name).id for name in node_site_names(s)]
+    out = [d.site_xpos[ids].T.copy()]
+    for _ in range(int(round(duration / SAMPLE))):
+        mujoco.mj_step(m, d, nstep=int(round(SAMPLE / DT)))
+        out.append(d.site_xpos[ids].T.copy())
+    return np.array(out)
+
+
+def _ours(sc, duration: float):
+    """Our run of the scenario as ``tensegrity simulate`` runs it, at MuJoCo's step, sampled every SAMPLE s."""
+    return simulate(sc.structure, **(sc.simulate_kwargs() | {"duration": duration, "dt": DT, "output_dt": SAMPLE}))
+
+
+def test_export_of_tbar_free_starts_mujoco_at_the_scenarios_state(tmp_path):
+    from studio.cli import main
+
+    xml = tmp_path / "x.xml"
+    assert main(["export", str(ASSETS / "tbar_free.json"), "--mjcf", str(xml)]) == 0
+    m = mujoco.MjModel.from_xml_path(str(xml))
+    sc = load_scenario(ASSETS / "tbar_free.json")
+    s = sc.structure
+    assert m.nkey == 1 and m.key(0).name == "initial"
+    assert np.allclose(m.opt.gravity, [0, 0, 0])  # the file has no gravity
+    theirs = _mujoco_run(m, s, 0.2)
+    assert np.abs(theirs[0] - sc.initial_nodes).max() < 1e-12  # the file's displaced start, not N
+    assert np.abs(theirs[0] - s.N).max() > 0.4
+    ours = _ours(sc, 0.2)
+    assert ours.ok and np.abs(ours.N - theirs).max() < 1e-8
+    assert np.abs(theirs[:, 0] - theirs[0, 0]).max() > 0.05  # it moves (oscillates), as ours
+    # without the keyframe MuJoCo would start at the reference shape, in equilibrium: nothing moves
+    still = _mujoco_run(m, s, 0.2, key=False)
+    assert np.abs(still - s.N).max() < 1e-6
+
+
+def test_export_of_double_pendulum_carries_its_gravity_and_falls(tmp_path):
+    from studio.cli import main
+
+    xml = tmp_path / "y.xml"
+    assert main(["export", str(ASSETS / "double_pendulum.json"), "--mjcf", str(xml)]) == 0
+    m = mujoco.MjModel.from_xml_path(str(xml))
+    sc = load_scenario(ASSETS / "double_pendulum.json")
+    g = np.array(json.loads((ASSETS / "double_pendulum.json").read_text())["gravity"], dtype=float)
+    assert np.linalg.norm(g) > 9 and np.allclose(m.opt.gravity, g)
+    theirs = _mujoco_run(m, sc.structure, 0.2, key=m.nkey > 0)
+    drop = np.einsum("tin,i->tn", theirs - theirs[0], g / np.linalg.norm(g))
+    assert drop[-1].max() > 0.05  # the free end falls along gravity
+    ours = _ours(sc, 0.2)
+    assert ours.ok and np.abs(ours.N - theirs).max() < 1e-8
+
+
+@pytest.mark.parametrize("scenario", ["tbar_free.json", "double_pendulum.json", "dbar_free.json"])
+def test_a_moving_initial_state_becomes_the_keyframe(scenario):
+    """A state with velocities (our own run's at t = 0.1 s) as the scenario's start: MuJoCo from the keyframe
+    follows our run on from there (free bars, a pinned chain, a closed loop of connects)."""
+    from structures.export.mjcf import scenario_to_mjcf
+
+    sc = load_scenario(ASSETS / scenario)
+    first = _ours(sc, 0.2)
+    k = int(round(0.1 / SAMPLE))
+    assert np.abs(first.Nd[k]).max() > 0.1  # it is moving there
+    moving = sc.replace(initial_nodes=first.N[k], initial_velocities=first.Nd[k])
+    m = mujoco.MjModel.from_xml_string(scenario_to_mjcf(moving, timestep=DT))
+    theirs = _mujoco_run(m, sc.structure, 0.1)
+    ours = first.N[k:]
+    if scenario == "dbar_free.json":  # out of its plane the planar D-bar is unstable (see the module doc)
+        ours, theirs = ours[:, :2], theirs[:, :2]
+    assert np.abs(theirs - ours).max() < 1e-8
+
+
+def test_export_says_that_a_scenarios_loads_are_not_in_the_model(tmp_path, capsys):
+    from studio.cli import main
+
+    d = json.loads((ASSETS / "double_pendulum.json").read_text())
+    n = load_scenario(ASSETS / "double_pendulum.json").structure.n
+    d["external_forces"] = [[0.0, 0.0, 1.0]] * n
+    src = tmp_path / "loaded.json"
+    src.write_text(json.dumps(d))
+    assert main(["export", str(src), "--mjcf", str(tmp_path / "m.xml")]) == 0
+    err = capsys.readouterr().err
+    assert "warning: --mjcf:" in err and "external_forces are not in the model" in err
+    assert np.allclose(mujoco.MjModel.from_xml_path(str(tmp_path / "m.xml")).opt.gravity, d["gravity"])

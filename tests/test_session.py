@@ -10,18 +10,16 @@ import pytest
 
 from structures import presets
 from studio.session import AUTOSAVE_DIR, Session
+from tests.conftest import recording_session
 from tests.browser.conftest import wait_until  # polls a condition; its timeout only bounds a hang
 
 
 @pytest.fixture
 def session(server, tmp_path):
-    messages = []
-    sess = Session(server.scene, tmp_path, presets.build("tbar", {"numbering": "rotated"}),
-                   {"objectives": [{"kind": "position", "nodes": [0, 1], "axes": "xy",
-                                    "target": [[0.5, 0.5], [0.5, 0.5]], "psi": 3, "theta": 1}]},
-                   {"duration": 2.0, "dt": 0.01, "closed_loop": True})
-    sess.notify = lambda title, body, error: messages.append((title, body, error))
-    sess.messages = messages
+    sess = recording_session(server, tmp_path, presets.build("tbar", {"numbering": "rotated"}),
+                             {"objectives": [{"kind": "position", "nodes": [0, 1], "axes": "xy",
+                                              "target": [[0.5, 0.5], [0.5, 0.5]], "psi": 3, "theta": 1}]},
+                             {"duration": 2.0, "dt": 0.01, "closed_loop": True})
     yield sess
     sess.close()
 

@@ -25,6 +25,7 @@ from studio.app import Studio
 from studio.panels.structure import ASSETS, asset_files, design_from_json, limit_uploads, readout
 from studio.session import AUTOSAVE, AUTOSAVE_DIR, Session, prune_autosaves, read_autosaves
 from studio.text import md_text
+from tests.conftest import recording_session
 
 XSS_NAME = ('Nice arm <iframe srcdoc="<script>parent.__xss=1</script>"> <img src=x onerror="window.__xss2=1"> '
             "![beacon](http://127.0.0.1:9/beacon.png) [link](javascript:alert(1)) **bold**")
@@ -205,11 +206,8 @@ def test_the_guard_is_in_place_on_a_real_viser_client():
 # ============================================================================ runs
 @pytest.fixture
 def tab(server, tmp_path):
-    messages = []
-    sess = Session(server.scene, tmp_path, presets.build("tbar"), None,
-                   {"duration": 0.5, "dt": 0.01, "closed_loop": False})
-    sess.notify = lambda title, body, error: messages.append((title, body, error))
-    sess.messages = messages
+    sess = recording_session(server, tmp_path, presets.build("tbar"), None,
+                             {"duration": 0.5, "dt": 0.01, "closed_loop": False})
     yield sess
     sess.close()
 
@@ -289,7 +287,7 @@ def test_old_single_autosave_is_still_offered_and_duplicates_count_once(tmp_path
     (folder / "broken.json").write_text("{ broken")
     found = read_autosaves(tmp_path)
     assert [f.design[0].name for f in found] == ["the old one"]
-    assert found[0].design[2] == {"duration": 2.0, "dt": 0.01, "closed_loop": False}
+    assert found[0].design[2] == {"duration": 2.0, "dt": 0.01, "closed_loop": False, "name": "old"}
 
 
 def test_an_autosave_may_not_name_a_file(tmp_path, secret):

@@ -37,6 +37,12 @@ Encoding (one MJCF element per part of the thesis's model, Sections 2.4-2.6):
   it: compare damped structures only while every string stays taut with a positive force density.
   Undamped strings (``z = 0``) follow the same law exactly.
 
+A scenario's initial state (``initial_nodes``, ``initial_velocities``) is a keyframe ``<key name="initial"
+qpos=... qvel=...>`` (:func:`scenario_to_mjcf`; start there with ``mujoco.mj_resetDataKeyframe(model, data,
+0)``): per free bar its centre and orientation, the centre's velocity (world frame) and its angular velocity
+``b x b' / |b|^2`` (body frame, as MuJoCo's free joints take it); per free point mass its displacement and
+velocity. Bars keep their reference lengths and the velocity along a bar is dropped, so a state that is
+not on the bar lengths is projected onto them (pinned nodes are held by their connects).
 Gravity is a model option (our ``simulate(..., gravity=g)``); constant node forces ``W`` are not encoded
 (apply them through ``data.xfrc_applied`` / ``qfrc_applied``). Contacts are disabled: bars pass through each
 other in our model too.
@@ -46,7 +52,7 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -55,7 +61,14 @@ from ..fileio import atomic_write_text
 from ..model import Structure, StructureError
 from . import colors
 
-__all__ = ["DEFAULT_SOLIMP", "default_solref", "node_site_names", "structure_to_mjcf", "write_mjcf"]
+if TYPE_CHECKING:
+    from ..formats import Scenario
+
+__all__ = ["DEFAULT_SOLIMP", "default_solref", "node_site_names", "structure_to_mjcf", "write_mjcf",
+           "scenario_to_mjcf", "write_scenario_mjcf", "KEYFRAME"]
+
+#: The name of the keyframe that holds a scenario's initial state.
+KEYFRAME = "initial"
 
 #: Joint (connect) constraint impedance: 0.9999, the hardest MuJoCo allows (it clamps d to [1e-4, 0.9999]).
 DEFAULT_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
@@ -108,8 +121,42 @@ def node_site_names(structure: Structure) -> list[str]:
     return [f"node{j}" if (in_bar[j] or not structure.pinned_mask[j]) else f"pin{j}" for j in range(structure.n)]
 
 
+def _node_matrix(value: Any, n: int, field: str) -> np.ndarray:
+    """A finite (3, n) node matrix, or StructureError naming ``field``."""
+    a = np.array(value, dtype=float)
+    if a.shape != (3, n) or not np.all(np.isfinite(a)):
+        raise StructureError(f"{field}: expected a finite (3, {n}) node matrix, got shape {a.shape}")
+    return a
+
+
+def _keyframe(s: Structure, N: np.ndarray, V: np.ndarray, owner: np.ndarray) -> str:
+    """The ``<key>`` of the state (N (3, n) m, V (3, n) m/s): qpos and qvel in the order the joints are
+    written (free bars, then free point masses' slide joints); see the module docstring."""
+    pm = s.pinned_mask
+    qpos: list[float] = []
+    qvel: list[float] = []
+    for a, b in s.bars:
+        if pm[a] and pm[b]:
+            continue
+        bvec, bdot = N[:, b] - N[:, a], V[:, b] - V[:, a]
+        q = _quat_z_to(bvec)
+        w, x, y, z = q
+        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        omega = np.cross(bvec, bdot) / float(bvec @ bvec)  # world frame, rad/s
+        qpos += [*(0.5 * (N[:, a] + N[:, b])), *q]
+        qvel += [*(0.5 * (V[:, a] + V[:, b])), *(R.T @ omega)]
+    for j in range(s.n):
+        if owner[j] < 0 and not pm[j]:
+            qpos += list(N[:, j] - s.N[:, j])
+            qvel += list(V[:, j])
+    return f'    <key name="{KEYFRAME}" qpos="{_v(qpos)}" qvel="{_v(qvel)}"/>'
+
+
 def structure_to_mjcf(structure: Structure, *, timestep: float = 1e-4, gravity: Any = None,
                       integrator: str = "RK4", initial_nodes: Any = None,
+                      key_nodes: Any = None, key_velocities: Any = None,
                       solref: tuple[float, float] | None = None,
                       solimp: tuple[float, ...] = DEFAULT_SOLIMP) -> str:
     """The MJCF text of ``structure`` (see the module docstring for the encoding).
@@ -121,6 +168,8 @@ def structure_to_mjcf(structure: Structure, *, timestep: float = 1e-4, gravity: 
         integrator: MuJoCo integrator: "RK4", "Euler", "implicit" or "implicitfast".
         initial_nodes: (3, n) m, the configuration the bodies are placed in (``qpos0``); default
             ``structure.N``. Each bar keeps its reference length; its centre and direction come from here.
+        key_nodes, key_velocities: (3, n) m and m/s, a state written as the keyframe :data:`KEYFRAME`
+            (default: the reference shape, at rest); no keyframe when both are None.
         solref, solimp: of every ``connect`` (shared and pinned nodes); default :func:`default_solref`
             and :data:`DEFAULT_SOLIMP`. Direct (negative) forms, and time constants below ``2 * timestep``,
             switch MuJoCo's ``refsafe`` off (it would otherwise raise the time constant to 2 steps).
@@ -136,9 +185,12 @@ def structure_to_mjcf(structure: Structure, *, timestep: float = 1e-4, gravity: 
     g = np.zeros(3) if gravity is None else np.asarray(gravity, dtype=float).reshape(-1)
     if g.shape != (3,) or not np.all(np.isfinite(g)):
         raise StructureError(f"gravity: expected 3 finite numbers, got {np.asarray(gravity).tolist()}")
-    N = np.array(s.N if initial_nodes is None else initial_nodes, dtype=float)
-    if N.shape != (3, s.n) or not np.all(np.isfinite(N)):
-        raise StructureError(f"initial_nodes: expected a finite (3, {s.n}) node matrix, got shape {N.shape}")
+    N = _node_matrix(s.N if initial_nodes is None else initial_nodes, s.n, "initial_nodes")
+    key = None
+    if key_nodes is not None or key_velocities is not None:
+        key = (_node_matrix(s.N if key_nodes is None else key_nodes, s.n, "key_nodes"),
+               _node_matrix(np.zeros((3, s.n)) if key_velocities is None else key_velocities, s.n,
+                            "key_velocities"))
     solref = tuple(float(x) for x in (default_solref(timestep) if solref is None else solref))
     solimp = tuple(float(x) for x in solimp)
     refsafe_off = solref[0] < 0 or solref[0] < 2 * timestep
@@ -233,6 +285,10 @@ def structure_to_mjcf(structure: Structure, *, timestep: float = 1e-4, gravity: 
         w("  <equality>")
         out.extend(eq)
         w("  </equality>")
+    if key is not None:
+        w("  <keyframe>")
+        w(_keyframe(s, *key, owner))
+        w("  </keyframe>")
     w("</mujoco>")
     return "\n".join(out) + "\n"
 
@@ -240,3 +296,18 @@ def structure_to_mjcf(structure: Structure, *, timestep: float = 1e-4, gravity: 
 def write_mjcf(structure: Structure, path: str | os.PathLike, **kw: Any) -> None:
     """Write :func:`structure_to_mjcf` (``**kw`` passed on) to ``path`` atomically."""
     atomic_write_text(path, structure_to_mjcf(structure, **kw))
+
+
+def scenario_to_mjcf(scenario: "Scenario", **kw: Any) -> str:
+    """The MJCF text of a scenario's structure with its gravity (``0 0 0`` when it has none) and, when it
+    sets an initial state, that state as the keyframe :data:`KEYFRAME`; ``**kw`` as
+    :func:`structure_to_mjcf` (timestep, integrator, solref, solimp)."""
+    sc = scenario
+    state = sc.initial_nodes is not None or sc.initial_velocities is not None
+    return structure_to_mjcf(sc.structure, gravity=sc.gravity, key_nodes=sc.initial_nodes if state else None,
+                             key_velocities=sc.initial_velocities if state else None, **kw)
+
+
+def write_scenario_mjcf(scenario: "Scenario", path: str | os.PathLike, **kw: Any) -> None:
+    """Write :func:`scenario_to_mjcf` to ``path`` atomically."""
+    atomic_write_text(path, scenario_to_mjcf(scenario, **kw))

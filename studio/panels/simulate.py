@@ -59,15 +59,19 @@ def build(ctx: Context) -> None:
     def settings() -> None:
         session.run_settings.update(duration=float(duration.value), dt=float(dt.value),
                                     closed_loop=mode.value == "closed loop")
+        guard["seen"] = shown_settings()
 
     for h in (mode, duration, dt):
         @h.on_update
         def _(_) -> None:
-            settings()
+            if not guard.get("following"):
+                settings()
 
     @run.on_click
     def _(_) -> None:
+        follow_settings()  # a file loaded since the last refresh: its settings, not the fields' old values
         settings()
+        guard["seen"] = shown_settings()
         timeline.max = max(0.01, float(duration.value))
         session.start()
 
@@ -85,7 +89,29 @@ def build(ctx: Context) -> None:
             session.pause()
             session.seek(float(timeline.value))
 
+    def shown_settings() -> tuple:
+        r = session.run_settings
+        return float(r["duration"]), float(r["dt"]), bool(r.get("closed_loop", True))
+
+    guard["seen"] = shown_settings()
+
+    def follow_settings() -> None:
+        """A loaded file, a preset or an undo changed the run settings: show them (only then, so the user's
+        typing is never overwritten)."""
+        now = shown_settings()
+        if now == guard["seen"]:
+            return
+        guard["seen"] = now
+        guard["following"] = True  # viser calls on_update for server-side sets too: not a user's change
+        try:
+            duration.value, dt.value = now[0], now[1]
+            mode.value = "closed loop" if now[2] else "free response"
+        finally:
+            guard["following"] = False
+        timeline.max = max(0.01, now[0])
+
     def refresh() -> None:
+        follow_settings()
         status.content = md_text(session.status_line())  # it carries error messages
         legend.content = legend_markdown(session.vmax)
         marks = flagged_marks(session)
