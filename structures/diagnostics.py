@@ -28,7 +28,8 @@ __all__ = ["Diagnostics", "Suggestion", "diagnose"]
 
 @dataclasses.dataclass(frozen=True)
 class Suggestion:
-    """A string (node pair, user numbering) whose addition makes the program feasible; the residual left."""
+    """A string (node pair, 0-based indices as in the files) whose addition makes the program feasible; the
+    residual left."""
 
     nodes: tuple[int, int]
     residual: float
@@ -53,13 +54,19 @@ class Diagnostics:
     row_labels: list[str]
     singular_values: np.ndarray
     warnings: list[str]
+    node_labels: tuple[str, ...] = ()  # the structure's labels (n1 ..): what :meth:`lines` names nodes by
 
     @property
     def count_ok(self) -> bool:
         """j h <= alpha (Section 3.4)."""
         return self.rows <= self.strings
 
+    def node(self, i: int) -> str:
+        """Node ``i`` (0-based) as a person reads it: its label, ``n{i + 1}`` by default (the thesis's)."""
+        return self.node_labels[i] if i < len(self.node_labels) else f"n{i + 1}"
+
     def lines(self) -> list[str]:
+        """The diagnosis in words; nodes and strings by the thesis's 1-based labels (n3, s2)."""
         out = [f"objective rows j*h: {self.rows}; strings alpha: {self.strings} "
                f"({'ok' if self.count_ok else 'MORE ROWS THAN STRINGS: no solution is guaranteed'})",
                f"rank of Gamma at t = 0: {self.rank} of {self.rows} rows"]
@@ -71,19 +78,19 @@ class Diagnostics:
                 out.append(f"  ... and {len(self.redundant) - 12} more")
         out.append(f"self-stresses (gamma causing no motion): {len(self.self_stresses)}")
         for v in self.self_stresses[:4]:
-            out.append("  " + " ".join(f"{x:+.3g}" for x in v))
+            out.append("  " + ", ".join(f"s{j + 1} {x:+.3g}" for j, x in enumerate(v) if abs(x) > 1e-9))
         out.append(f"program (Eq. 3.28) at t = 0: {'feasible' if self.feasible else 'INFEASIBLE'} "
                    f"(residual {self.residual:.3g} m/s^2, {self.status})")
         if self.unmet:
             out.append("rows that cannot be met: " + ", ".join(self.unmet))
         if self.suggestions:
             out.append("strings that make it feasible (nodes, residual left):")
-            out += [f"  add string {a}-{b} (length {ln:.3g} m): residual {r:.3g}"
+            out += [f"  add string {self.node(a)}-{self.node(b)} (length {ln:.3g} m): residual {r:.3g}"
                     for (a, b), r, ln in ((s.nodes, s.residual, s.length) for s in self.suggestions[:10])]
         if self.anchor_suggestions:
             out.append("no string between existing nodes helps; strings to new fixed anchors that do:")
             for group in self.anchor_suggestions[:6]:
-                out.append("  add " + " and ".join(f"a string from node {a} to an anchor at "
+                out.append("  add " + " and ".join(f"a string from {self.node(a)} to an anchor at "
                                                    f"({p[0]:.3g}, {p[1]:.3g}, {p[2]:.3g})" for a, p in group))
         out += [f"warning: {w}" for w in self.warnings]
         return out
@@ -94,9 +101,9 @@ class Diagnostics:
                 "feasible": self.feasible, "residual": self.residual, "status": self.status,
                 "unmet": self.unmet, "row_labels": self.row_labels,
                 "singular_values": self.singular_values.tolist(),
-                "suggestions": [{"nodes": list(s.nodes), "residual": s.residual, "length": s.length}
-                                for s in self.suggestions],
-                "anchor_suggestions": [[{"node": a, "anchor": list(p)} for a, p in g]
+                "suggestions": [{"nodes": list(s.nodes), "labels": [self.node(i) for i in s.nodes],
+                                 "residual": s.residual, "length": s.length} for s in self.suggestions],
+                "anchor_suggestions": [[{"node": a, "label": self.node(a), "anchor": list(p)} for a, p in g]
                                        for g in self.anchor_suggestions],
                 "warnings": self.warnings}
 
@@ -175,7 +182,7 @@ def diagnose(structure: Structure, spec: ControlSpec, *, initial_nodes: np.ndarr
         if not suggestions:
             anchors = suggest_anchor_strings(ctrl, N0, Gamma, mu, tol)
     return Diagnostics(m, alpha, rank, redundant, stresses, feasible, res, f"{status} ({solver_status})",
-                       unmet, suggestions, anchors, labels, sv, warnings)
+                       unmet, suggestions, anchors, labels, sv, warnings, tuple(s.labels))
 
 
 def _string_column(ctrl: Controller, N: np.ndarray, B: np.ndarray, A: np.ndarray, a: int, b: int | None,

@@ -81,6 +81,7 @@ class Param:
     numbers, given as ``"30,40"`` on a command line), ``ints`` (list of node indices) or ``pairs`` (list of node
     pairs, ``"0-2,1-3"`` or JSON ``"[[0,2],[1,3]]"``). ``lo``/``hi`` bound numbers (``open_lo``/``open_hi`` make
     the bound strict). ``optional`` allows ``None`` (``"none"``). ``dims`` limits the parameter to some ``dim``.
+    ``step`` is the step of the studio's widget for it (:meth:`widget`), in the parameter's unit.
     """
 
     name: str
@@ -95,6 +96,18 @@ class Param:
     choices: tuple = ()
     optional: bool = False
     dims: tuple[int, ...] | None = None
+    step: float | None = None
+
+    def widget(self) -> tuple[float | None, float | None, float, Any]:
+        """(min, max, step, initial value) of a studio slider or number field for this parameter: the range
+        :func:`build` accepts, an open bound moved in by one ``step`` (so every value offered is accepted),
+        and the default (the first value of a list default, e.g. ``alpha_T``'s [45] -> 45)."""
+        if self.step is None:
+            raise ValueError(f"param {self.name!r} has no widget step")
+        lo = None if self.lo is None else self.lo + (self.step if self.open_lo else 0)
+        hi = None if self.hi is None else self.hi - (self.step if self.open_hi else 0)
+        initial = self.default[0] if isinstance(self.default, (list, tuple)) else self.default
+        return lo, hi, self.step, initial
 
     def range_text(self) -> str:
         if self.lo is not None and self.hi is not None:
@@ -756,16 +769,17 @@ PRESETS: dict[str, Preset] = {
                "prestressed",
                (Param("k", "int", 2, "", "T-bar complexity q_T (stages); the force densities double per "
                       f"stage, so dim=2 with the default stiffness builds k <= {TKD1_K_MAX_2D} (k = 6 needs "
-                      "stiffness > 127 N/m)", lo=1, hi=TKD1_K_MAX),
+                      "stiffness > 127 N/m)", lo=1, hi=TKD1_K_MAX, step=1),
                 _DIM,
                 Param("alpha_T", "floats", [45.0], "deg", "T-bar angle per stage (k values, or one for all): "
-                      "radial length = half-span * tan(alpha_T)", lo=0.0, hi=90.0, open_lo=True, open_hi=True),
+                      "radial length = half-span * tan(alpha_T)", lo=0.0, hi=90.0, open_lo=True, open_hi=True,
+                      step=1.0),
                 Param("radial_length", "floats", None, "m", "radial bar length per stage (k values or one); "
                       "overrides alpha_T", lo=0.0, open_lo=True, optional=True),
                 Param("alpha_D", "float", 30.0, "deg", "D-bar angle from the x axis", lo=0.0, hi=90.0,
-                      open_lo=True, open_hi=True),
+                      open_lo=True, open_hi=True, step=1.0),
                 Param("ell_D", "float", 1.0, "m", "D-bar bar length (span L = 2^k * 2 ell_D cos alpha_D)",
-                      lo=0.0, open_lo=True),
+                      lo=0.0, open_lo=True, step=0.05),
                 Param("tip_phase_deg", "float", 60.0, "deg", "angle of the radial tips from the D-bar middle "
                       "nodes (at 90, 210, 330 deg)", dims=(3,)),
                 _gamma_min()) + _members(), _tkd1),

@@ -3,7 +3,8 @@
 :func:`control_summary` condenses a closed-loop :class:`~structures.simulate.Trajectory`: how often the
 controller had to fall back (no exact solution of Gamma gamma = mu within the bounds, Eq. 3.28), the
 residual ||Gamma gamma - mu||, the controller's wall times, and how far each objective ended from its
-reference.
+reference, and :func:`energy_balance` what the controlled strings did to the energy (where a relative
+energy drift means nothing: the controller adds and removes energy on purpose).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ if TYPE_CHECKING:
     from .control import ControlSpec
     from .simulate import Trajectory
 
-__all__ = ["control_summary"]
+__all__ = ["control_summary", "energy_balance"]
 
 #: control_status codes in Trajectory.extra (see structures.simulate.simulate)
 STATUS_SOLVED, STATUS_FALLBACK, STATUS_SOFT = 0, 1, 2
@@ -47,7 +48,7 @@ def control_summary(traj: "Trajectory", spec: "ControlSpec") -> dict[str, Any]:
     ``assemble_ms_median``/``assemble_ms_max``, the spec's ``mode``, ``cost``, ``feedforward``, ``actuation``,
     and ``objectives``: per objective its ``kind``, ``nodes``, ``axes`` and, at the last sample t_end,
     ``final_error_m`` = max |L N R - Ybar(t_end)| (position) or ``final_error_m_per_s`` (velocity; the same
-    with N').
+    with N'), and ``energy``: :func:`energy_balance`.
     """
     ex = traj.extra
     status = np.asarray(ex.get("control_status", ()), dtype=int)
@@ -85,4 +86,31 @@ def control_summary(traj: "Trajectory", spec: "ControlSpec") -> dict[str, Any]:
         objectives.append(entry)
     out["t_end_s"] = t_end
     out["objectives"] = objectives
+    out["energy"] = energy_balance(traj)
     return out
+
+
+def energy_balance(traj: "Trajectory") -> dict[str, float | None]:
+    """The energy of a closed-loop run against the work its strings did beyond their elastic law, J.
+
+    The trajectory's energy is E = T + V with V the elastic energy of the structure's own rest lengths
+    (App. A) minus the loads' work; the controller overrides that law, so E changes by the work of the
+    difference between the strings' applied tensions t_j and the law's k_j (L_j - rho_j)_+:
+    W = -int sum_j (t_j - k_j (L_j - rho_j)_+) dL_j/dt dt (trapezoidal rule over the stored samples, with
+    dL/dt = s . s' / L). Keys: ``energy_change_J`` E(t_end) - E(0), ``string_work_J`` W, and
+    ``balance_J`` their difference (integration and sampling error; None where a figure is not finite).
+    """
+    s = traj.structure
+    if len(traj.t) < 2 or s.alpha == 0:
+        return {"energy_change_J": 0.0, "string_work_J": 0.0, "balance_J": 0.0}
+    a, b = s.strings[:, 0], s.strings[:, 1]
+    S = traj.N[:, :, b] - traj.N[:, :, a]  # (T, 3, alpha) string vectors
+    Sd = traj.Nd[:, :, b] - traj.Nd[:, :, a]
+    L = np.linalg.norm(S, axis=1)
+    Ld = np.einsum("tdj,tdj->tj", S, Sd) / np.maximum(L, 1e-300)
+    elastic = np.asarray(s.stiffness) * np.maximum(L - np.asarray(s.rest_length), 0.0)
+    power = -np.sum((np.asarray(traj.tension) - elastic) * Ld, axis=1)  # (T,) W
+    work = float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(traj.t)))
+    change = float(traj.energy[-1] - traj.energy[0])
+    return {"energy_change_J": _finite(change), "string_work_J": _finite(work),
+            "balance_J": _finite(change - work)}

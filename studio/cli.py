@@ -340,7 +340,8 @@ def info_report(obj: Structure | Scenario, source: str = "") -> dict[str, Any]:
     not_computed: dict[str, str] = {}
     if report["mechanism_dof"] is None:
         not_computed["mechanism_dof"] = s.mechanism_dof_unavailable
-    report["pinned_nodes"] = [int(p) for p in s.pinned]
+    report["pinned_nodes"] = [int(p) for p in s.pinned]  # 0-based, as in the files
+    report["pinned_labels"] = [s.labels[p] for p in s.pinned]  # what a person reads (n1 ..)
     report["free_nodes"] = len(s.free)
     report["planar"] = s.planar
     report["joints"] = _joints(s)
@@ -370,13 +371,13 @@ def _format_info(r: dict[str, Any]) -> str:
                          f"output every {sc['output_dt_s']:g} s")]
         if sc["gravity"] is not None:
             rows.append(("gravity", "[" + ", ".join(f"{g:g}" for g in sc["gravity"]) + "] m/s^2"))
-    pinned = ", ".join(str(p) for p in r["pinned_nodes"])
+    pinned = ", ".join(r.get("pinned_labels") or [f"n{p + 1}" for p in r["pinned_nodes"]])
     rows += [
         ("name", r["name"] or "unnamed"),
         ("nodes", f"{r['nodes']}" + (" (planar, z = 0)" if r["planar"] else "")),
         ("bars", str(r["bars"])),
         ("strings", str(r["strings"])),
-        ("pinned", f"{r['pinned']}" + (f" (nodes {pinned})" if pinned else "")),
+        ("pinned", f"{r['pinned']}" + (f" ({pinned})" if pinned else "")),
         ("class", f"{r['class']}"),
         ("dof", f"{r['dof']} (3 x {r['free_nodes']} free nodes)"),
         ("mechanism dof", _or_why(r, "mechanism_dof", str(r["mechanism_dof"]))),
@@ -484,13 +485,15 @@ def _run_summary(scenario: Scenario, summary: dict[str, Any], files: Sequence[Pa
     lines = [f"{scenario.name or scenario.source}: {g('status', '?')}",
              f"  {g('integrator', scenario.integrator)}, dt {scenario.dt:g} s: {g('steps', '?')} steps, "
              f"{g('samples', '?')} samples over {g('simulated_s', 0.0):g} s"]
+    closed_loop = isinstance(g("control"), dict)
     figures = [f"{label} {g(key):.3g}{unit}" for key, label, unit in (
         ("max_bar_length_error_m", "max bar-length error", " m"), ("max_pin_error_m", "max pin error", " m"),
-        ("energy_drift_relative", "relative energy drift", "")) if isinstance(g(key), (int, float))]
+        ("energy_drift_relative", "relative energy drift", "")) if isinstance(g(key), (int, float))
+        and not (closed_loop and key == "energy_drift_relative")]  # the controller changes the energy
     if figures:
         lines.append("  " + ", ".join(figures))
-    if isinstance(g("control"), dict):
-        lines += _control_lines(g("control"))
+    if closed_loop:
+        lines += _control_lines(g("control"), scenario.structure.labels)
     if isinstance(g("wall_time_s"), (int, float)):
         rt = g("realtime_factor")
         lines.append(f"  wall time {g('wall_time_s'):.3g} s" + (f" ({rt:.3g}x real time)" if rt else ""))
@@ -502,14 +505,25 @@ def _figure(x: Any, unit: str = "") -> str:
     return "n/a" if x is None else f"{x:.3g}{unit}"
 
 
-def _nodes_text(nodes: Sequence[int]) -> str:
+def _nodes_text(nodes: Sequence[int], labels: Sequence[str]) -> str:
+    """``"n3"``, ``"n3, n4"`` (the nodes' labels, 1-based by default), or ``"12 nodes"`` past six."""
     if len(nodes) > 6:
         return f"{len(nodes)} nodes"
-    return ("node " if len(nodes) == 1 else "nodes ") + ", ".join(str(i) for i in nodes)
+    return ", ".join(labels[i] for i in nodes)
 
 
-def _control_lines(c: dict[str, Any]) -> list[str]:
-    """The closed-loop part of the end summary (see structures.reports.control_summary)."""
+def _energy_line(e: Any) -> list[str]:
+    """A closed loop's energy against the work of its controlled strings (structures.reports.energy_balance),
+    in place of a relative drift, which there measures the control, not the integrator."""
+    if not isinstance(e, dict):
+        return []
+    return [f"  energy change {_figure(e.get('energy_change_J'), ' J')}, work of the strings beyond their "
+            f"elastic law {_figure(e.get('string_work_J'), ' J')} (balance {_figure(e.get('balance_J'), ' J')})"]
+
+
+def _control_lines(c: dict[str, Any], labels: Sequence[str]) -> list[str]:
+    """The closed-loop part of the end summary (see structures.reports.control_summary); ``labels`` name
+    the nodes."""
     flagged = f"{c['steps_flagged']} steps flagged (fallback) of {c['calls']} controller calls"
     if not c.get("every_step"):
         flagged += " recorded at the stored samples"
@@ -519,12 +533,13 @@ def _control_lines(c: dict[str, Any]) -> list[str]:
              f"max {_figure(c['residual_max'])} m/s^2",
              f"  controller time per step: solve median {_figure(c['solve_ms_median'], ' ms')}, "
              f"assemble median {_figure(c['assemble_ms_median'], ' ms')}"]
+    lines += _energy_line(c.get("energy"))
     for o in c.get("objectives", []):
-        what = f"{o['kind']} {o['axes']} of {_nodes_text(o['nodes'])}"
+        what = f"{o['kind']} {o['axes']} of {_nodes_text(o['nodes'], labels)}"
         if "final_error_m" in o:
-            lines.append(f"  objective {o['index']} ({what}): final error {_figure(o['final_error_m'], ' m')}")
+            lines.append(f"  objective {o['index'] + 1} ({what}): final error {_figure(o['final_error_m'], ' m')}")
         elif "final_error_m_per_s" in o:
-            lines.append(f"  objective {o['index']} ({what}): final error "
+            lines.append(f"  objective {o['index'] + 1} ({what}): final error "
                          f"{_figure(o['final_error_m_per_s'], ' m/s')}")
     return lines
 
@@ -611,7 +626,9 @@ def _add_export_parser(sub: Any) -> None:
                         "name when there is a single such output; default the run folder (a structure: .)")
     p.add_argument("--csv", action="store_true", help="write nodes.csv and strings.csv (a run only)")
     p.add_argument("--json", action="store_true", help="write trajectory.json (a run only)")
-    p.add_argument("--video", metavar="OUT.mp4", help="render the run to a video file (a run only)")
+    p.add_argument("--video", metavar="OUT.mp4",
+                   help="render the run to a video file (a run only): H.264 for .mp4/.m4v/.mov, VP9 for .webm; "
+                        "both play in browsers")
     p.add_argument("--view", choices=VIEWS, help="video camera view (default iso)")
     p.add_argument("--width", type=_positive_int, metavar="PX", help="video width, pixels (default 1280)")
     p.add_argument("--height", type=_positive_int, metavar="PX", help="video height, pixels (default 720)")
@@ -622,7 +639,9 @@ def _add_export_parser(sub: Any) -> None:
                    help=f"playback speed of --video and --html, simulated seconds per second, "
                         f"{SPEED_RANGE[0]:g} to {SPEED_RANGE[1]:g} (default 1)")
     p.add_argument("--html", metavar="REPLAY.html", help="write a self-contained replay page (a run only)")
-    p.add_argument("--mjcf", metavar="MODEL.xml", help="write the structure as a MuJoCo MJCF model")
+    p.add_argument("--mjcf", metavar="MODEL.xml",
+                   help="write the structure as a MuJoCo MJCF model; a scenario's gravity goes with it and "
+                        "its initial state becomes the keyframe 'initial' (mj_resetDataKeyframe)")
     p.add_argument("--min-radius", type=_positive_number, default=0.01, metavar="M",
                    help="smallest radius bars are drawn with in --mesh, m (default 0.01; strings get half)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -705,6 +724,15 @@ def _bar_callback(bar: Any) -> Callable[..., None] | None:
             bar.update(target - bar.n)
 
     return progress
+
+
+def _export_scenario(text: str) -> Scenario | None:
+    """The scenario file ``text`` names, or None when it names a structure file or a run folder."""
+    path = Path(text)
+    if path.is_dir():
+        return None
+    obj = load_any(path)
+    return obj if isinstance(obj, Scenario) else None
 
 
 def _load_export_source(text: str) -> tuple[Any, Structure, np.ndarray, str]:
@@ -828,8 +856,14 @@ def _cmd_export(args: argparse.Namespace) -> int:
             raise StructureError(f"--video {args.video}: a video file must end in {', '.join(suffixes)}")
     if wants["--html"]:
         writers["html"] = _lazy("replay", "write_replay_html", "--html")
-    if wants["--mjcf"]:
-        writers["mjcf"] = _lazy("mjcf", "write_mjcf", "--mjcf")
+    mjcf_source: Any = structure
+    if wants["--mjcf"]:  # a scenario's model carries its gravity and its initial state (a keyframe)
+        scenario = None if is_run else _export_scenario(args.source)
+        writers["mjcf"] = _lazy("mjcf", "write_mjcf" if scenario is None else "write_scenario_mjcf", "--mjcf")
+        mjcf_source = structure if scenario is None else scenario
+        if scenario is not None and scenario.external_forces is not None:
+            _warn(f"--mjcf: {args.source}'s external_forces are not in the model (MuJoCo takes constant "
+                  "forces through data.xfrc_applied)")
     if wants["--csv"] or wants["--json"]:
         from structures.export import tables
 
@@ -859,7 +893,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
             _write_via_temp(targets["--html"], "--html", lambda tmp: writers["html"](traj, tmp, **playback))
             written.append(str(targets["--html"]))
         if wants["--mjcf"]:
-            _write_via_temp(targets["--mjcf"], "--mjcf", lambda tmp: writers["mjcf"](structure, tmp))
+            _write_via_temp(targets["--mjcf"], "--mjcf", lambda tmp: writers["mjcf"](mjcf_source, tmp))
             written.append(str(targets["--mjcf"]))
         if wants["--mesh"]:
             path = targets["mesh"]

@@ -312,7 +312,7 @@ def test_simulate_closed_loop_reports_the_controller(capsys, tmp_path):
     assert re.search(r"^  control: 0 steps flagged \(fallback\) of 51 controller calls; residual median \S+, "
                      r"max \S+ m/s\^2$", out, re.M), out
     assert re.search(r"^  controller time per step: solve median \S+ ms, assemble median \S+ ms$", out, re.M), out
-    assert re.search(r"^  objective 0 \(position xy of nodes 0, 1\): final error \S+ m$", out, re.M), out
+    assert re.search(r"^  objective 1 \(position xy of n1, n2\): final error \S+ m$", out, re.M), out
     summary = json.loads((out_dir / "summary.json").read_text())
     c = summary["control"]
     assert summary["status"] == "ok" and summary["steps"] == 50
@@ -326,6 +326,45 @@ def test_simulate_closed_loop_reports_the_controller(capsys, tmp_path):
         expected = np.abs(z["N"][-1][:2, :2] - 0.5).max()  # nodes 0 and 1 towards (0.5, 0.5)
     assert o["final_error_m"] == pytest.approx(expected, rel=1e-12)
     assert c["t_end_s"] == pytest.approx(0.5)
+
+
+def test_closed_loop_reports_energy_against_string_work_not_a_drift(capsys, tmp_path):
+    """The controller adds energy on purpose (the T2D1 deployment: E0 = 5 J, E(T) - E0 = 3.3 kJ, a
+    "relative energy drift" of 653): the closed-loop summary gives the energy change and the work of the
+    strings beyond their elastic law instead, and the two agree (energy is conserved: the balance is the
+    integration error); a free response keeps its drift line."""
+    pytest.importorskip("structures.control")
+    code, out, err = run(capsys, "simulate", ASSETS / "t2d1_deploy.json", "--out", tmp_path / "arm", "--quiet")
+    assert code == 0, err
+    assert "energy drift" not in out, out
+    m = re.search(r"^  energy change (\S+) J, work of the strings beyond their elastic law (\S+) J "
+                  r"\(balance (\S+) J\)$", out, re.M)
+    assert m, out
+    change, work, balance = (float(x) for x in m.groups())
+    summary = json.loads((tmp_path / "arm" / "summary.json").read_text())
+    E = summary["control"]["energy"]
+    assert change == pytest.approx(summary["energy_initial_J"] * summary["energy_drift_relative"], rel=2e-3)
+    assert change == pytest.approx(E["energy_change_J"], rel=2e-3) and change > 1e3  # deploying stores energy
+    assert work == pytest.approx(change, rel=2e-3)  # the strings' extra work is where it came from
+    assert abs(balance) < 1e-3 * abs(change) and balance == pytest.approx(change - work, abs=0.01 * abs(change))
+    code, out, err = run(capsys, "simulate", ASSETS / "tbar_free.json", "--out", tmp_path / "free",
+                         "--duration", "0.5", "--quiet")
+    assert code == 0, err
+    assert re.search(r"relative energy drift \S+", out) and "work of the strings" not in out, out
+
+
+def test_energy_balance_of_a_free_run_is_zero_work():
+    """Without a controller the strings follow their law: no work beyond it, and the energy change is the
+    integrator's drift alone."""
+    from structures.formats import load_scenario
+    from structures.reports import energy_balance
+    from structures.simulate import simulate
+
+    sc = load_scenario(ASSETS / "tbar_free.json").replace(duration=0.5)
+    traj = simulate(sc.structure, **sc.simulate_kwargs())
+    e = energy_balance(traj)
+    assert abs(e["string_work_J"]) < 1e-9
+    assert abs(e["energy_change_J"]) < 1e-6 * abs(float(traj.energy[0]))
 
 
 def test_control_summary_of_a_velocity_objective():

@@ -313,3 +313,75 @@ def test_describe_and_meta():
     assert s.meta["params"]["k"] == 1 and s.meta["params"]["dim"] == 3
     assert s.meta["params"]["alpha_T"] == [45.0] and s.meta["params"]["tip_phase_deg"] == 60.0
     assert "numbering" not in P.build("tbar", {"dim": 3}).meta["params"]  # dim-3 params only
+
+
+# ------------------------------------------------------------------ one source of truth: the studio's widgets
+class _Handle:
+    def __init__(self, kind, label, args, kwargs):
+        self.kind, self.label, self.args, self.kwargs = kind, label, args, kwargs
+        self.value = kwargs.get("initial_value", args[-1] if args else None)
+
+    def __getattr__(self, name):  # on_update, on_click, on_upload: decorators that keep the callback
+        if name.startswith("on_"):
+            return lambda f: f
+        raise AttributeError(name)
+
+
+class _Gui:
+    """Records the widgets a panel adds (viser's add_* signatures), nothing else."""
+
+    def __init__(self):
+        self.widgets = {}
+
+    def add_folder(self, *args, **kwargs):
+        import contextlib
+
+        return contextlib.nullcontext()
+
+    def __getattr__(self, name):
+        if not name.startswith("add_"):
+            raise AttributeError(name)
+
+        def add(label, *args, **kwargs):
+            h = _Handle(name[4:], label, args, kwargs)
+            self.widgets[label] = h
+            return h
+        return add
+
+
+def test_the_studio_tkd1_widgets_are_the_preset_specs(monkeypatch):
+    """The T_kD_1 sliders of the studio's Structure panel offer exactly what `tensegrity preset` lists for
+    tkd1 (defaults and accepted ranges), and every end of their ranges builds."""
+    import types
+
+    from studio.panels import Context
+    from studio.panels import structure as panel
+
+    gui = _Gui()
+    monkeypatch.setattr(panel, "readout", lambda session: "")  # the design read-out is not under test
+    session = types.SimpleNamespace(structure=P.build("tbar"), run_settings={})
+    panel.build(Context(session=session, client=types.SimpleNamespace(gui=gui)))
+    listed = {p["name"]: p for p in next(d for d in P.describe() if d["name"] == "tkd1")["params"]}
+    w = {name: gui.widgets[label] for name, label in panel.TKD1_WIDGETS.items()}
+    # the listing's figures, read as the CLI prints them: k in [1, 6], angles in (0, 90), ell_D > 0, dim 2|3
+    assert listed["k"]["range"] == "in [1, 6]" and w["k"].kind == "slider"
+    assert w["k"].args == (1, 6, 1, listed["k"]["default"]) == (1, 6, 1, 2)
+    assert listed["dim"]["choices"] == [2, 3]
+    assert w["dim"].kind == "dropdown" and list(w["dim"].args[0]) == ["2", "3"]
+    assert w["dim"].kwargs["initial_value"] == str(listed["dim"]["default"]) == "2"
+    for name, default in (("alpha_T", 45.0), ("alpha_D", 30.0)):
+        assert listed[name]["range"] == "in (0, 90)"
+        assert w[name].kind == "slider" and w[name].args == (1.0, 89.0, 1.0, default)
+    assert listed["alpha_T"]["default"] == [45.0] and listed["alpha_D"]["default"] == 30.0
+    assert listed["ell_D"]["range"] == "> 0" and listed["ell_D"]["default"] == 1.0
+    assert w["ell_D"].kind == "number" and w["ell_D"].args == (1.0,)
+    assert w["ell_D"].kwargs["min"] == 0.05 and w["ell_D"].kwargs["max"] is None
+    # every value the widgets offer at their ends is accepted by the preset
+    tk = P.PRESETS["tkd1"]
+    for name in ("k", "alpha_T", "alpha_D", "ell_D"):
+        lo, hi, _, _ = tk.param(name).widget()
+        for v in (lo, hi):
+            if v is not None:
+                P._resolve(tk, {name: v, "dim": 3})
+    with pytest.raises(StructureError):  # and one step past an open end is not
+        P._resolve(tk, {"alpha_T": 89.0 + 1.0})

@@ -11,7 +11,7 @@ from typing import Any
 from structures import formats, limits, presets, statics
 from structures.model import Structure, StructureError
 
-from ..session import arm_control
+from ..session import arm_control, run_settings_of
 from ..text import md_text
 from . import Context
 
@@ -26,6 +26,23 @@ PRESET_MENU = {
     "D-bar 3D (Sec. 4.2)": ("dbar", {"dim": 3}),
     "double pendulum (Sec. 2.7)": ("double-pendulum", {}),
 }
+
+
+#: The T_kD_1 parameters the studio offers, spec name -> widget label; their ranges, steps and defaults are
+#: the preset's own (structures.presets, the same specs ``tensegrity preset`` lists), never repeated here.
+TKD1_WIDGETS = {"k": "k (stages)", "dim": "dimension", "alpha_T": "T-bar angle (deg)",
+                "alpha_D": "D-bar angle (deg)", "ell_D": "D-bar length (m)"}
+
+
+def param_widget(gui, param: presets.Param, label: str):
+    """A widget for a preset parameter, from its spec: a dropdown of its choices, a slider over a bounded
+    range, else a number field (:meth:`structures.presets.Param.widget` gives range, step and default)."""
+    if param.kind == "choice":
+        return gui.add_dropdown(label, [str(c) for c in param.choices], initial_value=str(param.default))
+    lo, hi, step, initial = param.widget()
+    if lo is not None and hi is not None:
+        return gui.add_slider(label, lo, hi, step, initial)
+    return gui.add_number(label, initial, min=lo, max=hi, step=step)
 
 
 def asset_files() -> dict[str, Path]:
@@ -96,7 +113,25 @@ def limit_uploads(client, handle, limit: int, refuse: Callable[[str], None]) -> 
 _READOUT: dict[int, tuple[object, str]] = {}  # id -> (structure, text): the structure is kept so its id is not reused
 
 
+def scenario_note(run: Mapping[str, Any], structure_name: str = "") -> str:
+    """The loaded scenario's name (unless it is the structure's) and description, escaped, and what it sets
+    beyond the structure, as markdown lines for the read-out; "" when there is none of it."""
+    name, text = run.get("name") or "", run.get("description") or ""
+    name = "" if name in (structure_name, "studio design") else name
+    set_ = [label for key, label in (("initial_nodes", "initial shape"), ("initial_velocities", "initial velocities"),
+                                     ("gravity", "gravity"), ("external_forces", "loads")) if run.get(key) is not None]
+    lines = [f"scenario **{md_text(name, 200)}**"] if name else []
+    lines += [md_text(text, 2000)] if text else []
+    lines += [f"starts with: {', '.join(set_)}"] if set_ else []
+    return "".join(line + "  \n" for line in lines)
+
+
 def readout(session) -> str:
+    return scenario_note(getattr(session, "run_settings", None) or {}, session.structure.name) \
+        + _structure_readout(session)
+
+
+def _structure_readout(session) -> str:
     s = session.structure
     hit = _READOUT.get(id(s))
     if hit is not None and hit[0] is s:
@@ -124,11 +159,8 @@ def build(ctx: Context) -> None:
         preset = gui.add_dropdown("Preset", list(PRESET_MENU) + ["file: " + f for f in files],
                                   initial_value="T2D1 arm (Sec. 4.3)")
         with gui.add_folder("T_kD_1 parameters", expand_by_default=False):
-            k = gui.add_slider("k (stages)", 1, 4, 1, 2)
-            dim = gui.add_dropdown("dimension", ["2", "3"], initial_value="3")
-            alpha_t = gui.add_slider("T-bar angle (deg)", 10.0, 80.0, 1.0, 45.0)
-            alpha_d = gui.add_slider("D-bar angle (deg)", 5.0, 85.0, 1.0, 30.0)
-            ell_d = gui.add_number("D-bar length (m)", 1.0, min=0.05, max=10.0, step=0.05)
+            k, dim, alpha_t, alpha_d, ell_d = (param_widget(gui, presets.PRESETS["tkd1"].param(name), label)
+                                               for name, label in TKD1_WIDGETS.items())
         upload = gui.add_upload_button("Load JSON", mime_type="application/json", icon=None)
         download = gui.add_button("Save JSON")
 
@@ -192,8 +224,9 @@ def build(ctx: Context) -> None:
 
 
 def _set_loaded(ctx: Context, obj, source: str) -> None:
+    """Make a loaded structure or scenario the tab's design; a scenario whole (initial state, gravity, loads,
+    integrator, objectives, name and description: :func:`~studio.session.run_settings_of`)."""
     if isinstance(obj, Structure):
         ctx.session.set_design(obj, None, f"load {source}")
     else:
-        ctx.session.set_design(obj.structure, obj.control, f"load {source}")
-        ctx.session.run_settings.update(duration=obj.duration, dt=obj.dt, closed_loop=obj.control is not None)
+        ctx.session.set_design(obj.structure, obj.control, f"load {source}", run=run_settings_of(obj))

@@ -76,7 +76,7 @@ def test_preset_and_k_slider_rebuild_the_scene(open_tab):
     tab = open_tab()
     session = tab.session
     tab.choose("Preset", "T_kD_1 (Sec. 4.1)")
-    wait_until(lambda: session.structure.name.startswith("T2D1 (3D"), what="the T_kD_1 preset")
+    wait_until(lambda: session.structure.name.startswith("T2D1 (2D"), what="the T_kD_1 preset")
     n2 = session.structure.n
     wait_until(lambda: tab.node_positions().shape[0] == n2, what="the browser's nodes to follow")
     P2 = tab.node_positions()
