@@ -25,20 +25,11 @@ from studio.app import Studio
 from studio.panels.structure import ASSETS, asset_files, design_from_json, limit_uploads, readout
 from studio.session import AUTOSAVE, AUTOSAVE_DIR, Session, prune_autosaves, read_autosaves
 from studio.text import md_text
+from tests.browser.conftest import wait_until  # polls a condition; its timeout only bounds a hang
 from tests.conftest import recording_session
 
 XSS_NAME = ('Nice arm <iframe srcdoc="<script>parent.__xss=1</script>"> <img src=x onerror="window.__xss2=1"> '
             "![beacon](http://127.0.0.1:9/beacon.png) [link](javascript:alert(1)) **bold**")
-
-
-def wait_for(cond, timeout: float = 30.0, what: str = ""):
-    """Poll ``cond`` until it is truthy (returned); fail after ``timeout`` seconds."""
-    end = time.monotonic() + timeout
-    while not (v := cond()):
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what or cond}")
-        time.sleep(0.02)
-    return v
 
 
 # ============================================================================ escaping
@@ -248,7 +239,7 @@ def test_memory_running_out_in_the_simulation_thread_is_a_notification(tab):
         raise MemoryError
 
     live.advance = boom
-    wait_for(lambda: tab.sim_status == "out of memory", what="the thread to report it")
+    wait_until(lambda: tab.sim_status == "out of memory", what="the thread to report it")
     assert tab.live is None and not tab.computing
     title, body, error = tab.messages[-1]
     assert error and title == "simulation stopped" and body.startswith("out of memory after")
