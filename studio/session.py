@@ -173,6 +173,10 @@ class Session:
         self.view = StructureView(scene)
         self.notify: Callable[[str, str, bool], None] = lambda title, body, error: None
         self.on_change: Callable[[], None] = lambda: None
+        #: called (under the lock, on the thread that made the change) after every change of the design or
+        #: its objectives (edit, preset, file, undo, redo): panels drop or refresh what belonged to the old one
+        self.design_listeners: list[Callable[[], None]] = []
+        self.design_version = 0  # counts those changes: work begun on an older design is stale
         # simulation
         self.live: LiveRun | None = None
         self.horizon = 0
@@ -279,8 +283,14 @@ class Session:
         self.selected_bars = [i for i in self.selected_bars if i < self.structure.beta]
         self.selected_strings = [i for i in self.selected_strings if i < self.structure.alpha]
         self.stop()
+        self.design_version += 1
         self.autosave()
         self.draw()
+        for listener in list(self.design_listeners):
+            try:
+                listener()
+            except Exception as exc:  # noqa: BLE001 - one panel's refresh must not undo the change
+                self.notify("refresh failed", str(exc) or type(exc).__name__, True)
         self.on_change()
 
     # -- the edits a user makes ----------------------------------------------------------------------------
@@ -302,7 +312,8 @@ class Session:
                              bar_mass=np.append(s.bar_mass, s.bar_mass.mean() if s.beta else 1.0),
                              bar_radius=np.append(s.bar_radius, s.bar_radius.mean() if s.beta else 0.0))
 
-        ok = self.edit(change, f"add {kind} {a}-{b}")
+        lab = self.structure.labels
+        ok = self.edit(change, f"add {kind} {lab[a]}-{lab[b]}")
         if ok:
             with self.lock:
                 self.selected_nodes = []
@@ -343,7 +354,7 @@ class Session:
             pins = set(s.pinned) ^ set(nodes)
             return s.replace(pinned=tuple(sorted(pins)))
 
-        return self.edit(change, f"pin/unpin {nodes}")
+        return self.edit(change, "pin/unpin " + ", ".join(self.structure.labels[i] for i in nodes))
 
     def move_node(self, i: int, position: np.ndarray) -> bool:
         """Move node i (edit mode); bar lengths follow the new position."""
@@ -352,7 +363,7 @@ class Session:
             N[:, i] = position
             return s.with_nodes(N)
 
-        return self.edit(change, f"move node {i}")
+        return self.edit(change, f"move node {self.structure.labels[i]}")
 
     def set_member_properties(self, **props: float) -> bool:
         """Set properties of the selected members: stiffness, damping, rest_length, prestress (a force
