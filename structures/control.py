@@ -32,7 +32,7 @@ import scipy.linalg as sla
 from scipy import sparse
 
 from .dynamics import Dynamics
-from .model import Structure, StructureError
+from .model import Structure, StructureError, node_ref, out_of_range
 from .strings import rest_lengths as string_rest_lengths
 
 __all__ = ["Objective", "ControlSpec", "Controller", "ControlStep", "AffineMap", "affine_map",
@@ -537,10 +537,10 @@ class Controller:
         for k, o in enumerate(spec.objectives):
             for i in o.nodes:
                 if not 0 <= i < s.n:
-                    raise StructureError(f"control.objectives[{k}].nodes: node {i} is out of range "
-                                         f"(structure has {s.n} nodes, 0..{s.n - 1})")
+                    raise StructureError(f"control.objectives[{k}].nodes: {out_of_range(i, s.n)}")
                 if s.pinned_mask[i]:
-                    raise StructureError(f"control.objectives[{k}].nodes: node {i} is pinned and cannot be moved")
+                    raise StructureError(f"control.objectives[{k}].nodes: {node_ref(i, s.labels)} is pinned and "
+                                         "cannot be moved")
         if s.alpha == 0:
             raise StructureError("control: the structure has no strings to actuate")
         self.ops = _Operators(dyn)

@@ -37,6 +37,8 @@ from .model import (
     Structure,
     StructureError,
     member_lengths,
+    node_ref,
+    out_of_range,
 )
 
 if TYPE_CHECKING:
@@ -154,7 +156,7 @@ def _index(value: Any, where: str) -> int:
 def _node_in_range(value: Any, where: str, n: int) -> int:
     i = _index(value, where)
     if not 0 <= i < n:
-        _fail(where, f"node {i} is out of range (structure has {n} nodes, 0..{n - 1})")
+        _fail(where, out_of_range(i, n))
     return i
 
 
@@ -332,7 +334,7 @@ def _members(value: Any, field: str, known: Sequence[str], n: int) -> tuple[np.n
             _fail(_sub(w, "nodes"), f"expected 2 node indices, got {len(nodes)}")
         a, b = (_node_in_range(v, _sub(_sub(w, "nodes"), j), n) for j, v in enumerate(nodes))
         if a == b:
-            _fail(_sub(w, "nodes"), f"joins node {a} to itself")
+            _fail(_sub(w, "nodes"), f"joins {node_ref(a)} to itself")
         pairs[i] = a, b
     return pairs, entries
 
@@ -351,7 +353,7 @@ def _pins(value: Any, n: int) -> list[int]:
     for i, v in enumerate(_list(value, "pinned", "a list of node indices")):
         p = _node_in_range(v, _sub("pinned", i), n)
         if p in first:
-            _fail(_sub("pinned", i), f"node {p} is pinned twice (also pinned[{first[p]}])")
+            _fail(_sub("pinned", i), f"{node_ref(p)} is pinned twice (also pinned[{first[p]}])")
         first[p] = i
         pins.append(p)
     return pins
@@ -366,7 +368,7 @@ def _node_masses(value: Any, n: int) -> np.ndarray:
         _object(e, w, NODE_MASS_FIELDS, 'an object like {"node": 0, "mass": 0.5}')
         node = _node_in_range(_required(e, "node", w), _sub(w, "node"), n)
         if node in first:
-            _fail(_sub(w, "node"), f"node {node} already has a mass (node_mass[{first[node]}])")
+            _fail(_sub(w, "node"), f"{node_ref(node)} already has a mass (node_mass[{first[node]}])")
         first[node] = i
         mass = _number(_required(e, "mass", w), _sub(w, "mass"))
         if mass < 0:
@@ -521,9 +523,9 @@ def _objective_nodes(value: Any, where: str, s: Structure) -> list[int]:
     for i, v in enumerate(items):
         p = _node_in_range(v, _sub(where, i), s.n)
         if p in first:
-            _fail(_sub(where, i), f"node {p} is listed twice (also {where}[{first[p]}])")
+            _fail(_sub(where, i), f"{node_ref(p, s.labels)} is listed twice (also {where}[{first[p]}])")
         if s.pinned_mask[p]:
-            _fail(_sub(where, i), f"node {p} is pinned and cannot be moved")
+            _fail(_sub(where, i), f"{node_ref(p, s.labels)} is pinned and cannot be moved")
         first[p] = i
     return list(first)
 
@@ -874,7 +876,7 @@ def _check_initial_state(sc: Scenario) -> None:
         N0 = sc.initial_nodes
         for p in s.pinned:
             if np.abs(N0[:, p] - s.N[:, p]).max() > PIN_TOLERANCE:
-                _fail(f"initial_nodes[{p}]", f"node {p} is pinned at {s.N[:, p].tolist()} "
+                _fail(f"initial_nodes[{p}]", f"{node_ref(p, s.labels)} is pinned at {s.N[:, p].tolist()} "
                       f"but moved to {N0[:, p].tolist()}")
         if s.beta:
             lengths = member_lengths(N0, s.bars)
@@ -894,7 +896,7 @@ def _pinned_velocities_zeroed(s: Structure, V: np.ndarray) -> np.ndarray:
     tol = PIN_VELOCITY_RTOL * max(1.0, float(np.abs(V).max(initial=0.0)))
     for p in s.pinned:
         if np.abs(V[:, p]).max() > tol:
-            _fail(f"initial_velocities[{p}]", f"node {p} is pinned but given a velocity {V[:, p].tolist()}")
+            _fail(f"initial_velocities[{p}]", f"{node_ref(p, s.labels)} is pinned but given a velocity {V[:, p].tolist()}")
     if not s.pinned or not np.any(V[:, list(s.pinned)]):
         return V
     out = np.array(V, dtype=float)

@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Structure", "State", "StructureError", "connectivity_matrix", "member_lengths", "MAX_DENSE_BYTES"]
+__all__ = ["Structure", "State", "StructureError", "connectivity_matrix", "member_lengths", "MAX_DENSE_BYTES",
+           "node_ref", "out_of_range"]
 
 #: Defaults for member properties (documented in the README).
 DEFAULT_BAR_MASS = 1.0  # kg
@@ -36,6 +37,18 @@ class StructureError(ValueError):
 
 def _fail(field: str, message: str) -> None:
     raise StructureError(f"{field}: {message}")
+
+
+def node_ref(i: int, labels: Sequence[str] = ()) -> str:
+    """A node named in a message: its 0-based index as the files write it, and the label a person reads,
+    e.g. ``"node index 2 (n3)"`` (the thesis's 1-based label unless ``labels`` names it otherwise)."""
+    label = labels[i] if 0 <= i < len(labels) else f"n{i + 1}"
+    return f"node index {i} ({label})"
+
+
+def out_of_range(i: int, n: int) -> str:
+    """Why node index ``i`` is refused by a structure of ``n`` nodes (indices 0-based, labels 1-based)."""
+    return f"node index {i} is out of range (the structure has {n} nodes: indices 0..{n - 1}, n1..n{n})"
 
 
 #: dense matrices (Cb, Cs, Cr, M, Jacobians) larger than this are refused, bytes: they would not fit
@@ -321,10 +334,10 @@ class Structure:
         pins = self.pinned
         for i, p in enumerate(pins):
             if not 0 <= p < n:
-                _fail(f"pinned[{i}]", f"node {p} is out of range (structure has {n} nodes, 0..{n - 1})")
+                _fail(f"pinned[{i}]", out_of_range(int(p), n))
         if len(set(pins)) != len(pins):
             dup = next(p for p in pins if pins.count(p) > 1)
-            _fail("pinned", f"node {dup} is pinned twice")
+            _fail("pinned", f"{node_ref(int(dup))} is pinned twice")
         if len(self.labels) != n:
             _fail("labels", f"expected {n} labels, got {len(self.labels)}")
         # A free node with no mass has no dynamics: it must belong to a bar or carry a point mass.
@@ -580,9 +593,9 @@ def _check_indices(members: np.ndarray, n: int, field: str) -> None:
     for i, (a, b) in enumerate(members):
         for v in (a, b):
             if not 0 <= v < n:
-                _fail(f"{field}[{i}].nodes", f"node {v} is out of range (structure has {n} nodes, 0..{n - 1})")
+                _fail(f"{field}[{i}].nodes", out_of_range(int(v), n))
         if a == b:
-            _fail(f"{field}[{i}].nodes", f"joins node {a} to itself")
+            _fail(f"{field}[{i}].nodes", f"joins {node_ref(int(a))} to itself")
 
 
 def _as_node_matrix(N: Any, field: str) -> np.ndarray:

@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from . import statics
-from .model import Structure, StructureError
+from .model import Structure, StructureError, out_of_range
 
 __all__ = [
     "PRESETS",
@@ -671,11 +671,12 @@ def _dbar(p: dict) -> Structure:
     n = N.shape[1]
     for i, q in enumerate(p["pinned"]):
         if q >= n:
-            raise _param_error("dbar", "pinned", f"node {q} is out of range (nodes 0..{n - 1})")
+            raise _param_error("dbar", "pinned", out_of_range(int(q), n))
     base = len(strings)
     for i, (a, b) in enumerate(p["extra_strings"]):
         if a >= n or b >= n or a == b:
-            raise _param_error("dbar", "extra_strings", f"pair {i} ({a}, {b}) must join two nodes in 0..{n - 1}")
+            raise _param_error("dbar", "extra_strings", f"pair {i} ({a}, {b}) must join two node indices in 0..{n - 1} "
+                                   f"(n1..n{n})")
         if {a, b} in [set(x) for x in bars + strings]:
             raise _param_error("dbar", "extra_strings", f"pair {i} ({a}, {b}) duplicates an existing member")
         strings.append((a, b))

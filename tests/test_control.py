@@ -77,7 +77,7 @@ def test_non_positive_definite_gains_are_refused():
 
 def test_pinned_objective_node_is_refused():
     s = dbar_controlled()
-    with pytest.raises(StructureError, match=r"control.objectives\[0\].nodes: node 0 is pinned"):
+    with pytest.raises(StructureError, match=r"control.objectives\[0\].nodes: node index 0 \(n1\) is pinned"):
         Controller(Dynamics(s), ControlSpec((Objective.make("position", [0], "x", hold([[0.0]])),)))
 
 

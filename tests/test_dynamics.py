@@ -439,7 +439,7 @@ def test_pinned_node_moved_is_refused():
     s = double_pendulum()
     N0 = np.array(s.N)
     N0[0, 0] = 0.1
-    with pytest.raises(StructureError, match=r"initial_nodes\[0\]: node 0 is pinned but moved by 0.1 m"):
+    with pytest.raises(StructureError, match=r"initial_nodes\[0\]: node index 0 \(n1\) is pinned but moved by 0.1 m"):
         simulate(s, duration=0.1, initial_nodes=N0)
 
 

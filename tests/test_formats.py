@@ -311,13 +311,13 @@ STRUCTURE_ERRORS = [
     ("member of 3 nodes", lambda d: d["strings"][0].update(nodes=[0, 1, 2]),
      "strings[0].nodes: expected 2 node indices, got 3"),
     ("index out of range", lambda d: d["strings"][3].update(nodes=[3, 4]),
-     "strings[3].nodes[1]: node 4 is out of range (structure has 4 nodes, 0..3)"),
+     "strings[3].nodes[1]: node index 4 is out of range (the structure has 4 nodes: indices 0..3, n1..n4)"),
     ("negative index", lambda d: d["bars"][0].update(nodes=[-1, 2]),
-     "bars[0].nodes[0]: node -1 is out of range (structure has 4 nodes, 0..3)"),
+     "bars[0].nodes[0]: node index -1 is out of range (the structure has 4 nodes: indices 0..3, n1..n4)"),
     ("fractional index", lambda d: d["bars"][0].update(nodes=[0, 1.5]),
      "bars[0].nodes[1]: expected a node index (a whole number), got 1.5"),
     ("member joins a node to itself", lambda d: d["strings"][1].update(nodes=[2, 2]),
-     "strings[1].nodes: joins node 2 to itself"),
+     "strings[1].nodes: joins node index 2 (n3) to itself"),
     ("duplicate strings", lambda d: d["strings"][3].update(nodes=[1, 0]),
      "strings[3]: duplicates strings[0] (both join nodes 0 and 1)"),
     ("duplicate bars", lambda d: d["bars"].append({"nodes": [2, 0]}),
@@ -335,18 +335,18 @@ STRUCTURE_ERRORS = [
     ("free node with no mass", lambda d: (d["nodes"].append([5, 5, 0]), d["strings"].append({"nodes": [4, 0]})),
      "nodes[4]: free node with no mass: it belongs to no bar; pin it or give it a node_mass"),
     ("pin out of range", lambda d: d.update(pinned=[0, 9]),
-     "pinned[1]: node 9 is out of range (structure has 4 nodes, 0..3)"),
-    ("pinned twice", lambda d: d.update(pinned=[0, 2, 0]), "pinned[2]: node 0 is pinned twice (also pinned[0])"),
+     "pinned[1]: node index 9 is out of range (the structure has 4 nodes: indices 0..3, n1..n4)"),
+    ("pinned twice", lambda d: d.update(pinned=[0, 2, 0]), "pinned[2]: node index 0 (n1) is pinned twice (also pinned[0])"),
     ("pin not an index", lambda d: d.update(pinned=["n1"]),
      "pinned[0]: expected a node index (a whole number), got 'n1'"),
     ("node_mass as a map", lambda d: d.update(node_mass={"3": 0.5}),
      'node_mass: expected a list of {"node": i, "mass": m} objects, got an object'),
     ("node_mass twice", lambda d: d.update(node_mass=[{"node": 1, "mass": 1}, {"node": 1, "mass": 2}]),
-     "node_mass[1].node: node 1 already has a mass (node_mass[0])"),
+     "node_mass[1].node: node index 1 (n2) already has a mass (node_mass[0])"),
     ("node_mass negative", lambda d: d.update(node_mass=[{"node": 1, "mass": -0.5}]),
      "node_mass[0].mass: must not be negative, got -0.5"),
     ("node_mass out of range", lambda d: d.update(node_mass=[{"node": 7, "mass": 1}]),
-     "node_mass[0].node: node 7 is out of range (structure has 4 nodes, 0..3)"),
+     "node_mass[0].node: node index 7 is out of range (the structure has 4 nodes: indices 0..3, n1..n4)"),
     ("node_mass unknown field", lambda d: d.update(node_mass=[{"node": 1, "kg": 1}]),
      "unknown field 'kg' in node_mass[0] (known: node, mass)"),
     ("labels count", lambda d: d.update(labels=["a", "b"]), "labels: expected 4 labels (one per node), got 2"),
@@ -458,10 +458,10 @@ SCENARIO_ERRORS = [
      "external_forces[1][1]: expected a number, got 'x'"),
     ("velocity of a pinned node", run_dict(pinned_tbar(), initial_velocities=[[0, 0, 0], [0, 0, 0], [0, 0.1, 0],
                                                                               [0, 0, 0]]),
-     "initial_velocities[2]: node 2 is pinned but given a velocity [0.0, 0.1, 0.0]"),
+     "initial_velocities[2]: node index 2 (n3) is pinned but given a velocity [0.0, 0.1, 0.0]"),
     ("initial_nodes moving a pinned node",
      run_dict(pinned_tbar(), initial_nodes=[[-1.1, 0, 0], [0, -1, 0], [0.9, 0, 0], [0, 1, 0]]),
-     "initial_nodes[0]: node 0 is pinned at [-1.0, 0.0, 0.0] but moved to [-1.1, 0.0, 0.0]"),
+     "initial_nodes[0]: node index 0 (n1) is pinned at [-1.0, 0.0, 0.0] but moved to [-1.1, 0.0, 0.0]"),
     ("initial_nodes stretching a bar", run_dict(initial_nodes=[[-1, 0, 0], [0, -1, 0], [1, 0, 0], [0, 2, 0]]),
      "initial_nodes: bars[1] (nodes 1-3) has length 2.0 m in the structure but 3.0 m here; bars are rigid"),
     ("missing duration", {"format": "tensegrity-scenario/1", "structure": "tbar.json"}, "missing field 'duration'"),
@@ -553,7 +553,7 @@ def test_pinned_velocity_round_off_is_zeroed_and_a_real_velocity_refused(tmp_pat
     slow = [[0, 0, 0], [0.3, 0, 0], [0, 2e-12, 0], [0, 0, 0]]
     path = write(tmp_path / "slow.json", run_dict(initial_velocities=slow))
     assert load_error(path, load_scenario) == \
-        f"{path}: initial_velocities[2]: node 2 is pinned but given a velocity [0.0, 2e-12, 0.0]"
+        f"{path}: initial_velocities[2]: node index 2 (n3) is pinned but given a velocity [0.0, 2e-12, 0.0]"
     # built in Python, the same: zeroed on construction and on replace
     s = structure_from_dict(pinned_tbar())
     V = np.zeros((3, 4))
@@ -561,7 +561,7 @@ def test_pinned_velocity_round_off_is_zeroed_and_a_real_velocity_refused(tmp_pat
     sc = Scenario(structure=s, duration=1.0, initial_velocities=V)
     assert not sc.initial_velocities.any() and V[1, 0] == -3e-17  # the caller's array is not touched
     assert not sc.replace(duration=2.0, initial_velocities=V).initial_velocities.any()
-    with pytest.raises(StructureError, match=r"initial_velocities\[0\]: node 0 is pinned but given a velocity"):
+    with pytest.raises(StructureError, match=r"initial_velocities\[0\]: node index 0 \(n1\) is pinned but given a velocity"):
         sc.replace(initial_velocities=np.full((3, 4), 1e-3))
 
 

@@ -38,7 +38,7 @@ import numpy as np
 
 from .. import limits
 from ..fileio import atomic_path
-from ..model import StructureError
+from ..model import StructureError, out_of_range
 from . import colors
 
 __all__ = ["VIEWS", "Camera", "make_camera", "render_frame", "frame_times", "write_video", "VideoInfo",
@@ -458,7 +458,7 @@ def _trail_nodes(s, trails: Sequence[int | str]) -> list[int]:
     for j in trails:
         if isinstance(j, (int, np.integer)) and not isinstance(j, bool):
             if not 0 <= int(j) < s.n:
-                raise StructureError(f"trails: node {j} out of range (0 .. {s.n - 1})")
+                raise StructureError(f"trails: {out_of_range(int(j), s.n)}")
             out.append(int(j))
         elif isinstance(j, str) and j in s.labels:
             out.append(s.labels.index(j))
