@@ -53,6 +53,12 @@ def gravity_forces(structure: Structure, g: np.ndarray) -> np.ndarray:
     return g[:, None] * node_m[None, :]
 
 
+def _kernel_array(a: np.ndarray, dtype: type) -> np.ndarray:
+    """``a`` as the compiled kernels take every array: C-contiguous, writable, of ``dtype`` (one type, so one
+    specialisation of each kernel is compiled)."""
+    return np.require(a, dtype=dtype, requirements=["C", "W"])
+
+
 @dataclass(frozen=True)
 class _Clusters:
     """Flat (CSR-like) description of the rigid-bar clusters, for the compiled kernels."""
@@ -152,6 +158,8 @@ class Dynamics:
 
     def __init__(self, structure: Structure, W: np.ndarray | None = None, gravity: np.ndarray | None = None):
         self.structure = structure
+        #: (3,) m/s^2 or None: the uniform gravity folded into W (kept for what a run records)
+        self.gravity = None if gravity is None else np.array(gravity, dtype=float).reshape(3)
         n = structure.n
         W_total = np.zeros((3, n)) if W is None else np.array(W, dtype=float).reshape(3, n)
         if gravity is not None:
@@ -163,8 +171,10 @@ class Dynamics:
         cl = self.clusters
         # Arrays handed to the compiled kernels (also by structures.integrate).
         #: (e0, e1, l^2): bar ends and squared lengths, (beta,) each
-        self.bar_args = (np.ascontiguousarray(s.bars[:, 0]), np.ascontiguousarray(s.bars[:, 1]),
-                         np.ascontiguousarray(s.bar_lengths**2))
+        #: (copies, C-contiguous and writable: a one-bar column of the read-only structure would be a read-only
+        #: view, another type for numba, compiled again)
+        self.bar_args = (_kernel_array(s.bars[:, 0], np.int64), _kernel_array(s.bars[:, 1], np.int64),
+                         _kernel_array(s.bar_lengths**2, float))
         #: (s0, s1, k, z, rho): string ends and properties, (alpha,) each (structures.strings.string_arrays)
         self.string_args = string_arrays(s)
         #: cluster tables (see _Clusters)

@@ -24,7 +24,7 @@ from .dynamics import Dynamics
 from .fileio import atomic_write, json_default
 from .formats import INTEGRATORS  # one list of the integrators, the scenario format's
 from .integrate import StepResult, dop853, project_state, rk4
-from .model import Structure, StructureError
+from .model import Structure, StructureError, node_ref
 
 if TYPE_CHECKING:
     from .control import ControlSpec, Controller
@@ -68,6 +68,7 @@ class Trajectory:
     wall_time_s: float = 0.0
     warnings: list[str] = dataclasses.field(default_factory=list)
     extra: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    gravity: np.ndarray | None = None  # (3,) m/s^2 the run had, None for none (summary.json: gravity_m_s2)
 
     @property
     def ok(self) -> bool:
@@ -93,6 +94,13 @@ class Trajectory:
         E0 = float(self.energy[0]) if len(self.energy) else 0.0
         drift = float(np.abs(self.energy - E0).max()) if len(self.energy) else 0.0
         simulated = float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
+        # a free response conserves E (App. A): its drift measures the integrator. A closed loop's controller
+        # does work on purpose, so there the drift would measure the control; it records E(T) - E(0) instead
+        # (set against the strings' work by structures.reports.energy_balance)
+        if "control_status" in self.extra:
+            energy = {"energy_change_J": float(self.energy[-1] - E0) if len(self.energy) else 0.0}
+        else:
+            energy = {"energy_drift_J": drift, "energy_drift_relative": drift / max(abs(E0), 1e-300)}
         return {
             "structure": s.summary(),
             "status": self.status,
@@ -106,8 +114,8 @@ class Trajectory:
             "max_bar_length_error_m": float(self.bar_error.max()) if len(self.bar_error) else 0.0,
             "max_pin_error_m": self.pin_error,
             "energy_initial_J": E0,
-            "energy_drift_J": drift,
-            "energy_drift_relative": drift / max(abs(E0), 1e-300),
+            **energy,
+            "gravity_m_s2": None if self.gravity is None else [float(g) for g in self.gravity],
             "wall_time_s": self.wall_time_s,
             "realtime_factor": simulated / self.wall_time_s if self.wall_time_s > 0 else None,
             "warnings": list(self.warnings),
@@ -180,6 +188,7 @@ class Trajectory:
         traj.dt, traj.duration, traj.wall_time_s = summary["dt_s"], summary["duration_s"], summary["wall_time_s"]
         traj.steps, traj.evaluations = summary["steps"], summary["evaluations"]
         traj.warnings = list(summary["warnings"])
+        traj.gravity = summary.get("gravity_m_s2")  # checked by _read_run_summary; absent in older runs
         return traj
 
 
@@ -278,7 +287,7 @@ _SUMMARY_FIELDS = {
 }
 #: figures summary.json may hold that load does not use, type-checked all the same
 _SUMMARY_FIGURES = ("simulated_s", "max_bar_length_error_m", "max_pin_error_m",
-                    "energy_initial_J", "energy_drift_J", "energy_drift_relative")
+                    "energy_initial_J", "energy_drift_J", "energy_drift_relative", "energy_change_J")
 
 
 def _summary_value(value: Any, kind: str) -> str | None:
@@ -323,6 +332,11 @@ def _read_run_summary(path: Path) -> dict[str, Any]:
     for key in ("structure", "control"):
         if key in summary and not isinstance(summary[key], dict):
             raise StructureError(f"{label}: {key}: expected an object, got {_short(summary[key])}")
+    g = summary.get("gravity_m_s2")
+    if g is not None:
+        if not (isinstance(g, list) and len(g) == 3 and all(_summary_value(v, "number") is None for v in g)):
+            raise StructureError(f"{label}: gravity_m_s2: expected null or 3 finite numbers, got {_short(g)}")
+        summary["gravity_m_s2"] = np.array(g, dtype=float)
     status = summary["status"]
     if status != "ok" and not status.startswith("diverged"):
         raise StructureError(f"{label}: status: expected 'ok' or 'diverged: ...', got {_short(status)}")
@@ -359,12 +373,13 @@ def initial_state(dyn: Dynamics, initial_nodes: np.ndarray | None, initial_veloc
     moved = np.abs(N0[:, s.pinned_mask] - s.N[:, s.pinned_mask])
     if moved.size and moved.max() > 1e-12:
         j = list(s.pinned)[int(np.argmax(moved.max(axis=0)))]
-        raise StructureError(f"initial_nodes[{j}]: node {j} is pinned but moved by {moved.max():.3g} m")
+        raise StructureError(f"initial_nodes[{j}]: {node_ref(j, s.labels)} is pinned but moved by "
+                             f"{moved.max():.3g} m")
     pin_v = np.abs(Nd0[:, s.pinned_mask])
     if pin_v.size and pin_v.max() > 0:
         j = list(s.pinned)[int(np.argmax(pin_v.max(axis=0)))]
         warnings.append(f"initial_velocities: pinned nodes given velocities up to {pin_v.max():.3g} m/s "
-                        f"(node {j}); set to zero")
+                        f"({node_ref(j, s.labels)}); set to zero")
     Np, Ndp, err = project_state(dyn, N0, Nd0)
     if err > 1e-12:
         raise StructureError(f"initial_nodes: could not be brought onto the bar lengths (error {err:.3g})")
@@ -736,4 +751,5 @@ def _trajectory(dyn: Dynamics, t: np.ndarray, N: np.ndarray, Nd: np.ndarray, gam
             momentum[a:b] = P.sum(axis=2)
             ang[a:b] = np.cross(np.moveaxis(Nb, 1, 2), np.moveaxis(P, 1, 2)).sum(axis=1)
     return Trajectory(structure=s, t=t, N=N, Nd=Nd, gamma=gamma, tension=tension, bar_error=bar_error,
-                      energy=kinetic + potential, kinetic=kinetic, momentum=momentum, angular_momentum=ang)
+                      energy=kinetic + potential, kinetic=kinetic, momentum=momentum, angular_momentum=ang,
+                      gravity=dyn.gravity)

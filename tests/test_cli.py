@@ -343,7 +343,10 @@ def test_closed_loop_reports_energy_against_string_work_not_a_drift(capsys, tmp_
     change, work, balance = (float(x) for x in m.groups())
     summary = json.loads((tmp_path / "arm" / "summary.json").read_text())
     E = summary["control"]["energy"]
-    assert change == pytest.approx(summary["energy_initial_J"] * summary["energy_drift_relative"], rel=2e-3)
+    assert "energy_drift_relative" not in summary and "energy_drift_J" not in summary  # no drift of a closed loop
+    with np.load(tmp_path / "arm" / "trajectory.npz") as z:  # the stored energies themselves
+        assert summary["energy_change_J"] == pytest.approx(float(z["energy"][-1] - z["energy"][0]), rel=1e-12)
+    assert change == pytest.approx(summary["energy_change_J"], rel=2e-3)
     assert change == pytest.approx(E["energy_change_J"], rel=2e-3) and change > 1e3  # deploying stores energy
     assert work == pytest.approx(change, rel=2e-3)  # the strings' extra work is where it came from
     assert abs(balance) < 1e-3 * abs(change) and balance == pytest.approx(change - work, abs=0.01 * abs(change))

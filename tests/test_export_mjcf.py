@@ -264,3 +264,37 @@ def test_export_says_that_a_scenarios_loads_are_not_in_the_model(tmp_path, capsy
     err = capsys.readouterr().err
     assert "warning: --mjcf:" in err and "external_forces are not in the model" in err
     assert np.allclose(mujoco.MjModel.from_xml_path(str(tmp_path / "m.xml")).opt.gravity, d["gravity"])
+
+
+def test_export_of_a_run_folder_carries_the_runs_gravity_and_first_state(tmp_path):
+    """``export RUN --mjcf``: the model of a run holds the gravity the run had (summary.json) and the run's
+    first sample as the keyframe, so MuJoCo replays the run: the double pendulum falls as ours did."""
+    from studio.cli import main
+
+    run = tmp_path / "run"
+    assert main(["simulate", str(ASSETS / "double_pendulum.json"), "--out", str(run), "--duration", "0.2",
+                 "--dt", str(DT), "--output-dt", str(SAMPLE), "--quiet"]) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    g = np.array(json.loads((ASSETS / "double_pendulum.json").read_text())["gravity"], dtype=float)
+    assert np.allclose(summary["gravity_m_s2"], g)
+    xml = tmp_path / "run.xml"
+    assert main(["export", str(run), "--mjcf", str(xml)]) == 0
+    m = mujoco.MjModel.from_xml_path(str(xml))
+    assert np.allclose(m.opt.gravity, g) and m.nkey == 1
+    with np.load(run / "trajectory.npz") as z:
+        N = z["N"]
+    theirs = _mujoco_run(m, load_scenario(ASSETS / "double_pendulum.json").structure, 0.2)
+    assert np.abs(theirs[0] - N[0]).max() < 1e-12
+    assert np.abs(theirs - N).max() < 1e-8 and np.abs(N[-1] - N[0]).max() > 0.05  # it falls, as ours
+
+
+def test_a_run_folder_without_gravity_exports_none(tmp_path):
+    from studio.cli import main
+
+    run = tmp_path / "free"
+    assert main(["simulate", str(ASSETS / "tbar_free.json"), "--out", str(run), "--duration", "0.05",
+                 "--quiet"]) == 0
+    assert json.loads((run / "summary.json").read_text())["gravity_m_s2"] is None
+    assert main(["export", str(run), "--mjcf", str(tmp_path / "f.xml")]) == 0
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "f.xml"))
+    assert np.allclose(m.opt.gravity, 0.0) and m.nkey == 1
