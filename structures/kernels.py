@@ -7,6 +7,15 @@ copy compiled into it. Here a kernel only ever calls kernels of this file, so ed
 the cached code of all of them (tests/test_kernel_cache.py edits the string law in a scratch copy and sees
 the change in an RK4 run; it also checks no other module of the package compiles anything).
 
+Compile time (a clean clone compiles everything on first use; ``structures.warmup`` does it ahead of use):
+each kernel compiles once per distinct argument types, so every caller passes float64/int64 arrays,
+C-contiguous and writable, and no kernel passes a literal to another (a literal is a type of its own:
+``_project`` compiled twice for the 8 in the RK4 loop); numpy conveniences that drag in a lot of library
+code are written out — the cluster solve (LAPACK's ``np.linalg.solve`` and its error messages, ~3 s) and
+array slice assignment (broadcasting checks with their messages, ~2.5 s). That took the cold compile from
+~11.8 s to ~5.4 s on two cores, and the RK4 loop with it 30-50 % faster on multi-bar clusters (the arm,
+random Class-3), the same elsewhere (benchmarks/README.md, bench_coldstart.py).
+
 The numpy-facing forms live elsewhere: ``structures.strings`` (the string law and its inverse),
 ``structures.dynamics.Dynamics`` (accelerations) and ``structures.integrate`` (steppers).
 
@@ -115,19 +124,44 @@ def _cluster_matrix(N, e0, e1, bars, g_blk, nb_c):
 
 @nb.njit(**_JIT)
 def _solve(A, r):
-    """Solve the (symmetric positive definite) cluster system A x = r; closed form for a single bar.
+    """Solve the cluster system A x = r, A = (B^T B) o G symmetric positive definite (a Schur product of
+    positive semidefinite matrices, regular as ``Dynamics._check_regular`` checks): closed form for a single
+    bar, else a Cholesky factorisation A = L L^T in a copy and two triangular solves (written out: numpy's
+    LAPACK-backed solve costs ~3 s of compile on first use, and is slower at these sizes: up to 69 bars).
 
-    Never raises: a singular or non-finite system (a run blowing up) gives NaN, which the integrators'
-    finiteness check turns into the status "diverged".
+    Never raises: a singular, indefinite or non-finite system (a run blowing up) gives NaN, which the
+    integrators' finiteness check turns into the status "diverged".
     """
-    if A.shape[0] == 1:
-        x = np.empty(1)
+    n = A.shape[0]
+    x = np.empty(n)
+    if n == 1:
         x[0] = r[0] / A[0, 0]
         return x
-    try:
-        return np.linalg.solve(A, r)
-    except Exception:  # LinAlgError: singular, or infs/NaNs in A
-        return np.full(r.shape[0], np.nan)
+    L = np.empty((n, n))
+    for j in range(n):  # L[j, :j+1], row by row (column-oriented inner products over contiguous rows)
+        for i in range(j + 1):
+            v = A[j, i]
+            for p in range(i):
+                v -= L[j, p] * L[i, p]
+            if i < j:
+                L[j, i] = v / L[i, i]
+            elif v > 0.0:
+                L[j, j] = np.sqrt(v)
+            else:  # not positive definite (or NaN): no solution to give
+                for q in range(n):
+                    x[q] = np.nan
+                return x
+    for i in range(n):  # L y = r
+        v = r[i]
+        for p in range(i):
+            v -= L[i, p] * x[p]
+        x[i] = v / L[i, i]
+    for i in range(n - 1, -1, -1):  # L^T x = y
+        v = x[i]
+        for p in range(i + 1, n):
+            v -= L[p, i] * x[p]
+        x[i] = v / L[i, i]
+    return x
 
 
 @nb.njit(**_JIT)
@@ -259,9 +293,12 @@ def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_it
 
 
 @nb.njit(**_JIT)
-def _rhs_gamma(N, Nd, gamma, use_strings, s0, s1, k, z, rho):
-    if use_strings:
-        string_gammas(N, Nd, s0, s1, k, z, rho, gamma)
+def _copy(src, dst):
+    """dst[:, :] = src for two (3, n) arrays, written out: numpy-style slice assignment compiles its
+    broadcasting checks and their error messages (about 2.5 s on first use)."""
+    for d in range(3):
+        for i in range(src.shape[1]):
+            dst[d, i] = src[d, i]
 
 
 @nb.njit(**_JIT)
@@ -290,6 +327,8 @@ def _first_switch(on, on1, gap0, val0, gap1, val1):
 
 #: branch switches of the string law located within one RK4 step at most (the step is then taken as is)
 _MAX_SWITCHES = 64
+#: Newton iterations of the projection after each RK4 step
+_PROJECT_ITERATIONS = 8
 #: regula falsi iterations locating one switch on the step's interpolant
 _LOCATE_ITERATIONS = 40
 
@@ -369,6 +408,7 @@ def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
     for j in cn:
         pinned[j] = False
     written = 0
+    project_iterations = np.int64(_PROJECT_ITERATIONS)  # a typed int, not a literal: one _project compiled
     for step in range(nsteps):
         left = dt
         h = dt
@@ -376,14 +416,14 @@ def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
         for _ in range(2 * _MAX_SWITCHES + 2):
             # one classical RK4 step of h from (N, Nd) into (N1, Nd1), pinned nodes held; the strings' branches
             # held over the stages (with use_strings), else g held (written inline: compiled once)
-            Nt[:, :] = N
-            Ndt[:, :] = Nd
+            _copy(N, Nt)
+            _copy(Nd, Ndt)
             for stage in range(4):
                 if use_strings:
                     _string_gammas_held(Nt, Ndt, s0, s1, k, z, rho, on, g)
                 _accel(Nt, Ndt, g, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch, kv[stage],
                        lam_scratch)
-                kx[stage] = Ndt
+                _copy(Ndt, kx[stage])
                 if stage < 3:
                     c = advance[stage] * h
                     for d in range(3):
@@ -407,8 +447,8 @@ def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
             if not use_strings:
                 break
             if target >= 0:  # up to the switch: take it, flip the branch, go on with the rest of the step
-                N[:, :] = N1
-                Nd[:, :] = Nd1
+                _copy(N1, N)
+                _copy(Nd1, Nd)
                 on[target] = not on[target]
                 target = -1
                 left -= h
@@ -435,14 +475,15 @@ def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
             target = j
         else:  # too many switches in one step: the last trial stands, branches as they are at its end
             _string_switches(N1, Nd1, s0, s1, k, z, rho, gap1, val1, on)
-        N[:, :] = N1
-        Nd[:, :] = Nd1
+        _copy(N1, N)
+        _copy(Nd1, Nd)
         if project:
-            err = _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, 8)
+            err = _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, project_iterations)
             if not err < bar_error_limit:
                 return step + 1, written, 2
         if out_every > 0 and (step + 1) % out_every == 0:
-            _rhs_gamma(N, Nd, g, use_strings, s0, s1, k, z, rho)
+            if use_strings:  # the sample's gamma: the law's, not the branch held over the last stage
+                string_gammas(N, Nd, s0, s1, k, z, rho, g)
             finite = True
             for d in range(3):
                 for j in range(n):

@@ -18,11 +18,11 @@ from typing import Any
 
 import viser
 
-from structures import formats, limits
+from structures import formats, limits, warmup
 from structures.model import Structure, StructureError
 
 from . import access
-from .panels import Context, edit, export, objectives, plots, simulate, structure
+from .panels import Context, edit, export, objectives, plots, simulate, structure, view
 from .session import Autosaved, Session, read_autosaves, run_settings_of
 from .text import md_text
 
@@ -54,6 +54,9 @@ class Studio:
         self.light = light
         self.token = token if token is not None else access.new_token()
         self.server = _listen(access.Gate(host, self.token), host, port, verbose)
+        # compile or load the solver now, in the background: a first Run then finds it ready (the status line
+        # says so meanwhile); the controller's modules (cvxpy) are loaded with it
+        self.warmup = warmup.start(modules=("structures.control",))
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
         self.sessions: dict[int, Session] = {}
         self.contexts: dict[int, Context] = {}
@@ -100,7 +103,7 @@ class Studio:
 
         session.notify = notify
         client.gui.add_markdown("**Tensegrity Studio** — Class-k dynamics and force-density shape control")
-        for panel in (structure, edit, objectives, simulate, plots, export):
+        for panel in (structure, edit, objectives, simulate, plots, export, view):
             panel.build(ctx)
         if self.restorable:
             self._offer_restore(ctx)

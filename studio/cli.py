@@ -417,6 +417,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         return _error(f"--out {args.out}: cannot create the folder ({exc.strerror or exc})")
     from structures.simulate import simulate  # imported here: the loop pulls in the compiled dynamics
 
+    _compile_if_cold()
     kwargs = scenario.simulate_kwargs()  # control=scenario.control_spec: closed loop when there is one
     bar, progress = _progress_bar(scenario, quiet=args.quiet)
     try:
@@ -439,6 +440,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     return 0
+
+
+def _compile_if_cold() -> None:
+    """On a cold numba cache (a clean clone, or the kernels edited) say so in one line on stderr, then compile
+    every kernel before the progress bar starts (so the cache is whole after this run, whatever it runs)."""
+    from structures import warmup
+
+    if warmup.cache_is_cold():
+        print(f"{PROG}: compiling the solver (first run only, about {warmup.COLD_COMPILE_S} s)", file=sys.stderr,
+              flush=True)
+        warmup.warm_up()
 
 
 def _with_overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
@@ -488,8 +500,8 @@ def _run_summary(scenario: Scenario, summary: dict[str, Any], files: Sequence[Pa
     closed_loop = isinstance(g("control"), dict)
     figures = [f"{label} {g(key):.3g}{unit}" for key, label, unit in (
         ("max_bar_length_error_m", "max bar-length error", " m"), ("max_pin_error_m", "max pin error", " m"),
-        ("energy_drift_relative", "relative energy drift", "")) if isinstance(g(key), (int, float))
-        and not (closed_loop and key == "energy_drift_relative")]  # the controller changes the energy
+        ("energy_drift_relative", "relative energy drift", "")) if isinstance(g(key), (int, float))]
+    # (a closed loop's summary has no drift: the controller changes the energy; see Trajectory.summary)
     if figures:
         lines.append("  " + ", ".join(figures))
     if closed_loop:
@@ -857,10 +869,13 @@ def _cmd_export(args: argparse.Namespace) -> int:
     if wants["--html"]:
         writers["html"] = _lazy("replay", "write_replay_html", "--html")
     mjcf_source: Any = structure
+    mjcf_options: dict[str, Any] = {}
     if wants["--mjcf"]:  # a scenario's model carries its gravity and its initial state (a keyframe)
         scenario = None if is_run else _export_scenario(args.source)
         writers["mjcf"] = _lazy("mjcf", "write_mjcf" if scenario is None else "write_scenario_mjcf", "--mjcf")
         mjcf_source = structure if scenario is None else scenario
+        if is_run:  # a run's model: the gravity it ran under, its first sample as the keyframe
+            mjcf_options = {"gravity": traj.gravity, "key_nodes": traj.N[0], "key_velocities": traj.Nd[0]}
         if scenario is not None and scenario.external_forces is not None:
             _warn(f"--mjcf: {args.source}'s external_forces are not in the model (MuJoCo takes constant "
                   "forces through data.xfrc_applied)")
@@ -893,7 +908,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
             _write_via_temp(targets["--html"], "--html", lambda tmp: writers["html"](traj, tmp, **playback))
             written.append(str(targets["--html"]))
         if wants["--mjcf"]:
-            _write_via_temp(targets["--mjcf"], "--mjcf", lambda tmp: writers["mjcf"](mjcf_source, tmp))
+            _write_via_temp(targets["--mjcf"], "--mjcf", lambda tmp: writers["mjcf"](mjcf_source, tmp, **mjcf_options))
             written.append(str(targets["--mjcf"]))
         if wants["--mesh"]:
             path = targets["mesh"]
