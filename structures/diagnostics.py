@@ -141,8 +141,13 @@ def _sparse_basis(Z: np.ndarray) -> list[np.ndarray]:
 def diagnose(structure: Structure, spec: ControlSpec, *, initial_nodes: np.ndarray | None = None,
              initial_velocities: np.ndarray | None = None, W: np.ndarray | None = None,
              gravity: np.ndarray | None = None, t: float = 0.0, suggest: bool = True,
-             max_candidates: int = 2000, tol: float = 1e-8) -> Diagnostics:
-    """Diagnose ``spec`` on ``structure`` at its initial state (default: reference configuration at rest)."""
+             max_candidates: int = 2000, tol: float = 1e-8, exhaustive: bool = False) -> Diagnostics:
+    """Diagnose ``spec`` on ``structure`` at its initial state (default: reference configuration at rest).
+
+    Suggested strings are screened first (:func:`_range_residuals`: a candidate that cannot even bring mu
+    into the range of Gamma, bounds aside, is never solved; :class:`_Farkas`: nor one that a certificate of
+    infeasibility already rules out); ``exhaustive=True`` solves every candidate (the reference the screen
+    is tested against: both report the same suggestions)."""
     s = structure
     dyn = Dynamics(s, W=W, gravity=gravity)
     N0 = s.N if initial_nodes is None else np.asarray(initial_nodes, float)
@@ -154,14 +159,14 @@ def diagnose(structure: Structure, spec: ControlSpec, *, initial_nodes: np.ndarr
     warnings: list[str] = []
     m, alpha = Gamma.shape
     U, sv, Vt = np.linalg.svd(Gamma)
-    rtol = max(m, alpha) * np.finfo(float).eps * (sv[0] if len(sv) else 0.0) * 1e3
-    rank = int(np.sum(sv > rtol))
+    rank = _rank(sv, Gamma.shape)
     redundant = [_combination(v, labels) for v in _sparse_basis(U[:, rank:])]
     if m > alpha:
         warnings.append(f"{m} objective rows for {alpha} strings (Section 3.4: j*h <= alpha)")
     if rank < m:
         warnings.append(f"Gamma has rank {rank} < {m} rows: the program is solvable only while mu stays in "
                         f"its range; a disturbance that moves mu out of it makes the steps infeasible")
+    warnings += _free_floating_warnings(s, spec)
     # self-stresses: null space of gamma -> N'' on every free node
     full = affine_map(ctrl.ops, N0, Nd0, s.free)
     Amat = full.A.reshape(alpha, -1).T
@@ -178,18 +183,124 @@ def diagnose(structure: Structure, spec: ControlSpec, *, initial_nodes: np.ndarr
     suggestions: list[Suggestion] = []
     anchors: list = []
     if suggest and not feasible:
-        suggestions = _suggest(ctrl, N0, Nd0, Gamma, mu, t, max_candidates, tol)
+        Z = None if exhaustive else U[:, rank:]
+        suggestions = _suggest(ctrl, N0, Gamma, mu, max_candidates, tol, Z)
         if not suggestions:
-            anchors = suggest_anchor_strings(ctrl, N0, Gamma, mu, tol)
+            anchors = suggest_anchor_strings(ctrl, N0, Gamma, mu, tol, exhaustive=exhaustive)
     return Diagnostics(m, alpha, rank, redundant, stresses, feasible, res, f"{status} ({solver_status})",
                        unmet, suggestions, anchors, labels, sv, warnings, tuple(s.labels))
 
 
-def _string_column(ctrl: Controller, N: np.ndarray, B: np.ndarray, A: np.ndarray, a: int, b: int | None,
+def _free_floating_warnings(s: Structure, spec: ControlSpec) -> list[str]:
+    """Position objectives on a structure with nothing pinned: its strings and bars are internal forces,
+    which cancel in pairs (Newton's third law), so no gamma accelerates its centre of mass; targets (or a
+    deployment) that move the centre of mass cannot be reached. The 2D T-bar of Sec. 3.7 floats free and
+    its symmetric targets are fine: a warning, not a refusal."""
+    if len(s.pinned) or not any(o.kind == "position" for o in spec.objectives):
+        return []
+    return ["nothing is pinned: the structure floats free, and its strings' forces cancel in pairs, so no "
+            "gamma can move its centre of mass; targets that move it (a deployment does) cannot be reached: "
+            "pin a node (e.g. n1) first"]
+
+
+#: ``_feasible`` accepts gamma when ||G gamma - mu|| <= LP_RTOL max(1, ||mu||).
+LP_RTOL = 1e-7
+
+
+def _screen_tol(mu: np.ndarray) -> float:
+    """The residual above which a candidate cannot pass :func:`_feasible` (twice its acceptance bound, a
+    margin for the rounding of the screen), m/s^2."""
+    return 2.0 * LP_RTOL * max(1.0, float(np.linalg.norm(mu)))
+
+
+def _range_residuals(Z: np.ndarray, mu: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(c,) for each new column c_i of ``cols`` (m, c): min over gamma, t of ||Gamma gamma + c_i t - mu||,
+    bounds aside: a lower bound on any residual with the column added (m/s^2), by a rank-one update.
+
+    ``Z`` (m, k) is an orthonormal basis of the left null space of Gamma; r = Z^T mu is what Gamma cannot
+    reach and w = Z^T c_i what the new column reaches of it, so the residual is ||r||^2 - (w.r)^2 / ||w||^2.
+    No solve per candidate: O(m k) each."""
+    r = Z.T @ mu
+    W = Z.T @ cols
+    ww = np.einsum("kc,kc->c", W, W)
+    wr = W.T @ r
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = np.where(ww > 0.0, wr**2 / ww, 0.0)
+    return np.sqrt(np.maximum(float(r @ r) - gain, 0.0))
+
+
+def _span_residual(Z: np.ndarray, mu: np.ndarray, cols: np.ndarray) -> float:
+    """min over t of ||Z^T (cols t - mu)||: :func:`_range_residuals` for several columns added together."""
+    W, r = Z.T @ cols, Z.T @ mu
+    t = np.linalg.lstsq(W, r, rcond=None)[0]
+    return float(np.linalg.norm(W @ t - r))
+
+
+class _Farkas:
+    """Certificates that no gamma >= lo solves G gamma = mu (Farkas's lemma), kept to screen candidates.
+
+    A y with G^T y >= 0 and y.b < 0, b = mu - G lo, proves it: y.(G gamma - mu) = y.G (gamma - lo) - y.b > 0.
+    For new columns C (force densities t >= lo_c) with C^T y >= 0 it bounds every residual from below:
+    ||G gamma + C t - mu|| >= -y.(b - C lo_c) for unit y, m/s^2. A y found for a program with more columns
+    serves every other (G^T y >= 0 holds among them). Only without upper bounds (``enabled``); each y comes
+    from one small LP (min y.b s.t. G^T y >= 0, |y_i| <= 1)."""
+
+    MOST = 12  # certificates kept: each costs an LP, and the first few screen most of what they can
+
+    def __init__(self, Gamma: np.ndarray, mu: np.ndarray, lo: np.ndarray, hi: np.ndarray | None):
+        self.enabled = hi is None and len(mu) > 0
+        self.mu = mu
+        self.b0 = mu - Gamma @ lo
+        self.Y = np.zeros((0, len(mu)))
+
+    def bound(self, cols: np.ndarray, lo_c: float) -> np.ndarray:
+        """(c,) lower bounds of the residual with each column of ``cols`` (m, c) added alone."""
+        if not len(self.Y):
+            return np.zeros(cols.shape[1])
+        proj = self.Y @ cols  # (k, c)
+        gap = -(self.Y @ self.b0)[:, None] + proj * lo_c
+        return np.max(np.where(proj >= 0.0, gap, 0.0), axis=0).clip(min=0.0)
+
+    def bound_all(self, cols: np.ndarray, lo_c: float) -> float:
+        """Lower bound of the residual with every column of ``cols`` (m, p) added together."""
+        if not len(self.Y):
+            return 0.0
+        proj = self.Y @ cols
+        gap = -(self.Y @ self.b0) + proj.sum(axis=1) * lo_c
+        return float(np.max(np.where(np.all(proj >= 0.0, axis=1), gap, 0.0), initial=0.0))
+
+    def learn(self, G: np.ndarray, lo: np.ndarray) -> None:
+        """Look for a certificate of the program G gamma = mu, gamma >= lo (G: Gamma and new columns)."""
+        if not self.enabled or len(self.Y) >= self.MOST:
+            return
+        from scipy.optimize import linprog
+
+        b = self.mu - G @ lo
+        res = linprog(b, A_ub=-G.T, b_ub=np.zeros(G.shape[1]), bounds=[(-1.0, 1.0)] * len(b), method="highs")
+        if res.status != 0 or res.fun >= -LP_RTOL * max(1.0, float(np.linalg.norm(b))):
+            return
+        y = res.x / np.linalg.norm(res.x)
+        if np.min(G.T @ y) < -1e-12 * max(1.0, float(np.abs(G).max())):
+            return  # not clean enough to prove anything
+        self.Y = np.vstack([self.Y, y])
+
+
+def _constraint_system(ctrl: Controller, N: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bar vectors B (3, bars) at N and the pseudo-inverse of the bar-constraint matrix
+    A = (B^T B) * G (one factorisation for every candidate string; lstsq's cut-off)."""
+    ops = ctrl.ops
+    B = N[:, ops.e1] - N[:, ops.e0]
+    if not len(ops.act):
+        return B, np.zeros((0, 0))
+    A = (B.T @ B) * ops.G
+    return B, np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape))
+
+
+def _string_column(ctrl: Controller, N: np.ndarray, B: np.ndarray, A_pinv: np.ndarray, a: int, b: int | None,
                    point: np.ndarray | None) -> np.ndarray:
     """(m,) the column of Gamma a new string from node a to node b, or to the fixed ``point`` (an anchor),
     would add: the affine map's column for it (the mass matrix does not change). An anchor is a pinned end,
-    so its rows of M^-1 and of H vanish."""
+    so its rows of M^-1 and of H vanish. ``A_pinv`` from :func:`_constraint_system`."""
     ops, nodes = ctrl.ops, ctrl.nodes
     end = N[:, b] if b is not None else point
     sv = end - N[:, a]
@@ -198,35 +309,57 @@ def _string_column(ctrl: Controller, N: np.ndarray, B: np.ndarray, A: np.ndarray
     col = sv[:, None] * (ops.Minv[a] - Minv_b)[None, nodes]  # s (x) Ds: the string's own pull
     if len(ops.act):
         r = (B.T @ sv) * (H_b - ops.H[:, a])
-        lam = np.linalg.lstsq(A, r, rcond=None)[0]
+        lam = A_pinv @ r
         col = col + B @ (lam[:, None] * ops.H[:, nodes])
     return ctrl.columns(col[None], N)[:, 0]
 
 
-def _suggest(ctrl: Controller, N: np.ndarray, Nd: np.ndarray, Gamma: np.ndarray, mu: np.ndarray, t: float,
-             max_candidates: int, tol: float) -> list[Suggestion]:
-    """Try each node pair not yet joined (at least one end free) as a new string (one small solve each).
-    Returns those that make the program feasible, best first."""
+def _suggest(ctrl: Controller, N: np.ndarray, Gamma: np.ndarray, mu: np.ndarray, max_candidates: int,
+             tol: float, Z: np.ndarray | None = None) -> list[Suggestion]:
+    """Try each node pair not yet joined (at least one end free) as a new string. With ``Z`` (the left null
+    space of Gamma) a pair is solved (one small LP) only if the rank-one screen and the certificates found
+    so far (:class:`_Farkas`) leave it a chance. Returns those that make the program feasible, best first."""
     s = ctrl.structure
-    ops = ctrl.ops
     joined = {tuple(sorted(p)) for p in np.vstack([s.bars, s.strings]).tolist()}
     pm = s.pinned_mask
     pairs = [(a, b) for a in range(s.n) for b in range(a + 1, s.n)
              if (a, b) not in joined and not (pm[a] and pm[b])]
-    pairs = pairs[:max_candidates]
-    B = N[:, ops.e1] - N[:, ops.e0]
-    A = (B.T @ B) * ops.G if len(ops.act) else np.zeros((0, 0))
+    pairs = [(a, b) for a, b in pairs[:max_candidates] if np.linalg.norm(N[:, b] - N[:, a]) >= 1e-9]
+    if not pairs:
+        return []
+    B, A_pinv = _constraint_system(ctrl, N)
+    cols = np.column_stack([_string_column(ctrl, N, B, A_pinv, a, b, None) for a, b in pairs])
+    thr = _screen_tol(mu)
+    chance = np.ones(len(pairs), bool) if Z is None else _range_residuals(Z, mu, cols) <= thr
     lo_ext, hi_ext = _bounds_plus(ctrl, 1)
+    farkas = None if Z is None else _Farkas(Gamma, mu, ctrl.lo, ctrl.hi)
+    if farkas is not None:
+        farkas.learn(Gamma, ctrl.lo)
     out = []
-    for a, b in pairs:
-        length = float(np.linalg.norm(N[:, b] - N[:, a]))
-        if length < 1e-9:
-            continue
-        G2 = np.column_stack([Gamma, _string_column(ctrl, N, B, A, a, b, None)])
+    for i in np.flatnonzero(chance):
+        if farkas is not None and farkas.bound(cols[:, [i]], lo_ext[-1])[0] > thr:
+            continue  # proved infeasible by a certificate found before
+        a, b = pairs[i]
+        G2 = np.column_stack([Gamma, cols[:, i]])
         g, ok = _feasible(G2, mu, lo_ext, hi_ext)
         if ok:
-            out.append(Suggestion((a, b), float(np.linalg.norm(G2 @ g - mu)), length))
+            out.append(Suggestion((a, b), float(np.linalg.norm(G2 @ g - mu)),
+                                  float(np.linalg.norm(N[:, b] - N[:, a]))))
+        elif farkas is not None:
+            farkas.learn(G2, lo_ext)
     return sorted(out, key=lambda x: (x.residual > tol, x.length))
+
+
+def _lowest(score, bounds: np.ndarray, keys: list, count: int) -> list[tuple[float, Any]]:
+    """The ``count`` lowest (score(i), keys[i]), sorted, computing score(i) only while it can still place:
+    candidates in increasing order of ``bounds`` (each a lower bound of its score), stopping once ``count``
+    scores are found below the next bound. Exact, as sorting every score would be."""
+    got: list[tuple[float, Any]] = []
+    for i in np.argsort(bounds, kind="stable"):
+        if len(got) >= count and sorted(got)[count - 1][0] < bounds[i]:
+            break
+        got.append((score(i), keys[i]))
+    return sorted(got)[:count]
 
 
 def anchor_points(N: np.ndarray, margin: float = 0.5) -> np.ndarray:
@@ -246,39 +379,73 @@ def anchor_points(N: np.ndarray, margin: float = 0.5) -> np.ndarray:
 
 
 def suggest_anchor_strings(ctrl: Controller, N: np.ndarray, Gamma: np.ndarray, mu: np.ndarray,
-                           tol: float = 1e-8, pairs_of: int = 12, most: int = 6) -> list[tuple[tuple[int, tuple], ...]]:
+                           tol: float = 1e-8, pairs_of: int = 12, most: int = 6, *,
+                           exhaustive: bool = False) -> list[tuple[tuple[int, tuple], ...]]:
     """When no string between existing nodes helps: strings from free nodes to new fixed anchors
     (:func:`anchor_points`), one or, failing that, two at a time (from the ``pairs_of`` singles that reduce
     the soft residual most) — the thesis's fix for the D-bar (Sec. 3.8). Returns up to ``most`` sets, each a
-    tuple of (node, anchor point (3,)) strings, that make the program feasible, shortest first."""
+    tuple of (node, anchor point (3,)) strings, that make the program feasible, shortest first.
+
+    Screened (unless ``exhaustive``): a candidate is solved only if :func:`_range_residuals` and the
+    certificates found so far (:class:`_Farkas`) leave it a chance, singles are solved shortest first until
+    ``most`` are found, and the soft residuals that rank the singles are computed only while they can still
+    rank among the ``pairs_of`` best (:func:`_lowest`); the result is the same as solving every one."""
     from .control import bounded_least_squares
 
     s = ctrl.structure
-    ops = ctrl.ops
-    B = N[:, ops.e1] - N[:, ops.e0]
-    A = (B.T @ B) * ops.G if len(ops.act) else np.zeros((0, 0))
+    B, A_pinv = _constraint_system(ctrl, N)
     cands = [(int(a), tuple(float(v) for v in p)) for a in s.free for p in anchor_points(N)]
-    cols = {c: _string_column(ctrl, N, B, A, c[0], None, np.array(c[1])) for c in cands}
+    if not cands:
+        return []
+    cols = np.column_stack([_string_column(ctrl, N, B, A_pinv, c[0], None, np.array(c[1])) for c in cands])
+    Z = None if exhaustive else _left_null(Gamma)
+    bound = np.zeros(len(cands)) if Z is None else _range_residuals(Z, mu, cols)
+    thr = _screen_tol(mu)
     found: list[tuple[float, tuple]] = []
     lo1, hi1 = _bounds_plus(ctrl, 1)
-    scored = []
-    for c in cands:
-        G2 = np.column_stack([Gamma, cols[c]])
-        g, ok = _feasible(G2, mu, lo1, hi1)
-        if ok:
-            found.append((_length(N, [c]), (c,)))
-        else:
-            x, _ = bounded_least_squares(G2, mu, np.ones(len(mu)), 1e-9, lo1, hi1)
-            scored.append((float(np.linalg.norm(G2 @ x - mu)), c))
+    farkas = None if exhaustive else _Farkas(Gamma, mu, ctrl.lo, ctrl.hi)
+    if farkas is not None:
+        farkas.learn(Gamma, ctrl.lo)
+    # shortest first (the order reported): once ``most`` singles are feasible no longer one can place
+    for length, i in sorted((_length(N, [c]), i) for i, c in enumerate(cands)):
+        if not exhaustive and len(found) >= most:
+            break
+        if bound[i] > thr or (farkas is not None and farkas.bound(cols[:, [i]], lo1[-1])[0] > thr):
+            continue
+        G2 = np.column_stack([Gamma, cols[:, i]])
+        if _feasible(G2, mu, lo1, hi1)[1]:
+            found.append((length, (cands[i],)))
+        elif farkas is not None:
+            farkas.learn(G2, lo1)
     if not found:
+        def soft_residual(i: int) -> float:
+            G2 = np.column_stack([Gamma, cols[:, i]])
+            x, _ = bounded_least_squares(G2, mu, np.ones(len(mu)), 1e-9, lo1, hi1)
+            return float(np.linalg.norm(G2 @ x - mu))
+
+        if farkas is not None:  # the certificates bound the soft residuals too
+            bound = np.maximum(bound, farkas.bound(cols, lo1[-1]))
+        best = [i for _, i in _lowest(soft_residual, bound, list(range(len(cands))), pairs_of)]
         lo2, hi2 = _bounds_plus(ctrl, 2)
-        best = [c for _, c in sorted(scored)[:pairs_of]]
-        for i in range(len(best)):
-            for j in range(i + 1, len(best)):
-                G3 = np.column_stack([Gamma, cols[best[i]], cols[best[j]]])
-                if _feasible(G3, mu, lo2, hi2)[1]:
-                    found.append((_length(N, [best[i], best[j]]), (best[i], best[j])))
+        for x, i in enumerate(best):
+            for j in best[x + 1:]:
+                pair = cols[:, [i, j]]
+                if Z is not None and (_span_residual(Z, mu, pair) > thr or farkas.bound_all(pair, lo2[-1]) > thr):
+                    continue
+                if _feasible(np.column_stack([Gamma, pair]), mu, lo2, hi2)[1]:
+                    found.append((_length(N, [cands[i], cands[j]]), (cands[i], cands[j])))
     return [f for _, f in sorted(found)[:most]]
+
+
+def _left_null(Gamma: np.ndarray) -> np.ndarray:
+    """(m, k) orthonormal basis of the left null space of Gamma (the rank rule of :func:`diagnose`)."""
+    U, sv, _ = np.linalg.svd(Gamma)
+    return U[:, _rank(sv, Gamma.shape):]
+
+
+def _rank(sv: np.ndarray, shape: tuple[int, ...]) -> int:
+    """Numerical rank from singular values ``sv`` of a matrix of ``shape``."""
+    return int(np.sum(sv > max(shape) * np.finfo(float).eps * (sv[0] if len(sv) else 0.0) * 1e3))
 
 
 def _length(N: np.ndarray, strings) -> float:
@@ -302,4 +469,4 @@ def _feasible(G: np.ndarray, mu: np.ndarray, lo: np.ndarray, hi: np.ndarray | No
     if res.status != 0:
         return np.zeros(G.shape[1]), False
     g = res.x
-    return g, bool(np.linalg.norm(G @ g - mu) <= 1e-7 * max(1.0, float(np.linalg.norm(mu))))
+    return g, bool(np.linalg.norm(G @ g - mu) <= LP_RTOL * max(1.0, float(np.linalg.norm(mu))))
