@@ -3,10 +3,18 @@ line-segments object, the objectives' targets as a ghost. No physics here: posit
 
 Per frame the view sends only arrays (bar positions, orientations and lengths; node positions; string end
 points and colours), in one atomic update.
+
+Picking: one scene-wide click handler resolves each click from its ray (:func:`pick`): the nearest node
+the ray passes within reach of, else the nearest bar, else the string it passes closest to, else nothing
+(empty space). viser may deliver one click to several meshes and its ``instance_index`` may be None, so no
+mesh carries a click handler of its own. Sizes follow the design (:func:`member_sizes`): nodes a fraction of
+the bounding-box diagonal and always thicker than the bars, which are thicker than the strings' lines.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -23,13 +31,20 @@ from structures.export.colors import (
 )
 from structures.model import Structure
 
-__all__ = ["StructureView", "bar_frames", "viser_rgb", "SELECTED"]
+__all__ = ["StructureView", "bar_frames", "viser_rgb", "SELECTED", "Sizes", "member_sizes", "pick",
+           "ray_point_distance", "ray_segment_distance", "label_points"]
 
 SELECTED = np.array([255, 196, 0], dtype=np.uint8)  # selected nodes and members: amber
-NODE_RADIUS = 0.035  # m
-PICK_RADIUS = 0.02  # m: the see-through cylinders that make strings clickable
+NODE_FRACTION = 0.015  # node radius, as a fraction of the design's bounding-box diagonal
+MIN_NODE_RADIUS = 0.01  # m
+BAR_FRACTION = 0.005  # the bars' visible minimum radius, as a fraction of the diagonal
 MIN_BAR_RADIUS = 0.015  # m, the visible minimum
+NODE_OVER_BAR = 2.0  # a node's radius is at least this many times the thickest drawn bar's
+PINNED_SCALE = 1.8  # pinned nodes are drawn (and picked) this much larger
 STRING_WIDTH = 2.5  # px
+#: px: how far from its outline a click still takes a node, a bar, a string (a string is STRING_WIDTH wide)
+REACH_PX = {"node": 6.0, "bar": 3.0, "string": 5.0}
+DEFAULT_PIXEL_ANGLE = 1e-3  # rad per pixel when the client's camera is not known yet
 
 
 def _unit_cylinder(segments: int = 14) -> tuple[np.ndarray, np.ndarray]:
@@ -57,19 +72,122 @@ def bar_frames(N: np.ndarray, bars: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     return 0.5 * (a + b), q, L
 
 
+@dataclasses.dataclass(frozen=True)
+class Sizes:
+    """What the view draws and picks, m: node radii (n,) (pinned ones larger) and bar radii (beta,)."""
+
+    node: np.ndarray
+    bar: np.ndarray
+
+
+def member_sizes(s: Structure) -> Sizes:
+    """Radii sized to the design (its reference shape's bounding-box diagonal d): bars at least
+    max(:data:`MIN_BAR_RADIUS`, :data:`BAR_FRACTION` d) (their own radius when larger), nodes
+    max(:data:`NODE_FRACTION` d, :data:`NODE_OVER_BAR` x the thickest bar), pinned ones :data:`PINNED_SCALE`
+    larger, so a node is always the larger target where it meets its bars."""
+    d = float(np.linalg.norm(np.ptp(s.N, axis=1))) if s.n else 1.0
+    bar = np.maximum(np.asarray(s.bar_radius, dtype=float), max(MIN_BAR_RADIUS, BAR_FRACTION * d))
+    r = max(NODE_FRACTION * d, MIN_NODE_RADIUS, NODE_OVER_BAR * float(bar.max(initial=0.0)))
+    node = np.where(s.pinned_mask, PINNED_SCALE * r, r)
+    return Sizes(node=node, bar=bar)
+
+
+def ray_point_distance(o: np.ndarray, d: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (k,) from the ray o + t d (t >= 0; o (3,), d (3,) unit) to points P (k, 3), and the ray
+    parameter t (k,) (the depth along the ray, m) of the closest approach."""
+    t = np.maximum((P - o) @ d, 0.0)
+    return np.linalg.norm(o + t[:, None] * d - P, axis=1), t
+
+
+def ray_segment_distance(o: np.ndarray, d: np.ndarray, A: np.ndarray, B: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (k,) from the ray o + t d (t >= 0, d unit) to the segments A-B (k, 3 each), and the ray's t
+    (k,) at the closest approach: the unconstrained closest points of two lines, then the segment's
+    parameter clamped to [0, 1] and the ray's to t >= 0, each re-solved for the other's value."""
+    v = B - A
+    w = o - A
+    b = v @ d
+    c = np.einsum("ij,ij->i", v, v)
+    dd = w @ d
+    e = np.einsum("ij,ij->i", v, w)
+    den = c - b * b  # |d| = 1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sc = np.where(den > 1e-12 * np.maximum(c, 1e-30), (e - b * dd) / den, 0.0)
+    sc = np.clip(sc, 0.0, 1.0)
+    t = np.maximum(sc * b - dd, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sc = np.clip(np.where(c > 0, (e + t * b) / c, 0.0), 0.0, 1.0)
+    t = np.maximum(sc * b - dd, 0.0)
+    Q = A + sc[:, None] * v
+    return np.linalg.norm(o + t[:, None] * d - Q, axis=1), t
+
+
+def pick(o, d, N: np.ndarray, s: Structure, sizes: Sizes, pixel_angle: float = DEFAULT_PIXEL_ANGLE
+         ) -> tuple[str, int] | None:
+    """What a click along the ray o + t d aims at, for the design ``s`` drawn at N (3, n) with ``sizes``:
+    ("node", i), ("bar", i), ("string", j) or None (empty space).
+
+    A node, bar or string is within reach when the ray passes within its radius (strings: none) plus
+    :data:`REACH_PX` pixels (``pixel_angle`` rad per pixel, times the depth). Nodes come first, then bars,
+    then strings, as a user aims (a node sits at its bars' ends, strings cross bars): among the reached
+    nodes or bars the nearest to the camera, among strings the one the ray passes closest to (in pixels)."""
+    o = np.asarray(o, dtype=float)
+    d = np.asarray(d, dtype=float)
+    nd = float(np.linalg.norm(d))
+    if not (np.all(np.isfinite(o)) and np.all(np.isfinite(d)) and nd > 0) or s.n == 0:
+        return None
+    d = d / nd
+    P = np.asarray(N, dtype=float).T
+    px = max(float(pixel_angle), 1e-9)
+    dist, t = ray_point_distance(o, d, P)
+    hit = dist <= sizes.node + REACH_PX["node"] * px * t
+    if hit.any():
+        return "node", int(np.flatnonzero(hit)[np.argmin(t[hit])])
+    for kind, members, radius in (("bar", s.bars, sizes.bar), ("string", s.strings, 0.0)):
+        if len(members) == 0:
+            continue
+        dist, t = ray_segment_distance(o, d, P[members[:, 0]], P[members[:, 1]])
+        reach = radius + REACH_PX[kind] * px * np.maximum(t, 1e-9)
+        hit = dist <= reach
+        if hit.any():
+            idx = np.flatnonzero(hit)
+            key = t[idx] if kind == "bar" else (dist[idx] - radius) / np.maximum(px * t[idx], 1e-12)
+            return kind, int(idx[np.argmin(key)])
+    return None
+
+
+def label_points(s: Structure, N: np.ndarray) -> np.ndarray:
+    """(n + beta + alpha, 3) where the labels go: node positions, then bar and string midpoints."""
+    P = np.asarray(N, dtype=float).T
+    mids = [0.5 * (P[m[:, 0]] + P[m[:, 1]]) for m in (s.bars, s.strings) if len(m)]
+    return np.concatenate([P, *mids]) if mids else P
+
+
 class StructureView:
-    """The scene objects of one design under ``name`` in a viser scene (a client's own scene)."""
+    """The scene objects of one design under ``name`` in a viser scene (a client's own scene).
+
+    ``on_*_click(cb)`` set what a click on a node, bar or string (index, 0-based) or on empty space does;
+    ``frame_listeners`` are called with the node positions (3, n) of every frame shown (the view panel's
+    follow mode); ``set_labels`` shows the labels n1.., b1.., s1.."""
 
     def __init__(self, scene, name: str = "/design"):
         self.scene = scene
         self.name = name
         self.structure: Structure | None = None
-        self.bars = self.nodes = self.strings = self.ghost = self.string_pick = None
+        self.bars = self.nodes = self.strings = self.ghost = None
+        self.sizes: Sizes | None = None
+        self.N: np.ndarray | None = None  # (3, n) the positions drawn last (what a click is resolved against)
         self._cyl = _unit_cylinder()
         self._sph = _unit_sphere()
         self._on_node: Callable[[int], None] | None = None
         self._on_bar: Callable[[int], None] | None = None
         self._on_string: Callable[[int], None] | None = None
+        self._on_empty: Callable[[], None] | None = None
+        self.frame_listeners: list[Callable[[np.ndarray], None]] = []
+        self.labels_on = False
+        self._labels: list = []
+        self._ghost_count = np.zeros(0)
+        scene.on_click()(self._clicked)
 
     # -- callbacks ---------------------------------------------------------------------------------------
     def on_node_click(self, cb: Callable[[int], None]) -> None:
@@ -81,46 +199,57 @@ class StructureView:
     def on_string_click(self, cb: Callable[[int], None]) -> None:
         self._on_string = cb
 
+    def on_empty_click(self, cb: Callable[[], None]) -> None:
+        self._on_empty = cb
+
+    def aimed(self, ray_origin, ray_direction, pixel_angle: float = DEFAULT_PIXEL_ANGLE) -> tuple[str, int] | None:
+        """What a click along this ray picks in the frame shown last (see :func:`pick`)."""
+        s, N, sizes = self.structure, self.N, self.sizes
+        if s is None or N is None or sizes is None:
+            return None
+        return pick(ray_origin, ray_direction, N, s, sizes, pixel_angle)
+
+    def _clicked(self, event) -> None:
+        """The scene-wide click: resolve it to one item (or empty space) and call its callback."""
+        try:
+            cam = event.client.camera
+            pixel_angle = float(cam.fov) / max(int(cam.image_height), 1)
+        except (AssertionError, AttributeError, TypeError, ValueError):  # the camera has not reported yet
+            pixel_angle = DEFAULT_PIXEL_ANGLE
+        if not (math.isfinite(pixel_angle) and pixel_angle > 0):
+            pixel_angle = DEFAULT_PIXEL_ANGLE
+        hit = self.aimed(event.ray_origin, event.ray_direction, pixel_angle)
+        if hit is None:
+            if self._on_empty is not None:
+                self._on_empty()
+            return
+        cb = {"node": self._on_node, "bar": self._on_bar, "string": self._on_string}[hit[0]]
+        if cb is not None:
+            cb(hit[1])
+
     # -- building ----------------------------------------------------------------------------------------
     def _rebuild(self, s: Structure, N: np.ndarray) -> None:
-        for h in (self.bars, self.nodes, self.strings, self.ghost, self.string_pick):
-            if h is not None:
-                h.remove()
-        self.bars = self.nodes = self.strings = self.ghost = self.string_pick = None
+        self._remove_objects()
         self.structure = s
+        self.sizes = member_sizes(s)
         if s.beta:
             mid, q, L = bar_frames(N, s.bars)
-            r = np.maximum(s.bar_radius, MIN_BAR_RADIUS)
+            r = self.sizes.bar
             self.bars = self.scene.add_batched_meshes_simple(
                 f"{self.name}/bars", self._cyl[0], self._cyl[1], batched_wxyzs=q, batched_positions=mid,
                 batched_scales=np.column_stack([r, r, L]).astype(np.float32),
                 batched_colors=viser_rgb(np.tile(BAR, (s.beta, 1))), lod="off")
-            self.bars.on_click(lambda e: self._on_bar and self._on_bar(int(e.instance_index)))
         self.nodes = self.scene.add_batched_meshes_simple(
             f"{self.name}/nodes", self._sph[0], self._sph[1],
             batched_wxyzs=np.tile([1.0, 0, 0, 0], (s.n, 1)), batched_positions=N.T,
-            batched_scales=self._node_scales(s), batched_colors=viser_rgb(self._node_colors(s, ())), lod="off")
-        self.nodes.on_click(lambda e: self._on_node and self._on_node(int(e.instance_index)))
+            batched_scales=self.sizes.node.astype(np.float32), batched_colors=viser_rgb(self._node_colors(s, ())),
+            lod="off")
         if s.alpha:
-            # line segments cannot be clicked: a see-through batched cylinder per string takes the clicks
-            mid, q, L = bar_frames(N, s.strings)
-            self.string_pick = self.scene.add_batched_meshes_simple(
-                f"{self.name}/string_pick", self._cyl[0], self._cyl[1], batched_wxyzs=q, batched_positions=mid,
-                batched_scales=self._pick_scales(L), batched_colors=np.tile(SLACK, (s.alpha, 1)), opacity=0.0,
-                lod="off", cast_shadow=False, receive_shadow=False)
-            self.string_pick.on_click(lambda e: self._on_string and self._on_string(int(e.instance_index)))
             self.strings = self.scene.add_line_segments(
                 f"{self.name}/strings", self._string_points(s, N), viser_rgb(np.tile(SLACK, (s.alpha, 2, 1))),
                 thickness=STRING_WIDTH, thickness_units="screen")
-
-    @staticmethod
-    def _pick_scales(L: np.ndarray) -> np.ndarray:
-        r = np.full(len(L), PICK_RADIUS)
-        return np.column_stack([r, r, np.maximum(L - 2.5 * NODE_RADIUS, 1e-3)]).astype(np.float32)
-
-    @staticmethod
-    def _node_scales(s: Structure) -> np.ndarray:
-        return np.where(s.pinned_mask, 1.8 * NODE_RADIUS, NODE_RADIUS).astype(np.float32)
+        if self.labels_on:
+            self._add_labels(s, N)
 
     @staticmethod
     def _node_colors(s: Structure, selected: Sequence[int]) -> np.ndarray:
@@ -134,6 +263,31 @@ class StructureView:
     def _string_points(s: Structure, N: np.ndarray) -> np.ndarray:
         return np.stack([N[:, s.strings[:, 0]].T, N[:, s.strings[:, 1]].T], axis=1).astype(np.float32)
 
+    # -- labels ------------------------------------------------------------------------------------------
+    def set_labels(self, on: bool) -> None:
+        """Show (or remove) the labels n1.., b1.., s1.. at the nodes and the members' midpoints."""
+        self.labels_on = bool(on)
+        if not on:
+            self._remove_labels()
+        elif self.structure is not None and self.N is not None and not self._labels:
+            self._add_labels(self.structure, self.N)
+
+    def _add_labels(self, s: Structure, N: np.ndarray) -> None:
+        self._remove_labels()
+        texts = list(s.labels) + [f"b{i + 1}" for i in range(s.beta)] + [f"s{j + 1}" for j in range(s.alpha)]
+        for text, p in zip(texts, label_points(s, N)):
+            self._labels.append(self.scene.add_label(f"{self.name}/labels/{text}", text, position=p,
+                                                     font_screen_scale=0.7, anchor="bottom-left"))
+
+    def _move_labels(self, s: Structure, N: np.ndarray) -> None:
+        for h, p in zip(self._labels, label_points(s, N)):
+            h.position = p
+
+    def _remove_labels(self) -> None:
+        for h in self._labels:
+            h.remove()
+        self._labels = []
+
     # -- per frame ---------------------------------------------------------------------------------------
     def show(self, s: Structure, N: np.ndarray, tension: np.ndarray | None = None, vmax: float = 1.0, *,
              selected_nodes: Sequence[int] = (), selected_bars: Sequence[int] = (),
@@ -141,9 +295,9 @@ class StructureView:
              pickable: bool = True) -> None:
         """Draw ``s`` at node positions N (3, n), strings coloured by tension (alpha,) N over [0, vmax];
         selected nodes and members highlighted; ``reference`` (3, n) target positions (NaN = none) as a
-        ghost. Rebuilds the scene objects only when the topology changed. ``pickable`` False hides the strings'
-        click targets and skips moving them (during playback: a third of the frame's cost on the server and
-        a slower page under software rendering; the next still frame brings them back)."""
+        ghost. Rebuilds the scene objects only when the topology changed. ``pickable`` False marks a
+        playback frame: the labels (if shown) stay hidden until the next still frame (moving 100 labels a
+        frame costs more than the rest of the frame)."""
         if self.structure is not s:
             if (self.structure is None or self.structure.n != s.n or self.structure.beta != s.beta
                     or self.structure.alpha != s.alpha or not np.array_equal(self.structure.bars, s.bars)
@@ -151,10 +305,14 @@ class StructureView:
                     or self.structure.pinned != s.pinned or not np.array_equal(self.structure.bar_radius,
                                                                                 s.bar_radius)):
                 self._rebuild(s, N)
+            else:  # same topology, maybe another size (a preset's parameter): sizes follow the design
+                self.sizes = member_sizes(s)
+                self.nodes.batched_scales = self.sizes.node.astype(np.float32)
             self.structure = s
+        self.N = np.array(N, dtype=float)
         if self.bars is not None:
             mid, q, L = bar_frames(N, s.bars)
-            r = np.maximum(s.bar_radius, MIN_BAR_RADIUS)
+            r = self.sizes.bar
             self.bars.batched_positions = mid.astype(np.float32)
             self.bars.batched_wxyzs = q.astype(np.float32)
             self.bars.batched_scales = np.column_stack([r, r, L]).astype(np.float32)
@@ -166,18 +324,29 @@ class StructureView:
         self.nodes.batched_colors = viser_rgb(self._node_colors(s, selected_nodes))
         if self.strings is not None:
             self.strings.points = self._string_points(s, N)
-            if self.string_pick.visible != pickable:  # hidden while playing: no picking, no drawing cost
-                self.string_pick.visible = pickable
-            if pickable:
-                mid, q, L = bar_frames(N, s.strings)
-                self.string_pick.batched_positions = mid.astype(np.float32)
-                self.string_pick.batched_wxyzs = q.astype(np.float32)
-                self.string_pick.batched_scales = self._pick_scales(L)
             cols = tension_colors(np.zeros(s.alpha) if tension is None else tension, vmax)
             if len(selected_strings):
                 cols[list(selected_strings)] = SELECTED
             self.strings.colors = np.repeat(viser_rgb(cols)[:, None, :], 2, axis=1)
         self._show_reference(reference, N)
+        self._show_labels(s, N, pickable)
+        for listener in list(self.frame_listeners):
+            try:
+                listener(self.N)
+            except Exception:  # noqa: BLE001 - a view aid must never stop the drawing (or the playback)
+                pass
+
+    def _show_labels(self, s: Structure, N: np.ndarray, still: bool) -> None:
+        if not self.labels_on:
+            return
+        if not still:
+            if self._labels:
+                self._remove_labels()
+            return
+        if self._labels:
+            self._move_labels(s, N)
+        else:
+            self._add_labels(s, N)
 
     def _show_reference(self, reference: np.ndarray | None, N: np.ndarray) -> None:
         """The targets: for each node with a targeted coordinate, its position with those coordinates
@@ -188,22 +357,30 @@ class StructureView:
             return
         mask = np.isfinite(reference).any(axis=0)
         pts = np.where(np.isfinite(reference), reference, N)[:, mask].T.astype(np.float32)
+        radius = 0.7 * float(self.sizes.node.min())  # a ghost inside a node's own size
         if self.ghost is None or len(self._ghost_count) != len(pts):
             if self.ghost is not None:
                 self.ghost.remove()
             self.ghost = self.scene.add_batched_meshes_simple(
                 f"{self.name}/targets", self._sph[0], self._sph[1],
                 batched_wxyzs=np.tile([1.0, 0, 0, 0], (len(pts), 1)), batched_positions=pts,
-                batched_scales=np.full(len(pts), 1.4 * NODE_RADIUS, np.float32),
+                batched_scales=np.full(len(pts), 1.4 * radius, np.float32),
                 batched_colors=viser_rgb(np.tile(REFERENCE, (len(pts), 1))), opacity=0.45, lod="off", cast_shadow=False)
             self._ghost_count = np.zeros(len(pts))
         else:
             self.ghost.batched_positions = pts
+            self.ghost.batched_scales = np.full(len(pts), 1.4 * radius, np.float32)
             self.ghost.visible = True
 
-    def remove(self) -> None:
-        for h in (self.bars, self.nodes, self.strings, self.ghost, self.string_pick):
+    def _remove_objects(self) -> None:
+        for h in (self.bars, self.nodes, self.strings, self.ghost):
             if h is not None:
                 h.remove()
-        self.bars = self.nodes = self.strings = self.ghost = self.string_pick = None
-        self.structure = None
+        self.bars = self.nodes = self.strings = self.ghost = None
+        self._remove_labels()
+
+    def remove(self) -> None:
+        """Take the design out of the scene (and stop taking its clicks)."""
+        self._remove_objects()
+        self.scene.remove_click_callback(self._clicked)
+        self.structure = self.N = self.sizes = None

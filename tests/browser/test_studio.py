@@ -302,7 +302,7 @@ def test_click_a_string_selects_it(open_tab):
     s = session.structure
     # a string whose midpoint is not hidden behind a bar or node: try them in turn until one selects
     mids = 0.5 * (s.N[:, s.strings[:, 0]] + s.N[:, s.strings[:, 1]]).T
-    pixels = tab.to_pixels("/design/string_pick", mids)
+    pixels = tab.to_pixels("/design/strings", mids)
     for j in range(s.alpha):
         x, y = pixels[j]
         tab.page.mouse.click(float(x), float(y))
