@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["BAR", "NODE", "PINNED", "SLACK", "REFERENCE", "BACKGROUND", "tension_colors", "tension_range",
-           "colormap", "viser_rgb"]
+           "drawn_span", "colormap", "viser_rgb"]
 
 BAR = np.array([70, 70, 78], dtype=np.uint8)  # bars: dark grey (the thesis draws them grey/black)
 NODE = np.array([30, 30, 34], dtype=np.uint8)
@@ -36,6 +36,16 @@ def tension_range(tension: np.ndarray) -> float:
     t = np.asarray(tension, dtype=float)
     vmax = float(np.nanmax(t)) if t.size else 0.0
     return vmax if vmax > 0 else 1.0
+
+
+def drawn_span(tension: np.ndarray | None) -> tuple[float, float] | None:
+    """(smallest, largest) tension (N) of the taut strings among ``tension`` (alpha,): the span the strings
+    are drawn over within the colour scale; None when no string is taut (or there are none)."""
+    if tension is None:
+        return None
+    t = np.asarray(tension, dtype=float)
+    taut = t[t > 0]
+    return (float(taut.min()), float(taut.max())) if taut.size else None
 
 
 def tension_colors(tension: np.ndarray, vmax: float) -> np.ndarray:

@@ -1,67 +1,194 @@
 """Plots panel (viser's uPlot, x axis in seconds): a chosen node coordinate against its reference, the
-force densities, the tracking error and the controller residual on a log scale; updated live."""
+force densities, the tracking error and the controller residual on a log scale; updated live.
+
+Ticks people can read: uPlot's own labels round to three decimals (a tracking error of 2e-4 m reads "0"),
+and viser cannot send it a tick function, so linear plots are scaled by an SI prefix chosen from the data
+and carry the unit in their labels ("|error| (mm)"), and the log plot gets its decades as static ticks
+("1e-9", "1e-6"). The node is chosen by its label (n1 .. nn, the thesis's numbering), and the choice goes
+back to the design's default whenever the design changes.
+"""
 
 from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+from typing import Any
 
 import numpy as np
 
 from . import Context
 
 MAX_POINTS = 600
+MAX_DECADE_TICKS = 7  # at most this many labelled decades on the log axis (every 2nd, 3rd ... beyond)
+SI_PREFIXES = {-12: "p", -9: "n", -6: "µ", -3: "m", 0: "", 3: "k", 6: "M", 9: "G"}
+X_AXIS = {"label": "t (s)"}
 
 
 def _decimate(k: int) -> np.ndarray:
     return np.unique(np.linspace(0, k - 1, min(k, MAX_POINTS)).astype(int)) if k else np.zeros(0, int)
 
 
+def si_prefix(values: np.ndarray) -> tuple[float, str]:
+    """(factor, prefix) that brings the largest finite magnitude of ``values`` into [1, 1000): multiply the
+    data by factor and write the prefix before the unit (2.4e-4 m -> (1e6, "µ"): 240 µm). (1, "") for
+    data that is all zero or not finite; prefixes from pico to giga."""
+    v = np.abs(np.asarray(values, dtype=float))
+    v = v[np.isfinite(v) & (v > 0)]
+    if not v.size:
+        return 1.0, ""
+    e = int(3 * math.floor(math.log10(float(v.max())) / 3))
+    e = min(max(e, min(SI_PREFIXES)), max(SI_PREFIXES))
+    return 10.0 ** -e, SI_PREFIXES[e]
+
+
+def decade_ticks(values: np.ndarray) -> tuple[tuple[float, float], list[float], list[str]]:
+    """A log axis over the positive finite ``values``: its range (whole decades around them), the tick
+    positions (powers of ten, every one or every few so that at most :data:`MAX_DECADE_TICKS` show) and
+    their labels ("1e-9"); (1e-12, 1) with the decades between when there is no positive value."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v) & (v > 0)]
+    lo, hi = (math.floor(math.log10(float(v.min()))), math.ceil(math.log10(float(v.max())))) if v.size else (-12, 0)
+    hi = max(hi, lo + 1)
+    step = max(1, math.ceil((hi - lo + 1) / MAX_DECADE_TICKS))
+    exps = list(range(hi, lo - 1, -step))[::-1]
+    return (10.0 ** lo, 10.0 ** hi), [10.0 ** e for e in exps], [f"1e{e}" for e in exps]
+
+
+def node_labels(structure) -> list[str]:
+    """The plot's node choices, one per node in index order: the design's labels (n1 .. nn unless a file
+    names them), or n1 .. nn when its labels are not distinct."""
+    labels = [str(x) for x in structure.labels]
+    return labels if len(set(labels)) == len(labels) else [f"n{i + 1}" for i in range(structure.n)]
+
+
+def default_node(session) -> int:
+    """The node a design's plot starts on: the last node of its first position objective (the far end of
+    a deploying chain), else its last free node, else node 0."""
+    try:
+        spec = session.control_spec()
+    except Exception:  # noqa: BLE001 - objectives the parser refuses: fall back to the design
+        spec = None
+    for o in getattr(spec, "objectives", ()) or ():
+        if o.kind == "position" and len(o.nodes):
+            return int(o.nodes[-1])
+    free = [i for i in range(session.structure.n) if i not in session.structure.pinned]
+    return free[-1] if free else 0
+
+
+@dataclasses.dataclass
+class Plots:
+    """The panel's handles and what they show: ``node``'s choices belong to ``structure``; ``seen`` is the
+    (run, samples, node, axis) last drawn, so an unchanged run is not re-sent."""
+
+    node: Any
+    axis: Any
+    coord: Any
+    gamma: Any
+    err: Any
+    res: Any
+    structure: Any = None
+    seen: tuple = ()
+    sent: dict[int, Any] = dataclasses.field(default_factory=dict)  # id(handle) -> the axes it was sent
+    lock: threading.RLock = dataclasses.field(default_factory=threading.RLock)
+
+
+def _make_plots(gui) -> dict[str, Any]:
+    x_scale = {"x": {"time": False}}
+    empty = (np.zeros(1), np.zeros(1))
+    return dict(
+        coord=gui.add_uplot(data=(np.zeros(1), np.zeros(1), np.zeros(1)),
+                            series=({"label": "t (s)"}, {"label": "node (m)", "stroke": "#1f77b4"},
+                                    {"label": "reference (m)", "stroke": "#e6781e", "dash": [6, 4]}),
+                            scales=x_scale, axes=(X_AXIS, {"label": "m"}), title="node coordinate", aspect=1.8),
+        gamma=gui.add_uplot(data=(np.zeros(1),) * 4,
+                            series=({"label": "t (s)"}, {"label": "max (N/m)", "stroke": "#2ca02c"},
+                                    {"label": "mean (N/m)", "stroke": "#17becf"},
+                                    {"label": "min (N/m)", "stroke": "#7f7f7f"}),
+                            scales=x_scale, axes=(X_AXIS, {"label": "N/m"}),
+                            title="force densities over the strings", aspect=1.8),
+        err=gui.add_uplot(data=empty, series=({"label": "t (s)"}, {"label": "|error| (m)", "stroke": "#d62728"}),
+                          scales=x_scale, axes=(X_AXIS, {"label": "m"}), title="tracking error", aspect=1.8),
+        res=gui.add_uplot(data=empty, series=({"label": "t (s)"}, {"label": "residual (m/s^2)", "stroke": "#9467bd"}),
+                          scales={"x": {"time": False}, "y": {"distr": 3}}, title="residual (log)", aspect=1.8),
+    )
+
+
 def build(ctx: Context) -> None:
     gui, session = ctx.gui, ctx.session
-    x_scale = {"x": {"time": False}}
     with gui.add_folder("Plots", expand_by_default=False):
-        node = gui.add_number("node (0-based)", 22 if session.structure.n > 22 else 0, min=0, step=1)
+        labels = node_labels(session.structure)
+        node = gui.add_dropdown("node", labels, initial_value=labels[default_node(session)])
         axis = gui.add_dropdown("axis", ["x", "y", "z"], initial_value="x")
-        empty = (np.zeros(1), np.zeros(1))
-        coord = gui.add_uplot(data=(np.zeros(1), np.zeros(1), np.zeros(1)),
-                              series=({"label": "t (s)"}, {"label": "node (m)", "stroke": "#1f77b4"},
-                                      {"label": "reference (m)", "stroke": "#e6781e", "dash": [6, 4]}),
-                              scales=x_scale, title="node coordinate", aspect=1.8)
-        gamma = gui.add_uplot(data=(np.zeros(1),) * 4,
-                              series=({"label": "t (s)"}, {"label": "max (N/m)", "stroke": "#2ca02c"},
-                                      {"label": "mean (N/m)", "stroke": "#17becf"},
-                                      {"label": "min (N/m)", "stroke": "#7f7f7f"}),
-                              scales=x_scale, title="force densities over the strings", aspect=1.8)
-        err = gui.add_uplot(data=empty, series=({"label": "t (s)"}, {"label": "|error| (m)", "stroke": "#d62728"}),
-                            scales=x_scale, title="tracking error", aspect=1.8)
-        res = gui.add_uplot(data=empty, series=({"label": "t (s)"}, {"label": "residual (m/s^2)",
-                                                                    "stroke": "#9467bd"}),
-                            scales={"x": {"time": False}, "y": {"distr": 3}}, title="residual (log)", aspect=1.8)
-    seen = {"k": -1}
+        p = Plots(node, axis, structure=session.structure, **_make_plots(gui))
 
-    def refresh() -> None:
-        live = session.live
-        if live is None or not live.t:
-            return
-        k = len(live.t)
-        if k == seen["k"]:
-            return
-        seen["k"] = k
-        idx = _decimate(k)
-        t = np.array(live.t)[idx]
-        j = int(min(max(node.value, 0), session.structure.n - 1))
-        d = "xyz".index(axis.value)
-        y = np.array([live.N_samples[i][d, j] for i in idx])
-        ref = np.array([live.reference[i][d, j] for i in idx]) if live.reference else np.full(len(idx), np.nan)
-        coord.data = (t, y, np.where(np.isfinite(ref), ref, np.nan))
-        G = np.array([live.gamma[i] for i in idx]).reshape(len(idx), -1)
-        if G.shape[1]:
-            gamma.data = (t, G.max(axis=1), G.mean(axis=1), G.min(axis=1))
-        if live.reference:
-            e = []
-            for i in idx:
-                R = live.reference[i]
-                m = np.isfinite(R)
-                e.append(float(np.abs(live.N_samples[i][m] - R[m]).max()) if m.any() else 0.0)
-            err.data = (t, np.array(e))
-            res.data = (t, np.maximum(np.array(live.residual)[idx], 1e-18))
+    def follow_design() -> None:  # a design listener: the choices are the new design's nodes, from its default
+        with p.lock:
+            if p.structure is session.structure:
+                return
+            p.structure = session.structure
+            labels = node_labels(session.structure)
+            p.node.options = labels
+            p.node.value = labels[default_node(session)]
+            p.seen = ()
 
-    ctx.refreshers.append(refresh)
+    session.design_listeners.append(follow_design)
+    ctx.refreshers.append(lambda: _refresh(p, session))
+
+
+def _scaled(p: Plots, handle, data: tuple, unit: str, labels: tuple[str, ...]) -> None:
+    """Send ``data`` (x, y1, ...) to ``handle`` with the y series scaled by one SI prefix and ``unit`` in
+    the axis and series labels (``labels`` are the series names without the unit)."""
+    factor, prefix = si_prefix(np.concatenate([np.ravel(y) for y in data[1:]]))
+    u = f"{prefix}{unit}"
+    series = ({"label": "t (s)"},) + tuple(dict(s, label=f"{name} ({u})")
+                                           for s, name in zip(handle.series[1:], labels))
+    if p.sent.get(id(handle)) != series:
+        p.sent[id(handle)] = series
+        handle.series = series
+        handle.axes = (X_AXIS, {"label": u})
+    handle.data = (data[0],) + tuple(np.asarray(y, dtype=float) * factor for y in data[1:])
+
+
+def _log_ticks(p: Plots, handle, t: np.ndarray, y: np.ndarray) -> None:
+    """Send (t, y) to the log plot ``handle`` with decade ticks labelled "1e-9" (:func:`decade_ticks`)."""
+    rng, splits, labels = decade_ticks(y)
+    axes = (X_AXIS, {"label": "m/s^2", "splits": splits, "values": labels})
+    if p.sent.get(id(handle)) != axes:
+        p.sent[id(handle)] = axes
+        handle.scales = {"x": {"time": False}, "y": {"distr": 3, "range": list(rng)}}
+        handle.axes = axes
+    handle.data = (t, y)
+
+
+def _refresh(p: Plots, session) -> None:
+    live = session.live
+    if live is None or not live.t:
+        return
+    with p.lock:
+        s = session.structure
+        if live.dyn.structure is not s or p.structure is not s:
+            return
+        labels = node_labels(s)
+        j = labels.index(p.node.value) if p.node.value in labels else default_node(session)
+        key = (id(live), len(live.t), j, p.axis.value)
+        if key == p.seen:
+            return
+        p.seen = key
+    idx = _decimate(key[1])
+    t = np.array(live.t)[idx]
+    d = "xyz".index(p.axis.value)
+    y = np.array([live.N_samples[i][d, j] for i in idx])
+    ref = np.array([live.reference[i][d, j] for i in idx]) if live.reference else np.full(len(idx), np.nan)
+    _scaled(p, p.coord, (t, y, np.where(np.isfinite(ref), ref, np.nan)), "m", (labels[j], "reference"))
+    G = np.array([live.gamma[i] for i in idx]).reshape(len(idx), -1)
+    if G.shape[1]:
+        _scaled(p, p.gamma, (t, G.max(axis=1), G.mean(axis=1), G.min(axis=1)), "N/m", ("max", "mean", "min"))
+    if live.reference:
+        e = []
+        for i in idx:
+            R = live.reference[i]
+            m = np.isfinite(R)
+            e.append(float(np.abs(live.N_samples[i][m] - R[m]).max()) if m.any() else 0.0)
+        _scaled(p, p.err, (t, np.array(e)), "m", ("|error|",))
+        _log_ticks(p, p.res, t, np.maximum(np.array(live.residual)[idx], 1e-18))

@@ -12,12 +12,15 @@ from ..text import md_text
 from . import Context
 
 
-def legend_markdown(vmax: float) -> str:
-    """The tension colour scale as a row of coloured blocks with its range in newtons."""
+def legend_markdown(vmax: float, drawn: tuple[float, float] | None = None) -> str:
+    """The tension colour scale as a row of coloured blocks over [0, ``vmax``] N, the scale the strings are
+    coloured with (``Session.vmax``, set where the colours are computed), and ``drawn`` (lowest, highest
+    tension of the taut strings now drawn, N: ``Session.drawn_tensions``) when there are any."""
     cols = colormap(np.linspace(0, 1, 8))
     blocks = "".join(f'<span style="background:rgb({r},{g},{b});display:inline-block;width:14px;height:10px">'
                      f"</span>" for r, g, b in cols)
-    return (f"tension 0 {blocks} {vmax:.3g} N · slack strings grey · infeasible steps are counted in the "
+    now = f" · strings drawn {drawn[0]:.3g}-{drawn[1]:.3g} N" if drawn else ""
+    return (f"tension 0 {blocks} {vmax:.3g} N{now} · slack strings grey · infeasible steps are counted in the "
             f"status line")
 
 
@@ -53,7 +56,7 @@ def build(ctx: Context) -> None:
         controls = gui.add_button_group("Playback", ["play", "pause", "stop"])
         speed = gui.add_dropdown("speed", [f"{v:g}x" for v in SPEEDS], initial_value="1x")
         timeline = gui.add_slider("time (s)", 0.0, max(0.01, float(session.run_settings["duration"])), 0.01, 0.0)
-        legend = gui.add_markdown(legend_markdown(session.vmax))
+        legend = gui.add_markdown(legend_markdown(session.vmax, session.drawn_tensions))
     guard = {"setting": False}
 
     def settings() -> None:
@@ -113,7 +116,7 @@ def build(ctx: Context) -> None:
     def refresh() -> None:
         follow_settings()
         status.content = md_text(session.status_line())  # it carries error messages
-        legend.content = legend_markdown(session.vmax)
+        legend.content = legend_markdown(session.vmax, session.drawn_tensions)
         marks = flagged_marks(session)
         if marks != guard.get("marks"):
             guard["marks"] = marks

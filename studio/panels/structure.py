@@ -4,6 +4,8 @@ download of JSON, and a read-out of the design."""
 from __future__ import annotations
 
 import json
+import threading
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -32,6 +34,91 @@ PRESET_MENU = {
 #: the preset's own (structures.presets, the same specs ``tensegrity preset`` lists), never repeated here.
 TKD1_WIDGETS = {"k": "k (stages)", "dim": "dimension", "alpha_T": "T-bar angle (deg)",
                 "alpha_D": "D-bar angle (deg)", "ell_D": "D-bar length (m)"}
+
+
+REBUILD_DEBOUNCE_S = 0.3  # s: a slider at rest this long is rebuilt (arrow keys held or dragged: once)
+REBUILDER_IDLE_S = 5.0  # s: the rebuild worker ends after this long without requests (started again on demand)
+
+
+class LatestBuilder:
+    """Builds designs off the GUI thread, only ever the latest request: one worker takes the newest
+    parameters once no newer ones came for ``debounce`` s, builds them with ``make(params)`` (which may raise
+    :class:`StructureError`, passed to ``refused(message)``) and hands the result to ``apply(result)`` under
+    the session's lock, unless newer parameters arrived meanwhile or the design changed by other means
+    (``Session.design_version``): such a build is stale and dropped. ``status(text)`` says what it is doing
+    ("" when idle). ``builds`` counts the builds started (stale ones included), ``dropped`` the stale ones."""
+
+    def __init__(self, session, make: Callable[[dict], Any], apply: Callable[[Any], None],
+                 status: Callable[[str], None], refused: Callable[[str], None],
+                 debounce: float = REBUILD_DEBOUNCE_S):
+        self.session, self.make, self.apply, self.status, self.refused = session, make, apply, status, refused
+        self.debounce = debounce
+        self.builds = 0
+        self.dropped = 0
+        self._cond = threading.Condition()
+        #: (request number, params, what, when (monotonic s), the design version it was asked on)
+        self._latest: tuple[int, dict, str, float, int] | None = None
+        self._requests = 0
+        self._worker: threading.Thread | None = None
+
+    def request(self, params: dict, what: str) -> None:
+        """Ask for a build of ``params`` (``what`` names it in the status line); earlier pending requests
+        are forgotten. A request is for the design it was made on: any other change of the design before
+        its build is applied makes it stale."""
+        with self.session.lock, self._cond:  # the version read in step with the changes (made under the lock)
+            self._requests += 1
+            self._latest = (self._requests, dict(params), what, time.monotonic(), self.session.design_version)
+            if self._worker is None or not self._worker.is_alive():
+                self._worker = threading.Thread(target=self._loop, name="tensegrity-rebuild", daemon=True)
+                self._worker.start()
+            self._cond.notify_all()
+        self.status(f"building {what} ...")
+
+    @property
+    def busy(self) -> bool:
+        with self._cond:
+            return self._latest is not None
+
+    def _next(self) -> tuple[int, dict, str, int] | None:
+        """The newest request once it has rested ``debounce`` s; None after an idle spell (the worker ends)."""
+        with self._cond:
+            idle_since = time.monotonic()
+            while True:
+                if self._latest is None:
+                    if time.monotonic() - idle_since > REBUILDER_IDLE_S:
+                        self._worker = None
+                        return None
+                    self._cond.wait(REBUILDER_IDLE_S)
+                    continue
+                number, params, what, when, version = self._latest
+                wait = when + self.debounce - time.monotonic()
+                if wait <= 0:
+                    return number, params, what, version
+                self._cond.wait(wait)
+
+    def _loop(self) -> None:
+        while (job := self._next()) is not None:
+            number, params, what, version = job
+            self.builds += 1
+            try:
+                result = self.make(params)
+            except Exception as exc:  # noqa: BLE001 - a failed build is refused, the worker lives on
+                result, error = None, str(exc) or type(exc).__name__
+            else:
+                error = ""
+            with self.session.lock:  # held from the check to the change: no design can slip in between
+                with self._cond:
+                    stale = number != self._requests or version != self.session.design_version
+                    if number == self._requests:  # the newest request: done (or dropped for a newer design)
+                        self._latest = None
+                if stale:
+                    self.dropped += 1
+                elif error:
+                    self.refused(error)
+                else:
+                    self.apply(result)
+            if not self.busy:
+                self.status("")
 
 
 def param_widget(gui, param: presets.Param, label: str):
@@ -152,9 +239,12 @@ def _structure_readout(session) -> str:
 
 
 def build(ctx: Context) -> None:
+    """The Structure panel. T_kD_1 designs are built by a :class:`LatestBuilder` (kept as
+    ``ctx.tkd1_builder``), so its sliders never hold the GUI thread nor queue stale rebuilds."""
     gui, session = ctx.gui, ctx.session
     with gui.add_folder("Structure"):
         info = gui.add_markdown(readout(session))
+        building = gui.add_markdown("", visible=False)
         files = asset_files()
         preset = gui.add_dropdown("Preset", list(PRESET_MENU) + ["file: " + f for f in files],
                                   initial_value="T2D1 arm (Sec. 4.3)")
@@ -181,9 +271,11 @@ def build(ctx: Context) -> None:
             refuse("preset refused", f"{str(label)[:80]!r} is not one of the menu's entries")
             return
         name, params = PRESET_MENU[label]
-        if name == "tkd1":
+        if name == "tkd1":  # off the GUI thread, only the latest parameters (the sliders fire on every tick)
             params = {"k": int(k.value), "dim": int(dim.value), "alpha_T": float(alpha_t.value),
                       "alpha_D": float(alpha_d.value), "ell_D": float(ell_d.value)}
+            tkd1.request(params, f"T_kD_1 k={params['k']} ({params['dim']}D)")
+            return
         try:
             s = presets.build(name, params)
         except StructureError as exc:
@@ -191,6 +283,11 @@ def build(ctx: Context) -> None:
             return
         control = arm_control() if name == "t2d1-arm" else None
         session.set_design(s, control, f"preset {name}")
+
+    tkd1 = ctx.tkd1_builder = LatestBuilder(
+        session, lambda params: presets.build("tkd1", params),
+        lambda s: session.set_design(s, None, "preset tkd1"),
+        lambda text: _show_building(building, text), lambda body: refuse("preset refused", body))
 
     @preset.on_update
     def _(_) -> None:
@@ -230,3 +327,10 @@ def _set_loaded(ctx: Context, obj, source: str) -> None:
         ctx.session.set_design(obj, None, f"load {source}")
     else:
         ctx.session.set_design(obj.structure, obj.control, f"load {source}", run=run_settings_of(obj))
+
+
+def _show_building(markdown, text: str) -> None:
+    """The Structure panel's build status: ``text`` shown ("building T_kD_1 k=3 (2D) ..."), hidden when ""."""
+    if text:
+        markdown.content = md_text(text)
+    markdown.visible = bool(text)
