@@ -23,7 +23,7 @@ import numpy as np
 
 from structures import formats, limits, presets, statics, strings
 from structures.dynamics import Dynamics
-from structures.export.colors import tension_range
+from structures.export.colors import drawn_span, tension_range
 from structures.fileio import atomic_write_text
 from structures.model import Structure, StructureError
 from structures.simulate import LiveRun, Trajectory, initial_state
@@ -41,9 +41,14 @@ FPS = 30.0
 SPEEDS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0)
 
 
-def arm_control(x1: float = 7.0, T: float = 3.0, hold: float = 2.0) -> dict[str, Any]:
-    """The Section 4.3 deployment objective, as a scenario's control section."""
-    return {"objectives": [{"kind": "position", "nodes": "free", "axes": "x", "psi": 20, "theta": 30,
+def arm_control(x1: float = 7.0, T: float = 3.0, hold: float = 2.0, psi: float = 20.0,
+                theta: float = 30.0) -> dict[str, Any]:
+    """The Section 4.3 deployment objective, as a scenario's control section: every free node's x follows
+    the kinematic deployment model (:class:`structures.trajectories.DeploymentModel`) while the end node goes
+    to ``x1`` (m) in ``T`` s (half-cosine), then holds ``hold`` s; gains ``psi`` (1/s) and ``theta`` (1/s^2)
+    of Eq. 3.8 (the arm's 20 and 30 by default). The thesis's arm deploys to x1 = 7 m; for other designs see
+    :func:`studio.panels.objectives.deployment_default_x1`."""
+    return {"objectives": [{"kind": "position", "nodes": "free", "axes": "x", "psi": psi, "theta": theta,
                             "trajectory": {"type": "deployment", "profile": "half-cosine", "x1": x1,
                                            "duration": T, "hold": hold}}],
             "feedforward": True}
@@ -193,6 +198,9 @@ class Session:
         self._play_thread = threading.Thread(target=self._playback_loop, name="tensegrity-play", daemon=True)
         self.frame_ms = 0.0  # server-side cost of the last frame update
         self._rest_ref: tuple[Structure, Any, float, np.ndarray | None] | None = None  # rest_reference's cache
+        self.deferred_start: int | None = None  # a Run pressed while the solver warms up: the run count it awaits
+        self._runs_asked = 0
+        self.drawn_tensions: tuple[float, float] | None = None  # (lowest, highest) N of the taut strings drawn
         self.draw()
         self._sim_thread.start()
         self._play_thread.start()
@@ -314,11 +322,15 @@ class Session:
 
         lab = self.structure.labels
         ok = self.edit(change, f"add {kind} {lab[a]}-{lab[b]}")
-        if ok:
+        if ok:  # the selection is the new member alone: a Delete now removes exactly what was added
             with self.lock:
-                self.selected_nodes = []
+                self.selected_nodes, self.selected_bars, self.selected_strings = [], [], []
                 if kind == "string":
                     self.selected_strings = [self.structure.alpha - 1]
+                else:
+                    self.selected_bars = [self.structure.beta - 1]
+            self.draw()
+            self.on_change()
         return ok
 
     def delete_selected(self) -> bool:
@@ -400,24 +412,32 @@ class Session:
         return self.edit(lambda s: statics.prestressed(s, gamma_min=gamma_min), "prestress")
 
     # -- selection -----------------------------------------------------------------------------------------
-    def _toggle(self, name: str, i: int) -> None:
-        """Select ``i`` in the selection list ``name``, or deselect it if it was selected."""
+    def _toggle(self, name: str, i: int | None) -> None:
+        """Select ``i`` in the selection list ``name``, or deselect it if it was selected; an index that is
+        not one of the design's (None, out of range: a click that raced an edit) is ignored."""
         with self.lock:
+            count = {"selected_nodes": self.structure.n, "selected_bars": self.structure.beta,
+                     "selected_strings": self.structure.alpha}[name]
+            if not isinstance(i, (int, np.integer)) or not 0 <= int(i) < count:
+                return
             selection = getattr(self, name)
-            if i in selection:
-                selection.remove(i)
+            if int(i) in selection:
+                selection.remove(int(i))
             else:
-                selection.append(i)
+                selection.append(int(i))
         self.draw()
         self.on_change()
 
-    def click_node(self, i: int) -> None:
+    def click_node(self, i: int | None) -> None:
+        """A click on node i (0-based) toggles it in the selection."""
         self._toggle("selected_nodes", i)
 
-    def click_bar(self, i: int) -> None:
+    def click_bar(self, i: int | None) -> None:
+        """A click on bar i (0-based) toggles it in the selection."""
         self._toggle("selected_bars", i)
 
-    def click_string(self, j: int) -> None:
+    def click_string(self, j: int | None) -> None:
+        """A click on string j (0-based) toggles it in the selection."""
         self._toggle("selected_strings", j)
 
     def select_strings(self, strings: list[int]) -> None:
@@ -427,7 +447,10 @@ class Session:
         self.on_change()
 
     def clear_selection(self) -> None:
+        """Nothing selected (the Clear button; a click on empty space)."""
         with self.lock:
+            if not (self.selected_nodes or self.selected_bars or self.selected_strings):
+                return
             self.selected_nodes, self.selected_bars, self.selected_strings = [], [], []
         self.draw()
         self.on_change()
@@ -476,7 +499,36 @@ class Session:
     def start(self) -> bool:
         """(Re)start the run as ``tensegrity simulate`` runs the scenario (:meth:`scenario`): its initial
         state (projected by :func:`structures.simulate.initial_state`), gravity, loads and objectives; the
-        simulation thread grows it, RK4 at dt, every step kept."""
+        simulation thread grows it, RK4 at dt, every step kept.
+
+        While the studio's warm-up still compiles the kernels (:mod:`structures.warmup`), the run is started
+        by a thread of its own once they are ready (the caller, a GUI callback, never waits holding the
+        session), unless a later Run or Stop comes first. Returns whether it started or was scheduled."""
+        from structures import warmup
+
+        prep = warmup.current()
+        with self.lock:
+            self._runs_asked += 1
+            ticket = self._runs_asked
+            if prep is not None and not prep.ready.is_set():
+                self.stop()
+                self.deferred_start = ticket
+                threading.Thread(target=self._start_when_ready, args=(prep, ticket), name="tensegrity-deferred",
+                                 daemon=True).start()
+                self.on_change()
+                return True
+            self.deferred_start = None
+        return self._start_now()
+
+    def _start_when_ready(self, prep, ticket: int) -> None:
+        prep.ready.wait()
+        with self.lock:
+            if self.deferred_start != ticket or self._stop.is_set():  # a later Run, a Stop, or the tab closed
+                return
+            self.deferred_start = None
+        self._start_now()
+
+    def _start_now(self) -> bool:
         notes: list[str] = []
         with self.lock:
             try:
@@ -532,8 +584,9 @@ class Session:
         self.on_change()
 
     def stop(self) -> None:
-        """Stop computing and playing; the design is shown at rest."""
+        """Stop computing and playing (and a run waiting for the solver); the design is shown at rest."""
         with self.lock:
+            self.deferred_start = None
             self.computing = False
             self.playing = False
             self.live = None
@@ -632,6 +685,8 @@ class Session:
                 tension = strings.static_tensions(s, N) if s.alpha else None
                 ref = self.rest_reference()
                 vmax = tension_range(tension) if tension is not None else 1.0
+            self.vmax = vmax  # the colour scale drawn is the one the legend reads: one value, set here
+            self.drawn_tensions = drawn_span(tension)
             self.view.show(s, N, tension, vmax, selected_nodes=self.selected_nodes,
                            selected_bars=self.selected_bars, selected_strings=self.selected_strings,
                            reference=ref, pickable=not self.playing)
@@ -661,8 +716,16 @@ class Session:
         return ref
 
     def status_line(self) -> str:
-        """Simulation time, real-time factor and solver status, for the status line."""
+        """Simulation time, real-time factor and solver status, for the status line; while the studio's
+        warm-up (:mod:`structures.warmup`) compiles or loads the kernels, that, and that a run waits for it."""
+        from structures import warmup
+
         live = self.live
+        prep = warmup.current()
+        if prep is not None and not prep.ready.is_set() and (live is None or not live.steps):  # not moving yet
+            doing = "preparing the solver, first start only" if prep.cold else "loading the solver"
+            waiting = "the run starts" if self.deferred_start is not None or self.computing else "Run starts"
+            return f"{doing} · {waiting} when it is ready"
         if live is None:
             return "idle: press Run"
         k = self.frame_index()
