@@ -30,7 +30,7 @@ def test_edit_that_breaks_the_objectives_is_refused(session):
     session.click_node(1)
     assert session.toggle_pin() is False
     assert session.structure is s0
-    assert "node 1 is pinned and cannot be moved" in session.messages[-1][1]
+    assert "node index 1 (n2) is pinned and cannot be moved" in session.messages[-1][1]
 
 
 def test_add_string_pin_delete_undo_redo(session):
