@@ -78,6 +78,17 @@ def run_settings_of(sc: formats.Scenario) -> dict[str, Any]:
     return run
 
 
+def _deployed_shape(s: Structure, ref: np.ndarray) -> np.ndarray:
+    """(3, n) the kinematic deployment model's shape (:class:`structures.trajectories.DeploymentModel`, Sec.
+    4.3) with the end node at the x that ``ref`` (3, n) targets: what a deployment objective, which sets only
+    the x of the nodes, leads the whole design to."""
+    from structures.trajectories import DeploymentModel
+
+    model = DeploymentModel(s)
+    x = float(ref[0, model.end_node])
+    return model.nodes(model.theta_from_end_x(min(max(x, 0.0), model.span_max)))
+
+
 def _scenario_part(run: dict[str, Any]) -> dict[str, Any]:
     """The :data:`SCENARIO_FIELDS` set in ``run`` (what undo and redo restore with a design)."""
     return {f: run[f] for f in SCENARIO_FIELDS if run.get(f) is not None}
@@ -705,11 +716,15 @@ class Session:
             spec = self.control_spec()
             if spec is not None:
                 ref = np.full((3, s.n), np.nan)
-                for o in spec.objectives:
+                given = (control or {}).get("objectives", [])
+                for k, o in enumerate(spec.objectives):
                     if o.kind == "position":
                         Y = np.asarray(o.reference(t_end)[0], dtype=float)
                         for c, a in enumerate(o.axes):
                             ref["xyz".index(a), list(o.nodes)] = Y[c]
+                        kind = given[k].get("trajectory", {}).get("type") if k < len(given) else None
+                        if kind == "deployment":  # the whole deployed shape, not the stowed one moved along x
+                            ref[:, list(o.nodes)] = _deployed_shape(s, ref)[:, list(o.nodes)]
         except (StructureError, ValueError, KeyError):
             ref = None
         self._rest_ref = (s, control, t_end, ref)

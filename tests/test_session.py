@@ -109,3 +109,26 @@ def test_infeasible_steps_are_flagged_on_the_timeline(session):
     first = session.live.t[int(np.argmax(codes == 1))]
     assert 1 <= len(marks) <= 12 and marks[0] == (round(first, 2), "!")
     assert "infeasible step(s)" in session.status_line()
+
+
+def test_the_ghost_of_a_deployment_is_the_deployed_shape(server, tmp_path):
+    """A deployment objective sets only the nodes' x; the ghost shows where the whole arm goes: x as the
+    objective's references at the end, and a shape whose bars keep their lengths (the kinematic model of Sec.
+    4.3 is rigid in its bars), with the end node at x1 = 7 m — not the stowed arm stretched along x."""
+    from studio.session import arm_control
+
+    s = presets.build("t2d1-arm")
+    sess = recording_session(server, tmp_path, s, arm_control(), {"duration": 5.0, "dt": 0.01, "closed_loop": True})
+    try:
+        ref = sess.rest_reference()
+        spec = sess.control_spec()
+        (o,) = spec.objectives
+        free = list(o.nodes)
+        assert np.allclose(ref[0, free], np.asarray(o.reference(5.0)[0], dtype=float)[0], atol=1e-9)
+        assert np.isclose(ref[0, free].max(), 7.0)
+        ghost = np.where(np.isfinite(ref), ref, s.N)  # what the scene draws
+        L = np.linalg.norm(ghost[:, s.bars[:, 1]] - ghost[:, s.bars[:, 0]], axis=0)
+        assert np.allclose(L, s.bar_lengths, rtol=1e-9)  # a stretched stowed arm would change them
+        assert np.abs(ghost[1:, free] - s.N[1:, free]).max() > 0.1  # y, z moved too
+    finally:
+        sess.close()

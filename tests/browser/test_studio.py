@@ -28,6 +28,14 @@ def _free_nodes(s) -> list[int]:
     return [i for i in range(s.n) if i not in s.pinned]
 
 
+def _duration_shown(tab) -> float | None:
+    """The Simulation panel's duration field as the page shows it, s (None while it is not a number)."""
+    try:
+        return float(tab.page.get_by_label("duration (s)", exact=True).input_value())
+    except ValueError:
+        return None
+
+
 def _status(tab) -> str:
     """The simulation status line as the page shows it."""
     return tab.page.get_by_text(re.compile(r"^(t = |idle: press Run)")).first.inner_text()
@@ -101,6 +109,9 @@ def test_preset_and_k_slider_rebuild_the_scene(open_tab):
 def test_run_plays_and_pause_freezes_the_frame(open_tab):
     tab = open_tab()
     session = tab.session
+    # a run long enough that playback cannot run out before the pause below, however slow the machine
+    session.run_settings["duration"] = 60.0  # the Simulation panel follows it (as after loading a file)
+    wait_until(lambda: tab.session is session and _duration_shown(tab) == 60.0, what="the panel to show 60 s")
     P0 = tab.node_positions()
     tab.button("Run (restart)").click()
     wait_until(lambda: session.play_t > 0.6, what="playback time to advance")
