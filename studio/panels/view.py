@@ -41,6 +41,7 @@ class ViewState:
     run: Any = None
     follow: bool = False
     centroid: tuple[np.ndarray, np.ndarray] | None = None  # follow mode: camera and look-at minus centroid
+    box_offset: tuple[np.ndarray, np.ndarray] | None = None  # follow mode: the framed box minus the centroid
     lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
 
 
@@ -85,11 +86,11 @@ def apply_pose(client, pose: framing.Pose) -> None:
         cam.look_at = pose.look_at
 
 
-def frame(ctx: Context, state: ViewState, view: str | np.ndarray) -> None:
-    """Frame the design and its targets in ``view`` (a name, or a viewing direction (3,)); raises
-    AssertionError while the tab's camera is unknown."""
+def frame(ctx: Context, state: ViewState, view: str | np.ndarray, points: np.ndarray | None = None) -> None:
+    """Frame the design and its targets (or ``points`` (3, m), m) in ``view`` (a name, or a viewing
+    direction (3,)); raises AssertionError while the tab's camera is unknown."""
     cam = ctx.client.camera
-    P = design_points(ctx.session)
+    P = design_points(ctx.session) if points is None else points
     pad = float(np.max(ctx.session.view.sizes.node)) if ctx.session.view.sizes is not None else 0.0
     fov = math.radians(FOV_DEG)
     pose = framing.frame_points(P, view, fov, float(cam.aspect),
@@ -97,7 +98,30 @@ def frame(ctx: Context, state: ViewState, view: str | np.ndarray) -> None:
     cam.fov = fov
     apply_pose(ctx.client, pose)
     state.framed = framing.bounding_box(P)
-    state.centroid = None  # follow mode takes its offsets from this frame
+    state.centroid = state.box_offset = None  # follow mode takes its offsets from this frame
+
+
+def outside(box: tuple[np.ndarray, np.ndarray], framed: tuple[np.ndarray, np.ndarray], tol: float = 0.02) -> bool:
+    """Whether ``box`` (lo, hi), m, reaches out of ``framed`` by more than ``tol`` of its diagonal."""
+    flo, fhi = framed
+    slack = tol * max(float(np.linalg.norm(fhi - flo)), 1e-6)
+    return bool(np.any(box[0] < flo - slack) or np.any(box[1] > fhi + slack))
+
+
+def _keep_in_view(ctx: Context, state: ViewState) -> None:
+    """During playback: when the design as drawn leaves the box framed last (a pendulum swinging wide, an
+    arm deploying past its targets), frame the union of the two boxes — zooming out, never in — along the
+    camera's own direction, so the user's orbit is kept."""
+    session = ctx.session
+    N = session.view.N
+    if not session.playing or state.framed is None or N is None or not np.all(np.isfinite(N)):
+        return
+    box = framing.bounding_box(N)
+    if not outside(box, state.framed):
+        return
+    cam = ctx.client.camera
+    union = np.column_stack([state.framed[0], state.framed[1], box[0], box[1]])
+    frame(ctx, state, cam.look_at - cam.position, points=union)  # AssertionError: camera unknown, next time
 
 
 def _pending_frame(ctx: Context, state: ViewState, aids) -> None:
@@ -110,6 +134,7 @@ def _pending_frame(ctx: Context, state: ViewState, aids) -> None:
         state.run = live
         due = state.pending
     if due is None:
+        _keep_in_view(ctx, state)
         return
     box = framing.bounding_box(design_points(session))
     if due == "auto" and not framing.needs_reframe(state.framed, box):
@@ -181,9 +206,13 @@ def _follow(ctx: Context, state: ViewState, N: np.ndarray) -> None:
     try:
         if state.centroid is None:  # playback began: take the offsets
             state.centroid = (cam.position - c, cam.look_at - c)
+            if state.framed is not None:
+                state.box_offset = (state.framed[0] - c, state.framed[1] - c)
             return
         to_eye, to_target = state.centroid
         apply_pose(ctx.client, framing.Pose(position=c + to_eye, look_at=c + to_target, up=cam.up_direction))
+        if state.box_offset is not None:  # what is framed moves with the camera (_keep_in_view checks it)
+            state.framed = (c + state.box_offset[0], c + state.box_offset[1])
     except (AssertionError, ValueError):  # the camera is not known yet
         state.centroid = None
 

@@ -195,7 +195,15 @@ _CAMERA_AND_CENTROID_JS = """() => {
 def test_follow_mode_moves_the_camera_with_the_design_and_a_run_is_framed(open_tab):
     tab = open_tab()
     session = tab.session
-    framed(tab, "the arm")
+    # a T-bar drifting along x at 0.5 m/s: it moves without changing its shape, so following keeps it framed
+    # (a design that grows out of its frame makes the view zoom out: test_a_swinging_pendulum_stays_in_view)
+    s = presets.build("tbar")
+    V = np.zeros((3, s.n))
+    V[0] = 0.5
+    session.set_design(s, None, "drifting T-bar", run={"initial_velocities": V, "closed_loop": False,
+                                                       "duration": 5.0})
+    wait_until(lambda: _shown(tab, s.n), what="the T-bar drawn")
+    framed(tab, "the T-bar")
     tab.page.get_by_label("Follow the design in playback").check()
     wait_until(lambda: session.view.frame_listeners and tab.page.get_by_label(
         "Follow the design in playback").is_checked(), what="follow mode on")
@@ -225,3 +233,28 @@ def test_follow_mode_moves_the_camera_with_the_design_and_a_run_is_framed(open_t
         cam, c = (np.asarray(v) for v in tab.page.evaluate(_CAMERA_AND_CENTROID_JS))
         return np.linalg.norm((cam - cam0) - (c - c0)) < 0.03 * np.linalg.norm(c - c0) + 0.01
     wait_until(followed, what="the camera moved as the centroid did")
+
+
+def test_a_swinging_pendulum_stays_in_view(open_tab):
+    """The double pendulum under gravity swings far from its starting pose: while it plays the camera zooms
+    out to keep every pose it reached in view, so afterwards every frame of the run, sought one by one,
+    projects inside the canvas left of the panel (framed on its starting pose alone, the tip left the view)."""
+    from structures.formats import load_scenario
+    from studio.session import run_settings_of
+
+    tab = open_tab()
+    session = tab.session
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "assets" / "double_pendulum.json")
+    session.set_design(sc.structure, sc.control, "load double_pendulum.json", run=run_settings_of(sc))
+    wait_until(lambda: _shown(tab, sc.structure.n), what="the pendulum drawn")
+    framed(tab, "the pendulum")
+    session.run_settings["dt"] = 0.005  # the studio steps rk4 at this dt (coarser than the file's: faster)
+    assert session.start()
+    wait_until(lambda: not session.computing and not session.playing and session.play_t > 4.9,
+               what="the run played to its end")
+    T = session.live.N_samples
+    for t in np.linspace(0.0, session.computed_t(), 11):
+        session.seek(float(t))
+        k = session.frame_index()
+        wait_until(lambda: np.allclose(tab.node_positions(), T[k].T, atol=1e-6), what=f"the page at t = {t:.1f} s")
+        assert nodes_inside(tab), f"the pendulum left the view at t = {t:.1f} s"
