@@ -124,6 +124,7 @@ def test_si_prefix_brings_the_data_into_one_to_a_thousand():
     assert si_prefix(np.array([3.5, np.nan])) == (1.0, "")
     assert si_prefix(np.array([8e7])) == (1e-6, "M")
     assert si_prefix(np.array([0.0, np.inf])) == (1.0, "")
+    assert si_prefix(np.array([1e-13, -3e-14])) == (1.0, "")  # round-off (a planar design's y): no pico
 
 
 def test_decade_ticks_are_distinct_powers_of_ten():

@@ -23,6 +23,7 @@ MAX_POINTS = 600
 MAX_DECADE_TICKS = 7  # at most this many labelled decades on the log axis (every 2nd, 3rd ... beyond)
 SI_PREFIXES = {-12: "p", -9: "n", -6: "µ", -3: "m", 0: "", 3: "k", 6: "M", 9: "G"}
 X_AXIS = {"label": "t (s)"}
+ROUND_OFF = 1e-12  # magnitudes below this are taken for zero when choosing a unit prefix
 
 
 def _decimate(k: int) -> np.ndarray:
@@ -32,9 +33,10 @@ def _decimate(k: int) -> np.ndarray:
 def si_prefix(values: np.ndarray) -> tuple[float, str]:
     """(factor, prefix) that brings the largest finite magnitude of ``values`` into [1, 1000): multiply the
     data by factor and write the prefix before the unit (2.4e-4 m -> (1e6, "µ"): 240 µm). (1, "") for
-    data that is all zero or not finite; prefixes from pico to giga."""
+    data that is all zero (below :data:`ROUND_OFF`, e.g. the y of a planar design) or not finite; prefixes
+    from pico to giga."""
     v = np.abs(np.asarray(values, dtype=float))
-    v = v[np.isfinite(v) & (v > 0)]
+    v = v[np.isfinite(v) & (v > ROUND_OFF)]
     if not v.size:
         return 1.0, ""
     e = int(3 * math.floor(math.log10(float(v.max())) / 3))
@@ -91,26 +93,48 @@ class Plots:
     seen: tuple = ()
     sent: dict[int, Any] = dataclasses.field(default_factory=dict)  # id(handle) -> the axes it was sent
     lock: threading.RLock = dataclasses.field(default_factory=threading.RLock)
+    x_range: tuple[float, float] = (0.0, 1.0)  # s: the run's whole duration (uPlot would keep an old range)
+    run: int = 0  # id of the run the x range belongs to
+
+    @property
+    def handles(self) -> tuple:
+        return self.coord, self.gamma, self.err, self.res
+
+    def clear(self) -> None:
+        """Empty every plot (a new design: the old run's curves and units are gone)."""
+        self.sent.clear()
+        self.seen = ()
+        self.run = 0
+        for h, labels, unit in zip(self.handles, _BLANK_SERIES, ("m", "N/m", "m", "m/s^2")):
+            h.series = labels
+            h.axes = (X_AXIS, {"label": unit})
+            h.data = (np.zeros(1),) * len(labels)
+
+
+#: each plot's series as it is built (and emptied on a design change): names without a run's prefixes
+_BLANK_SERIES = (
+    ({"label": "t (s)"}, {"label": "node (m)", "stroke": "#1f77b4"},
+     {"label": "reference (m)", "stroke": "#e6781e", "dash": [6, 4]}),
+    ({"label": "t (s)"}, {"label": "max (N/m)", "stroke": "#2ca02c"}, {"label": "mean (N/m)", "stroke": "#17becf"},
+     {"label": "min (N/m)", "stroke": "#7f7f7f"}),
+    ({"label": "t (s)"}, {"label": "|error| (m)", "stroke": "#d62728"}),
+    ({"label": "t (s)"}, {"label": "residual (m/s^2)", "stroke": "#9467bd"}),
+)
 
 
 def _make_plots(gui) -> dict[str, Any]:
     x_scale = {"x": {"time": False}}
-    empty = (np.zeros(1), np.zeros(1))
+    kw = dict(aspect=1.8)
+    c, g, e, r = _BLANK_SERIES
     return dict(
-        coord=gui.add_uplot(data=(np.zeros(1), np.zeros(1), np.zeros(1)),
-                            series=({"label": "t (s)"}, {"label": "node (m)", "stroke": "#1f77b4"},
-                                    {"label": "reference (m)", "stroke": "#e6781e", "dash": [6, 4]}),
-                            scales=x_scale, axes=(X_AXIS, {"label": "m"}), title="node coordinate", aspect=1.8),
-        gamma=gui.add_uplot(data=(np.zeros(1),) * 4,
-                            series=({"label": "t (s)"}, {"label": "max (N/m)", "stroke": "#2ca02c"},
-                                    {"label": "mean (N/m)", "stroke": "#17becf"},
-                                    {"label": "min (N/m)", "stroke": "#7f7f7f"}),
-                            scales=x_scale, axes=(X_AXIS, {"label": "N/m"}),
-                            title="force densities over the strings", aspect=1.8),
-        err=gui.add_uplot(data=empty, series=({"label": "t (s)"}, {"label": "|error| (m)", "stroke": "#d62728"}),
-                          scales=x_scale, axes=(X_AXIS, {"label": "m"}), title="tracking error", aspect=1.8),
-        res=gui.add_uplot(data=empty, series=({"label": "t (s)"}, {"label": "residual (m/s^2)", "stroke": "#9467bd"}),
-                          scales={"x": {"time": False}, "y": {"distr": 3}}, title="residual (log)", aspect=1.8),
+        coord=gui.add_uplot(data=(np.zeros(1),) * 3, series=c, scales=x_scale, axes=(X_AXIS, {"label": "m"}),
+                            title="node coordinate", **kw),
+        gamma=gui.add_uplot(data=(np.zeros(1),) * 4, series=g, scales=x_scale, axes=(X_AXIS, {"label": "N/m"}),
+                            title="force densities over the strings", **kw),
+        err=gui.add_uplot(data=(np.zeros(1),) * 2, series=e, scales=x_scale, axes=(X_AXIS, {"label": "m"}),
+                          title="tracking error", **kw),
+        res=gui.add_uplot(data=(np.zeros(1),) * 2, series=r, scales={"x": {"time": False}, "y": {"distr": 3}},
+                          title="residual (log)", **kw),
     )
 
 
@@ -130,7 +154,7 @@ def build(ctx: Context) -> None:
             labels = node_labels(session.structure)
             p.node.options = labels
             p.node.value = labels[default_node(session)]
-            p.seen = ()
+            p.clear()
 
     session.design_listeners.append(follow_design)
     ctx.refreshers.append(lambda: _refresh(p, session))
@@ -154,9 +178,9 @@ def _log_ticks(p: Plots, handle, t: np.ndarray, y: np.ndarray) -> None:
     """Send (t, y) to the log plot ``handle`` with decade ticks labelled "1e-9" (:func:`decade_ticks`)."""
     rng, splits, labels = decade_ticks(y)
     axes = (X_AXIS, {"label": "m/s^2", "splits": splits, "values": labels})
-    if p.sent.get(id(handle)) != axes:
-        p.sent[id(handle)] = axes
-        handle.scales = {"x": {"time": False}, "y": {"distr": 3, "range": list(rng)}}
+    if p.sent.get(id(handle)) != (axes, p.x_range):
+        p.sent[id(handle)] = (axes, p.x_range)
+        handle.scales = {"x": {"time": False, "range": list(p.x_range)}, "y": {"distr": 3, "range": list(rng)}}
         handle.axes = axes
     handle.data = (t, y)
 
@@ -175,6 +199,11 @@ def _refresh(p: Plots, session) -> None:
         if key == p.seen:
             return
         p.seen = key
+        if p.run != id(live):  # a new run: every plot's time axis spans its whole duration
+            p.run = id(live)
+            p.x_range = (0.0, max(float(session.horizon) * live.dt, live.dt))
+            for h in p.handles[:3]:
+                h.scales = {"x": {"time": False, "range": list(p.x_range)}}
     idx = _decimate(key[1])
     t = np.array(live.t)[idx]
     d = "xyz".index(p.axis.value)

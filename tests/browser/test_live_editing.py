@@ -241,7 +241,8 @@ _CHART_JS = """(title) => {
         const t = chart.root.querySelector('.u-title');
         if (t && t.textContent === title) {
             return {data: chart.data.map((s) => Array.from(s)), labels: chart.series.map((s) => s.label),
-                    ticks: chart.axes.map((a) => (a._values || []).map(String))};
+                    ticks: chart.axes.map((a) => (a._values || []).map(String)),
+                    x: [chart.scales.x.min, chart.scales.x.max]};
         }
     }
     return null;
@@ -300,3 +301,14 @@ def test_plots_choose_the_node_by_label_and_label_their_ticks(open_tab):
     r_ticks = [v for v in res["ticks"][1] if v]
     assert len(r_ticks) >= 2 and len(set(r_ticks)) == len(r_ticks), r_ticks
     assert all(re.fullmatch(r"1e-?\d+", v) for v in r_ticks), r_ticks
+    # every plot's time axis spans the run's 5 s (not what uPlot last auto-ranged, nor the samples so far)
+    for title in ("node coordinate", "force densities over the strings", "tracking error", "residual (log)"):
+        c = wait_until(lambda: _chart(tab, title), what=title)
+        assert c["x"] == pytest.approx([0.0, 5.0]), (title, c["x"])
+    # a new design empties the plots: no curve or unit of the arm's run is left on the T-bar
+    tab.choose("Preset", "T-bar 2D (Sec. 2.8)")
+    wait_until(lambda: session.structure.n == 4, what="the T-bar")
+    for title, label in (("node coordinate", "node (m)"), ("force densities over the strings", "max (N/m)"),
+                         ("tracking error", "|error| (m)")):
+        wait_until(lambda: (c := _chart(tab, title)) and len(c["data"][0]) <= 1 and c["labels"][1] == label,
+                   what=f"the {title} plot emptied")
