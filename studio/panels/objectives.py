@@ -388,7 +388,7 @@ def _summary(session) -> str:
     labels = session.structure.labels
     parts = []
     for o in c.get("objectives", []):
-        nodes = o["nodes"] if isinstance(o["nodes"], str) else ", ".join(
+        nodes = {"free": "every free node"}.get(o["nodes"], o["nodes"]) if isinstance(o["nodes"], str) else ", ".join(
             labels[i] if 0 <= i < len(labels) else f"n{i + 1}" for i in o["nodes"])
         tr = o.get("trajectory", {})
         what = tr.get("type", "hold") + (f" to x1 = {float(tr['x1']):g} m" if tr.get("type") == "deployment"

@@ -227,7 +227,8 @@ def _structure_readout(session) -> str:
         _READOUT.clear()
     try:
         res = statics.equilibrium_residual(s)
-        eq = f"in equilibrium (residual {res:.1e} N)" if res < 1e-6 else f"**not** in equilibrium ({res:.3g} N)"
+        eq = (f"in equilibrium (residual {res:.1e} N)" if res < 1e-6 else f"**not** in equilibrium ({res:.3g} N)")
+        eq = "at its reference shape, without loads: " + eq  # a scenario's start and loads: scenario_note
     except StructureError as exc:
         eq = f"equilibrium unknown ({md_text(exc)})"
     text = (f"**{md_text(s.name or 'design', 200)}** — {s.n} nodes, {s.beta} bars, {s.alpha} strings, "
@@ -248,9 +249,13 @@ def build(ctx: Context) -> None:
         files = asset_files()
         preset = gui.add_dropdown("Preset", list(PRESET_MENU) + ["file: " + f for f in files],
                                   initial_value="T2D1 arm (Sec. 4.3)")
-        with gui.add_folder("T_kD_1 parameters", expand_by_default=False):
+        tkd1_folder = gui.add_folder("T_kD_1 parameters", expand_by_default=False,
+                                     visible=preset_is_tkd1("T2D1 arm (Sec. 4.3)"))
+        with tkd1_folder:
             k, dim, alpha_t, alpha_d, ell_d = (param_widget(gui, presets.PRESETS["tkd1"].param(name), label)
                                                for name, label in TKD1_WIDGETS.items())
+        widgets = dict(zip(TKD1_WIDGETS, (k, dim, alpha_t, alpha_d, ell_d)))
+        _fit_k_range(k, int(dim.value))
         upload = gui.add_upload_button("Load JSON", mime_type="application/json", icon=None)
         download = gui.add_button("Save JSON")
 
@@ -274,6 +279,7 @@ def build(ctx: Context) -> None:
         if name == "tkd1":  # off the GUI thread, only the latest parameters (the sliders fire on every tick)
             params = {"k": int(k.value), "dim": int(dim.value), "alpha_T": float(alpha_t.value),
                       "alpha_D": float(alpha_d.value), "ell_D": float(ell_d.value)}
+            asked.update({name: h.value for name, h in widgets.items()})
             tkd1.request(params, f"T_kD_1 k={params['k']} ({params['dim']}D)")
             return
         try:
@@ -284,19 +290,42 @@ def build(ctx: Context) -> None:
         control = arm_control() if name == "t2d1-arm" else None
         session.set_design(s, control, f"preset {name}")
 
+    built = {name: h.value for name, h in widgets.items()}  # the parameters of the last T_kD_1 built
+    resetting = threading.Event()  # set while the widgets are put back: their on_update is not the user's
+
+    asked: dict[str, Any] = {}  # the widgets' values of the newest request (the only one ever applied)
+
+    def applied(s: Structure) -> None:
+        built.update(asked)
+        session.set_design(s, None, "preset tkd1")
+
+    def refused(body: str) -> None:  # a refused build puts the widgets back on the design shown
+        refuse("preset refused", body)
+        resetting.set()
+        try:
+            _fit_k_range(k, int(built["dim"]))
+            for name, h in widgets.items():
+                h.value = built[name]
+        finally:
+            resetting.clear()
+
     tkd1 = ctx.tkd1_builder = LatestBuilder(
-        session, lambda params: presets.build("tkd1", params),
-        lambda s: session.set_design(s, None, "preset tkd1"),
-        lambda text: _show_building(building, text), lambda body: refuse("preset refused", body))
+        session, lambda params: presets.build("tkd1", params), applied,
+        lambda text: _show_building(building, text), refused)
 
     @preset.on_update
     def _(_) -> None:
+        tkd1_folder.visible = preset_is_tkd1(preset.value)
         load_preset(preset.value)
+
+    @dim.on_update
+    def _(_) -> None:
+        _fit_k_range(k, int(dim.value))
 
     for h in (k, dim, alpha_t, alpha_d, ell_d):
         @h.on_update
         def _(_) -> None:
-            if preset.value.startswith("T_kD_1"):
+            if preset_is_tkd1(preset.value) and not resetting.is_set():
                 load_preset(preset.value)
 
     limit_uploads(ctx.client, upload, limits.MAX_UPLOAD_BYTES, lambda body: refuse("upload refused", body))
@@ -327,6 +356,21 @@ def _set_loaded(ctx: Context, obj, source: str) -> None:
         ctx.session.set_design(obj, None, f"load {source}")
     else:
         ctx.session.set_design(obj.structure, obj.control, f"load {source}", run=run_settings_of(obj))
+
+
+def preset_is_tkd1(label: str) -> bool:
+    """Whether the menu entry ``label`` is the T_kD_1 generator (its parameter widgets are shown only then)."""
+    return PRESET_MENU.get(label, ("",))[0] == "tkd1"
+
+
+def _fit_k_range(k_slider, dim: int) -> None:
+    """The k slider's range for ``dim``: 1 .. TKD1_K_MAX in 3D, 1 .. TKD1_K_MAX_2D in 2D (the force densities
+    double per stage; at the default stiffness a 2D k = 6 has no rest lengths), its value clamped."""
+    hi = presets.TKD1_K_MAX_2D if dim == 2 else presets.TKD1_K_MAX
+    if k_slider.max != hi:
+        k_slider.max = hi
+    if k_slider.value > hi:
+        k_slider.value = hi
 
 
 def _show_building(markdown, text: str) -> None:

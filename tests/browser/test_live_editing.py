@@ -312,3 +312,41 @@ def test_plots_choose_the_node_by_label_and_label_their_ticks(open_tab):
                          ("tracking error", "|error| (m)")):
         wait_until(lambda: (c := _chart(tab, title)) and len(c["data"][0]) <= 1 and c["labels"][1] == label,
                    what=f"the {title} plot emptied")
+
+
+def test_tkd1_widgets_show_for_tkd1_fit_k_to_the_dimension_and_a_refused_build_puts_them_back(open_tab):
+    """The T_kD_1 parameters are shown only while the preset is T_kD_1; k runs to 5 in 2D (k = 6 has no rest
+    lengths at the default stiffness) and to 6 in 3D; a build the preset refuses leaves the widgets on the
+    design shown, not on the refused value."""
+    from structures.model import StructureError
+
+    tab = open_tab()
+    session, page = tab.session, tab.page
+    builder = tab.app.contexts[tab.client_id].tkd1_builder
+    title = page.get_by_text("T_kD_1 parameters", exact=True)
+    assert not title.is_visible()  # the arm: no T_kD_1 widgets
+    tab.choose("Preset", "T_kD_1 (Sec. 4.1)")
+    wait_until(lambda: session.structure.name.startswith("T2D1 (2D"), what="the T_kD_1 preset")
+    title.wait_for(timeout=HANG_MS)
+    tab.open_folder("T_kD_1 parameters")
+    slider = _slider(tab, "k (stages)")
+    wait_until(lambda: slider.get_attribute("aria-valuemax") == "5", what="k up to 5 in 2D")
+    tab.choose("dimension", "3")
+    wait_until(lambda: session.structure.name.startswith("T2D1 (3D"), what="the 3D T_kD_1")
+    wait_until(lambda: slider.get_attribute("aria-valuemax") == "6", what="k up to 6 in 3D")
+    wait_until(lambda: not builder.busy, what="the build to settle")
+    shown = session.structure
+
+    def refuse(params):
+        raise StructureError(f"preset tkd1: k = {params['k']} refused by the test")
+
+    builder.make = refuse
+    slider.focus()
+    page.keyboard.press("ArrowRight")  # k = 3: refused
+    page.get_by_text(re.compile(r"k = 3 refused by the test")).first.wait_for(timeout=HANG_MS)
+    wait_until(lambda: slider.get_attribute("aria-valuenow") == "2", what="the k slider back on the design's 2")
+    wait_until(lambda: not builder.busy, what="the builder idle")
+    assert session.structure is shown
+    tab.choose("Preset", "T-bar 2D (Sec. 2.8)")
+    wait_until(lambda: session.structure.n == 4, what="the T-bar")
+    title.wait_for(state="hidden", timeout=HANG_MS)
