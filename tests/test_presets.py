@@ -320,6 +320,8 @@ class _Handle:
     def __init__(self, kind, label, args, kwargs):
         self.kind, self.label, self.args, self.kwargs = kind, label, args, kwargs
         self.value = kwargs.get("initial_value", args[-1] if args else None)
+        if kind == "slider":  # viser's add_slider(label, min, max, step, initial_value)
+            self.min, self.max = args[0], args[1]
 
     def __getattr__(self, name):  # on_update, on_click, on_upload: decorators that keep the callback
         if name.startswith("on_"):
@@ -366,6 +368,7 @@ def test_the_studio_tkd1_widgets_are_the_preset_specs(monkeypatch):
     # the listing's figures, read as the CLI prints them: k in [1, 6], angles in (0, 90), ell_D > 0, dim 2|3
     assert listed["k"]["range"] == "in [1, 6]" and w["k"].kind == "slider"
     assert w["k"].args == (1, 6, 1, listed["k"]["default"]) == (1, 6, 1, 2)
+    assert w["k"].max == P.TKD1_K_MAX_2D == 5  # the default dimension is 2: k = 6 needs stiffer strings there
     assert listed["dim"]["choices"] == [2, 3]
     assert w["dim"].kind == "dropdown" and list(w["dim"].args[0]) == ["2", "3"]
     assert w["dim"].kwargs["initial_value"] == str(listed["dim"]["default"]) == "2"
