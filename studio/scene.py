@@ -42,6 +42,7 @@ MIN_BAR_RADIUS = 0.015  # m, the visible minimum
 NODE_OVER_BAR = 2.0  # a node's radius is at least this many times the thickest drawn bar's
 PINNED_SCALE = 1.8  # pinned nodes are drawn (and picked) this much larger
 STRING_WIDTH = 2.5  # px
+GHOST_BAR_WIDTH = 1.5  # px: the target shape's bars, thinner than strings
 #: px: how far from its outline a click still takes a node, a bar, a string (a string is STRING_WIDTH wide)
 REACH_PX = {"node": 6.0, "bar": 3.0, "string": 5.0}
 DEFAULT_PIXEL_ANGLE = 1e-3  # rad per pixel when the client's camera is not known yet
@@ -174,7 +175,7 @@ class StructureView:
         self.scene = scene
         self.name = name
         self.structure: Structure | None = None
-        self.bars = self.nodes = self.strings = self.ghost = None
+        self.bars = self.nodes = self.strings = self.ghost = self.ghost_bars = None
         self.sizes: Sizes | None = None
         self.N: np.ndarray | None = None  # (3, n) the positions drawn last (what a click is resolved against)
         self._cyl = _unit_cylinder()
@@ -352,11 +353,14 @@ class StructureView:
         """The targets: for each node with a targeted coordinate, its position with those coordinates
         replaced by the target's."""
         if reference is None or not np.isfinite(reference).any():
-            if self.ghost is not None:
-                self.ghost.visible = False
+            for h in (self.ghost, self.ghost_bars):
+                if h is not None:
+                    h.visible = False
             return
         mask = np.isfinite(reference).any(axis=0)
-        pts = np.where(np.isfinite(reference), reference, N)[:, mask].T.astype(np.float32)
+        G = np.where(np.isfinite(reference), reference, N)  # (3, n) the target shape
+        self._show_ghost_bars(G, mask)
+        pts = G[:, mask].T.astype(np.float32)
         radius = 0.7 * float(self.sizes.node.min())  # a ghost inside a node's own size
         if self.ghost is None or len(self._ghost_count) != len(pts):
             if self.ghost is not None:
@@ -372,11 +376,30 @@ class StructureView:
             self.ghost.batched_scales = np.full(len(pts), 1.4 * radius, np.float32)
             self.ghost.visible = True
 
+    def _show_ghost_bars(self, G: np.ndarray, mask: np.ndarray) -> None:
+        """The target shape's bars (those with a targeted end) as thin lines, so a ghost reads as a design."""
+        s = self.structure
+        keep = mask[s.bars[:, 0]] | mask[s.bars[:, 1]] if s.beta else np.zeros(0, bool)
+        if not keep.any():
+            if self.ghost_bars is not None:
+                self.ghost_bars.visible = False
+            return
+        pts = np.stack([G[:, s.bars[keep, 0]].T, G[:, s.bars[keep, 1]].T], axis=1).astype(np.float32)
+        if self.ghost_bars is None or len(self.ghost_bars.points) != len(pts):
+            if self.ghost_bars is not None:
+                self.ghost_bars.remove()
+            self.ghost_bars = self.scene.add_line_segments(
+                f"{self.name}/target_bars", pts, viser_rgb(np.tile(REFERENCE, (len(pts), 2, 1))),
+                thickness=GHOST_BAR_WIDTH, thickness_units="screen")
+        else:
+            self.ghost_bars.points = pts
+            self.ghost_bars.visible = True
+
     def _remove_objects(self) -> None:
-        for h in (self.bars, self.nodes, self.strings, self.ghost):
+        for h in (self.bars, self.nodes, self.strings, self.ghost, self.ghost_bars):
             if h is not None:
                 h.remove()
-        self.bars = self.nodes = self.strings = self.ghost = None
+        self.bars = self.nodes = self.strings = self.ghost = self.ghost_bars = None
         self._remove_labels()
 
     def remove(self) -> None:

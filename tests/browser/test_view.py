@@ -258,3 +258,17 @@ def test_a_swinging_pendulum_stays_in_view(open_tab):
         k = session.frame_index()
         wait_until(lambda: np.allclose(tab.node_positions(), T[k].T, atol=1e-6), what=f"the page at t = {t:.1f} s")
         assert nodes_inside(tab), f"the pendulum left the view at t = {t:.1f} s"
+
+
+def test_the_arms_ghost_is_its_deployed_shape_with_its_bars(open_tab):
+    """The stowed arm's deployment target is drawn as the deployed design: ghost nodes and the ghost's bars
+    (thin orange lines), each as long as the bar it shadows (the kinematic model keeps bar lengths)."""
+    tab = open_tab()
+    s = tab.session.structure
+    wait_until(lambda: tab.mounted("/design/target_bars"), what="the ghost's bars in the page")
+    seg = tab.array("/design/target_bars", "points", 3).reshape(-1, 2, 3)
+    moving = ~(s.pinned_mask[s.bars[:, 0]] & s.pinned_mask[s.bars[:, 1]])  # bars with a free (targeted) end
+    assert len(seg) == int(moving.sum()) == s.beta - 3  # all but the pinned base's three
+    L = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)
+    assert np.allclose(np.sort(L), np.sort(s.bar_lengths[moving]), rtol=1e-5)
+    assert np.ptp(seg[:, :, 0]) == pytest.approx(7.0, abs=1e-4)  # from the base at x = 0 to x1 = 7 m
