@@ -39,14 +39,20 @@ def _hold_builds(builder) -> tuple[threading.Event, list]:
     return release, seen
 
 
-# ============================================================================ T_kD_1 rebuilds
-def test_k_slider_builds_only_the_latest_value_off_the_gui_thread(open_tab):
-    tab = open_tab()
+def _on_tkd1(tab):
+    """Choose the T_kD_1 preset and wait until it is built and the builder idle: (session, page, builder)."""
     session, page = tab.session, tab.page
     builder = tab.app.contexts[tab.client_id].tkd1_builder
     tab.choose("Preset", "T_kD_1 (Sec. 4.1)")
     wait_until(lambda: session.structure.name.startswith("T2D1 (2D"), what="the T_kD_1 preset")
     wait_until(lambda: not builder.busy, what="the preset's build to finish")
+    return session, page, builder
+
+
+# ============================================================================ T_kD_1 rebuilds
+def test_k_slider_builds_only_the_latest_value_off_the_gui_thread(open_tab):
+    tab = open_tab()
+    session, page, builder = _on_tkd1(tab)
     builds0, history0 = builder.builds, len(session.history)
     release, seen = _hold_builds(builder)
 
@@ -78,11 +84,7 @@ def test_k_slider_builds_only_the_latest_value_off_the_gui_thread(open_tab):
 
 def test_a_build_overtaken_by_another_design_is_dropped(open_tab):
     tab = open_tab()
-    session, page = tab.session, tab.page
-    builder = tab.app.contexts[tab.client_id].tkd1_builder
-    tab.choose("Preset", "T_kD_1 (Sec. 4.1)")
-    wait_until(lambda: session.structure.name.startswith("T2D1 (2D"), what="the T_kD_1 preset")
-    wait_until(lambda: not builder.busy, what="the preset's build to finish")
+    session, page, builder = _on_tkd1(tab)
     release, seen = _hold_builds(builder)
     tab.open_folder("T_kD_1 parameters")
     _slider(tab, "k (stages)").focus()
