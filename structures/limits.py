@@ -27,6 +27,7 @@ __all__ = [
     "MAX_RUN_STEPS", "MAX_RUN_BYTES", "trajectory_sample_bytes", "check_run_size",
     "MAX_RUN_FILE_BYTES", "MAX_NPZ_MEMBERS", "open_bounded", "read_npz",
     "FPS_RANGE", "SPEED_RANGE", "MAX_VIDEO_FRAMES", "check_playback",
+    "MAX_MODAL_COORDINATES", "MAX_COMPOSED_MEMBERS", "MAX_RECIPE_STEPS",
 ]
 
 MAX_JSON_BYTES = 64 * 2**20  # a structure or scenario file read from disk (the T2D1 arm is ~20 kB)
@@ -346,3 +347,18 @@ def check_playback(duration_s: float, fps: float, speed: float, what: str = "the
                              f"would have {frames:,.0f} frames; the limit is {MAX_VIDEO_FRAMES:,}; raise the "
                              f"speed or lower the fps")
     return max(1, int(math.floor(frames + 0.5 + 1e-9)))
+
+
+#: free node coordinates (3 per free node) above which the dense modal analysis (``structures.analysis``:
+#: eigh of the reduced K and M, SVDs of the equilibrium matrix) is refused: 3000 take ~30 s on two cores
+#: and ~0.2 GB, the time growing with the cube
+MAX_MODAL_COORDINATES = 3000
+
+
+# ====================================================================== composition (structures.compose)
+
+#: bars + strings a T-/D-iteration or a recipe may produce: T_6D_1 in 3D (1,396 members) takes ~8 s to
+#: prestress on two cores; T_7D_1 (2,804) makes the prestress program's solver fail
+MAX_COMPOSED_MEMBERS = 2000
+#: steps of one design recipe (each adds members, so MAX_COMPOSED_MEMBERS bounds them too)
+MAX_RECIPE_STEPS = 256
