@@ -127,6 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_cmd_check)
 
     _add_export_parser(sub)
+    _add_analyse_parser(sub)
 
     p = sub.add_parser("studio", help="serve the browser design studio",
                        description="Serve Tensegrity Studio (viser) and print its address, which carries this "
@@ -586,6 +587,121 @@ def _feasible(diagnosis: Any) -> bool:
     if hasattr(diagnosis, "feasible"):
         return bool(diagnosis.feasible)
     return bool(diagnosis.as_dict().get("feasible"))
+
+
+# ====================================================================== analyse
+
+_ANALYSE_EPILOG = """\
+loads: --gravity GX,GY,GZ (m/s^2) and --load LABEL=FX,FY,FZ (N, on node LABEL, e.g. n3; repeat it); a
+scenario's own gravity and external_forces are the load case when neither is given. The modes are those of
+the design's prestressed equilibrium (its reference shape, no loads); the forces and the sizing are under the
+load case (the prestress plus the least change of the string tensions that balances it, Eq. 3.2).
+materials: %s"""
+
+
+def _add_analyse_parser(sub) -> None:
+    from structures.materials import MATERIALS
+
+    p = sub.add_parser("analyse", help="modes, stability, member forces and minimal-mass sizing of a design",
+                       description="Analyse FILE (a structure or a scenario): its natural modes and stability "
+                                   "about its prestressed equilibrium, and, under a load case, its member forces "
+                                   "and the lightest bars and strings that carry them at a safety factor.",
+                       epilog=_ANALYSE_EPILOG % ", ".join(MATERIALS),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("file", metavar="FILE.json", help="a structure or scenario file")
+    p.add_argument("--modes", type=int, default=6, metavar="K", help="how many of the lowest modes to list (6)")
+    p.add_argument("--gravity", metavar="GX,GY,GZ", help="uniform gravity of the load case, m/s^2")
+    p.add_argument("--load", action="append", default=[], metavar="LABEL=FX,FY,FZ",
+                   help="a node load of the load case, N (repeatable)")
+    p.add_argument("--bar-material", default="aluminium_6061_t6", metavar="NAME", help="bars' material")
+    p.add_argument("--string-material", default="dyneema_sk75", metavar="NAME", help="strings' material")
+    p.add_argument("--wall-ratio", type=float, default=1.0, metavar="R",
+                   help="bars as tubes of wall = R x outer radius (1: solid rods)")
+    p.add_argument("--safety-factor", type=float, default=2.0, metavar="SF", help="for the sizing (2)")
+    p.add_argument("--json", action="store_true", help="print the analysis as JSON")
+    p.set_defaults(run=_cmd_analyse)
+
+
+def _vector3(text: str, flag: str) -> np.ndarray:
+    try:
+        v = np.array([float(x) for x in text.split(",")], dtype=float)
+    except ValueError:
+        v = np.zeros(0)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise StructureError(f"{flag} {text}: expected three finite numbers X,Y,Z")
+    return v
+
+
+def _load_case(args: argparse.Namespace, s: Structure, scenario: Scenario | None):
+    """The load case of ``analyse``: the options, else the scenario's gravity and external forces."""
+    from structures.strength import LoadCase
+
+    if args.gravity is None and not args.load:
+        if scenario is not None and (scenario.gravity is not None or scenario.external_forces is not None):
+            return LoadCase(gravity=scenario.gravity, W=scenario.external_forces)
+        return None
+    W = None
+    for item in args.load:
+        label, eq, vec = item.partition("=")
+        if not eq or label not in s.labels:
+            raise StructureError(f"--load {item}: expected LABEL=FX,FY,FZ with LABEL a node of the design "
+                                 f"({s.labels[0]} .. {s.labels[-1]})")
+        W = np.zeros((3, s.n)) if W is None else W
+        W[:, s.labels.index(label)] += _vector3(vec, f"--load {label}=")
+    g = None if args.gravity is None else _vector3(args.gravity, "--gravity")
+    return LoadCase(gravity=g, W=W)
+
+
+def _mode_lines(m: Any, labels: Sequence[str], most: int) -> list[str]:
+    """The zero modes counted, then one line for each of the ``most`` lowest others: frequency, and the node
+    that moves most."""
+    out = [f"modes: {m.dof} degrees of freedom; {m.zero_modes} zero ({m.rigid_body_modes} rigid-body, "
+           f"{m.zero_modes - m.rigid_body_modes} mechanism)"]
+    shown = [k for k, f in enumerate(m.frequencies_hz) if f != 0][:most]
+    for k in shown:
+        f = m.frequencies_hz[k]
+        amp = np.linalg.norm(m.shapes[k], axis=0)
+        plane = " · out of plane" if m.out_of_plane[k] else ""
+        out.append(f"  mode {k + 1}: {f:.4g} Hz{' (negative stiffness)' if f < 0 else ''}, largest at "
+                   f"{labels[int(np.argmax(amp))]}{plane}")
+    return out
+
+
+def _cmd_analyse(args: argparse.Namespace) -> int:
+    from structures import analysis, strength
+
+    obj = load_any(args.file)
+    scenario = obj if isinstance(obj, Scenario) else None
+    s = obj.structure if scenario is not None else obj
+    if args.modes < 1:
+        raise StructureError(f"--modes {args.modes}: must be at least 1")
+    load = _load_case(args, s, scenario)
+    st = analysis.stability(s)
+    report: dict[str, Any] = {"structure": s.summary(), "stability": st.as_dict()}
+    lines = [f"{s.name or args.file}: {s.n} nodes, {s.beta} bars, {s.alpha} strings, {len(s.pinned)} pinned",
+             *("stability: " + line if i == 0 else "  " + line for i, line in enumerate(st.lines()))]
+    if st.verdict != "not in equilibrium":
+        m = analysis.modes(s)
+        report["modes"] = {k: v for k, v in m.as_dict().items() if k != "shapes"}
+        lines += _mode_lines(m, s.labels, args.modes)
+    if s.beta or s.alpha:
+        sized = strength.size_minimal_mass(s, load, args.safety_factor, args.bar_material, args.string_material,
+                                           wall_ratio=args.wall_ratio)
+        f = sized.forces
+        report["load"] = (load or strength.LoadCase()).describe()
+        report["forces"] = {"bar_force_N": f.bar_force.tolist(), "string_tension_N": f.string_tension.tolist()}
+        report["sizing"] = {"safety_factor": sized.safety_factor, "wall_ratio": sized.wall_ratio,
+                            "bar_material": args.bar_material, "string_material": args.string_material,
+                            "bar_radius_m": sized.bar_radius.tolist(), "bar_mode": list(sized.bar_mode),
+                            "bar_mass_kg": sized.bar_mass.tolist(), "string_area_m2": sized.string_area.tolist(),
+                            "string_mass_kg": sized.string_mass.tolist(), "total_mass_kg": sized.total_mass}
+        lines.append(f"load case: {report['load']}")
+        lines += sized.lines()
+    if args.json:
+        print(json.dumps(report, indent=2, allow_nan=False, default=json_default))
+    else:
+        print("\n".join(lines))
+    return 0
 
 
 # ====================================================================== export
