@@ -19,7 +19,6 @@ from .conftest import wait_until
 pytestmark = [pytest.mark.browser,
               pytest.mark.filterwarnings("ignore:Queued a .* on a closed connection:UserWarning")]
 
-SCREENS = Path(__file__).resolve().parents[2] / "benchmarks" / "screens"
 _PANEL_JS = """() => {
     const canvas = window.__viserMutable.canvas.getBoundingClientRect();
     let left = canvas.right;
@@ -54,14 +53,21 @@ def spread(tab) -> tuple[float, float]:
 
 
 def save_screen(tab, name: str) -> np.ndarray:
-    """Save the visible canvas, at half size, as benchmarks/screens/NAME.png; returns it (h, w, 3) RGB."""
+    """The visible canvas (h, w, 3) RGB; saved at half size as NAME.png in the folder the environment
+    variable TENSEGRITY_SCREENS names (``TENSEGRITY_SCREENS=benchmarks/screens`` refreshes the committed ones),
+    so that a test run leaves the tree as it was."""
+    import os
+
     import cv2
 
     left, top, right, bottom = visible_area(tab)
     img = tab.canvas_shot()[int(top):int(bottom), int(left):int(right)]
-    SCREENS.mkdir(parents=True, exist_ok=True)
+    if not os.environ.get("TENSEGRITY_SCREENS"):
+        return img
+    folder = Path(os.environ["TENSEGRITY_SCREENS"])
+    folder.mkdir(parents=True, exist_ok=True)
     small = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
-    cv2.imwrite(str(SCREENS / f"{name}.png"), small[:, :, ::-1])
+    cv2.imwrite(str(folder / f"{name}.png"), small[:, :, ::-1])
     return img
 
 
