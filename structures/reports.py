@@ -5,20 +5,27 @@ controller had to fall back (no exact solution of Gamma gamma = mu within the bo
 residual ||Gamma gamma - mu||, the controller's wall times, and how far each objective ended from its
 reference, and :func:`energy_balance` what the controlled strings did to the energy (where a relative
 energy drift means nothing: the controller adds and removes energy on purpose).
+
+:func:`analyse_design` / :func:`analysis_report` judge a design (stability, modes, minimal-mass sizing under
+a load case): the report ``tensegrity analyse --json`` prints and the studio's Analysis panel downloads.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 if TYPE_CHECKING:
+    from .analysis import Modes, Stability
     from .control import ControlSpec
+    from .model import Structure
     from .simulate import Trajectory
+    from .strength import LoadCase, Sizing
 
-__all__ = ["control_summary", "energy_balance"]
+__all__ = ["control_summary", "energy_balance", "DesignAnalysis", "analyse_design", "analysis_report"]
 
 #: control_status codes in Trajectory.extra (see structures.simulate.simulate)
 STATUS_SOLVED, STATUS_FALLBACK, STATUS_SOFT = 0, 1, 2
@@ -114,3 +121,77 @@ def energy_balance(traj: "Trajectory") -> dict[str, float | None]:
     change = float(traj.energy[-1] - traj.energy[0])
     return {"energy_change_J": _finite(change), "string_work_J": _finite(work),
             "balance_J": _finite(change - work)}
+
+
+# ============================================================================ a design's analysis
+@dataclasses.dataclass(frozen=True)
+class DesignAnalysis:
+    """What ``tensegrity analyse`` and the studio's Analysis panel compute for one design (no printing).
+
+    Attributes:
+        structure: the design. stability: :func:`structures.analysis.stability` about its prestressed
+            equilibrium. modes: :func:`structures.analysis.modes` (None when it is not in equilibrium).
+        load: the load case (None: prestress only). sizing: :func:`structures.strength.size_minimal_mass`
+            under it (None for a design without members). bar_material, string_material: the names asked.
+    """
+
+    structure: "Structure"
+    stability: "Stability"
+    modes: "Modes | None"
+    load: "LoadCase | None"
+    sizing: "Sizing | None"
+    bar_material: str
+    string_material: str
+
+    def sized(self, load: "LoadCase | None", safety_factor: float, bar_material: str, string_material: str,
+              wall_ratio: float = 1.0) -> "DesignAnalysis":
+        """This analysis with the minimal-mass sizing under ``load`` at ``safety_factor`` (bars as tubes of
+        wall ``wall_ratio`` x outer radius, 1: solid; :func:`structures.strength.size_minimal_mass`); itself
+        for a design without members. StructureError (one line) when the sizing is refused."""
+        from .strength import size_minimal_mass
+
+        s = self.structure
+        if not (s.beta or s.alpha):
+            return self
+        z = size_minimal_mass(s, load, safety_factor, bar_material, string_material, wall_ratio=wall_ratio)
+        return dataclasses.replace(self, load=load, sizing=z, bar_material=bar_material,
+                                   string_material=string_material)
+
+    def report(self) -> dict[str, Any]:
+        """The JSON-ready report ``tensegrity analyse --json`` prints: structure, stability, modes (without
+        the shapes), and with members load, forces (N) and sizing (m, m^2, kg)."""
+        from .strength import LoadCase
+
+        out: dict[str, Any] = {"structure": self.structure.summary(), "stability": self.stability.as_dict()}
+        if self.modes is not None:
+            out["modes"] = {k: v for k, v in self.modes.as_dict().items() if k != "shapes"}
+        z = self.sizing
+        if z is not None:
+            f = z.forces
+            out["load"] = (self.load or LoadCase()).describe()
+            out["forces"] = {"bar_force_N": f.bar_force.tolist(), "string_tension_N": f.string_tension.tolist()}
+            out["sizing"] = {"safety_factor": z.safety_factor, "wall_ratio": z.wall_ratio,
+                             "bar_material": self.bar_material, "string_material": self.string_material,
+                             "bar_radius_m": z.bar_radius.tolist(), "bar_mode": list(z.bar_mode),
+                             "bar_mass_kg": z.bar_mass.tolist(), "string_area_m2": z.string_area.tolist(),
+                             "string_mass_kg": z.string_mass.tolist(), "total_mass_kg": z.total_mass}
+        return out
+
+
+def analyse_design(structure: "Structure", load: "LoadCase | None" = None, *, sizing: bool = True,
+                   safety_factor: float = 2.0, bar_material: str = "aluminium_6061_t6",
+                   string_material: str = "dyneema_sk75", wall_ratio: float = 1.0) -> DesignAnalysis:
+    """Stability and modes about the design's prestressed equilibrium (its reference shape, no loads), and,
+    when ``sizing`` and it has members, :meth:`DesignAnalysis.sized` under ``load``. StructureError (one
+    line) for an unknown material, a bad factor or a load the design cannot carry."""
+    from . import analysis
+
+    st = analysis.stability(structure)
+    m = analysis.modes(structure) if st.verdict != "not in equilibrium" else None
+    a = DesignAnalysis(structure, st, m, None, None, bar_material, string_material)
+    return a.sized(load, safety_factor, bar_material, string_material, wall_ratio) if sizing else a
+
+
+def analysis_report(structure: "Structure", load: "LoadCase | None" = None, **options: Any) -> dict[str, Any]:
+    """:func:`analyse_design` as the JSON-ready report (:meth:`DesignAnalysis.report`)."""
+    return analyse_design(structure, load, **options).report()

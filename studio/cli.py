@@ -668,7 +668,7 @@ def _mode_lines(m: Any, labels: Sequence[str], most: int) -> list[str]:
 
 
 def _cmd_analyse(args: argparse.Namespace) -> int:
-    from structures import analysis, strength
+    from structures.reports import analyse_design
 
     obj = load_any(args.file)
     scenario = obj if isinstance(obj, Scenario) else None
@@ -676,27 +676,16 @@ def _cmd_analyse(args: argparse.Namespace) -> int:
     if args.modes < 1:
         raise StructureError(f"--modes {args.modes}: must be at least 1")
     load = _load_case(args, s, scenario)
-    st = analysis.stability(s)
-    report: dict[str, Any] = {"structure": s.summary(), "stability": st.as_dict()}
+    a = analyse_design(s, load, safety_factor=args.safety_factor, bar_material=args.bar_material,
+                       string_material=args.string_material, wall_ratio=args.wall_ratio)
+    report = a.report()
     lines = [f"{s.name or args.file}: {s.n} nodes, {s.beta} bars, {s.alpha} strings, {len(s.pinned)} pinned",
-             *("stability: " + line if i == 0 else "  " + line for i, line in enumerate(st.lines()))]
-    if st.verdict != "not in equilibrium":
-        m = analysis.modes(s)
-        report["modes"] = {k: v for k, v in m.as_dict().items() if k != "shapes"}
-        lines += _mode_lines(m, s.labels, args.modes)
-    if s.beta or s.alpha:
-        sized = strength.size_minimal_mass(s, load, args.safety_factor, args.bar_material, args.string_material,
-                                           wall_ratio=args.wall_ratio)
-        f = sized.forces
-        report["load"] = (load or strength.LoadCase()).describe()
-        report["forces"] = {"bar_force_N": f.bar_force.tolist(), "string_tension_N": f.string_tension.tolist()}
-        report["sizing"] = {"safety_factor": sized.safety_factor, "wall_ratio": sized.wall_ratio,
-                            "bar_material": args.bar_material, "string_material": args.string_material,
-                            "bar_radius_m": sized.bar_radius.tolist(), "bar_mode": list(sized.bar_mode),
-                            "bar_mass_kg": sized.bar_mass.tolist(), "string_area_m2": sized.string_area.tolist(),
-                            "string_mass_kg": sized.string_mass.tolist(), "total_mass_kg": sized.total_mass}
+             *("stability: " + line if i == 0 else "  " + line for i, line in enumerate(a.stability.lines()))]
+    if a.modes is not None:
+        lines += _mode_lines(a.modes, s.labels, args.modes)
+    if a.sizing is not None:
         lines.append(f"load case: {report['load']}")
-        lines += sized.lines()
+        lines += a.sizing.lines()
     if args.json:
         print(json.dumps(report, indent=2, allow_nan=False, default=json_default))
     else:
