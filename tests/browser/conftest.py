@@ -24,6 +24,7 @@ VIEWPORT = {"width": 1280, "height": 900}  # >= 1000 px: below that viser switch
 #: for a time to pass, so this only bounds a hang: a loaded machine is slower, not failing.
 HANG_S = 120.0
 HANG_MS = int(HANG_S * 1000)
+CLICK_S = 10.0  # s: how long a click is given to reach the server before it is taken for a miss and tried again
 
 
 @pytest.fixture
@@ -133,12 +134,34 @@ class Tab:
         out = self.page.evaluate(_PROJECT_JS, [name, np.asarray(points, dtype=float).tolist()])
         return np.asarray(out)[:, :2]
 
+    def camera_still(self) -> bool:
+        """Whether the page's camera stands still (the same pose in two reads): a reframe glides."""
+        pose = self.page.evaluate("() => { const c = window.__viserMutable.camera; "
+                                  "return [...c.position.toArray(), ...c.quaternion.toArray()]; }")
+        still = getattr(self, "_last_pose", None) == pose
+        self._last_pose = pose
+        return still
+
     def click_node(self, i: int) -> None:
-        """Click node i of the design where the browser draws it."""
-        before = list(self.session.selected_nodes)
-        x, y = self.to_pixels("/design/nodes", self.node_positions()[[i]])[0]
-        self.page.mouse.click(float(x), float(y))
-        wait_until(lambda: self.session.selected_nodes != before, what=f"a click on node {i} to select it")
+        """Click node i of the design where the browser draws it (toggling it into the selection, or out of
+        it when it was selected). The pixel is taken once the camera stands still; a click that misses (the
+        view moved under it: a reframe after a design change) is tried again from a fresh pixel."""
+        toggled_off = i in self.session.selected_nodes
+
+        def done() -> bool:
+            return (i in self.session.selected_nodes) != toggled_off
+
+        def attempt() -> bool:
+            wait_until(self.camera_still, what="the camera to stand still")
+            x, y = self.to_pixels("/design/nodes", self.node_positions()[[i]])[0]
+            self.page.mouse.click(float(x), float(y))
+            try:
+                wait_until(done, timeout=CLICK_S, what="the click to arrive")
+            except AssertionError:
+                return done()
+            return True
+
+        wait_until(attempt, what=f"a click on node {i} to select it")
 
     # -- GUI -------------------------------------------------------------------------------------------
     def button(self, label: str):
