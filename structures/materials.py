@@ -23,12 +23,21 @@ from typing import Any, Union
 
 from .model import StructureError
 
-__all__ = ["Material", "MATERIALS", "material", "Rod", "Tube", "Section", "section_from_ratio"]
+__all__ = ["Material", "MATERIALS", "material", "Rod", "Tube", "Section", "section_from_ratio", "positive"]
 
 #: plausible ranges of the SI figures (a value outside is almost surely in the wrong unit): kg/m^3, Pa, Pa
 DENSITY_RANGE = (10.0, 3e4)  # aerogels ~ 10 kg/m^3 .. osmium 2.26e4
 MODULUS_RANGE = (1e5, 2e12)  # soft rubber ~ 1 MPa .. diamond 1.2 TPa
 STRENGTH_RANGE = (1e4, 2e11)  # 10 kPa .. far above any fibre (carbon nanotubes ~ 1e11 Pa at most)
+
+
+def positive(value: Any, where: str, unit: str = "") -> float:
+    """``value`` as a float when it is a positive finite number (not a bool), else a StructureError naming
+    ``where`` (and the ``unit`` expected)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        of = f" of {unit}" if unit else ""
+        raise StructureError(f"{where}: must be a positive finite number{of}, got {value!r}")
+    return float(value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,9 +73,7 @@ class Material:
             if value is None and field == "yield_strength":
                 continue
             where = f"material {self.name!r}: {field}"
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-                    or value <= 0:
-                raise StructureError(f"{where}: must be a positive finite number of {unit}, got {value!r}")
+            positive(value, where, unit)
             if not lo <= value <= hi:
                 raise StructureError(f"{where}: {value:g} {unit} is outside the plausible {lo:g}..{hi:g} {unit} "
                                      f"(give SI units, e.g. {example})")
@@ -120,9 +127,7 @@ def material(spec: "str | Material") -> Material:
 
 
 def _check_length(field: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise StructureError(f"section.{field}: must be a positive finite number of metres, got {value!r}")
-    return float(value)
+    return positive(value, f"section.{field}", "metres")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -32,6 +32,8 @@ __all__ = [
     "bar_force_densities",
     "prestress",
     "prestressed",
+    "polish",
+    "INFEASIBLE",
 ]
 
 
@@ -194,7 +196,8 @@ class Prestress:
                 "gamma_range_N_per_m": [lo, hi], "message": self.message}
 
 
-_INFEASIBLE = ("infeasible", "infeasible_inaccurate", "unbounded", "unbounded_inaccurate")
+#: cvxpy statuses of a program with no solution (the prestress program's, and structures.strength's)
+INFEASIBLE = ("infeasible", "infeasible_inaccurate", "unbounded", "unbounded_inaccurate")
 
 
 def prestress(structure: Structure, gamma_min: float = 1.0, W: np.ndarray | None = None,
@@ -250,7 +253,7 @@ def prestress(structure: Structure, gamma_min: float = 1.0, W: np.ndarray | None
             prob.solve(solver=cp.CLARABEL)
         except cp.error.SolverError:
             return None
-        if prob.status in _INFEASIBLE or g.value is None:
+        if prob.status in INFEASIBLE or g.value is None:
             return None
         return np.concatenate([g.value, lam.value if A_b.shape[1] else np.zeros(0)])
 
@@ -265,7 +268,7 @@ def prestress(structure: Structure, gamma_min: float = 1.0, W: np.ndarray | None
         if x is None:
             raise StructureError("prestress: no non-trivial equilibrium with non-negative string force densities "
                                  "exists in this configuration")
-    x = _polish(x, A_s, A_b, w, bounds, alpha)
+    x = polish(x, A_s, A_b, w, bounds, alpha)
     gamma = np.maximum(x[:alpha], 0.0)
     lam, residual = bar_force_densities(structure, gamma, W)
     tol = 1e-7 * max(1.0, float(gamma.max(initial=0.0)))
@@ -285,8 +288,8 @@ def prestress(structure: Structure, gamma_min: float = 1.0, W: np.ndarray | None
                      message=message)
 
 
-def _polish(x: np.ndarray, A_s: np.ndarray, A_b: np.ndarray, w: np.ndarray, bounds: np.ndarray,
-            alpha: int) -> np.ndarray:
+def polish(x: np.ndarray, A_s: np.ndarray, A_b: np.ndarray, w: np.ndarray, bounds: np.ndarray,
+           alpha: int) -> np.ndarray:
     """Smallest correction of the solver's x = [gamma; lambda] satisfying the equalities exactly.
 
     The strings at their bound (active set) are held there; interior-point answers are accurate to ~1e-8,

@@ -45,7 +45,7 @@ import numpy as np
 
 from . import statics
 from .dynamics import gravity_forces
-from .materials import Material, Section, material, section_from_ratio
+from .materials import Material, Section, material, positive, section_from_ratio
 from .model import Structure, StructureError
 
 __all__ = ["LoadCase", "MemberForces", "MemberSpec", "StrengthReport", "Sizing", "member_forces", "check",
@@ -186,9 +186,9 @@ def _solve_tensions(structure: Structure, gamma0: np.ndarray, W: np.ndarray) -> 
         prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError:
         raise _infeasible(W, structure) from None
-    if prob.status in statics._INFEASIBLE or t.value is None:
+    if prob.status in statics.INFEASIBLE or t.value is None:
         raise _infeasible(W, structure)
-    x = statics._polish(np.concatenate([t.value, p.value if len(bars) else np.zeros(0)]), Us, Ub, f,
+    x = statics.polish(np.concatenate([t.value, p.value if len(bars) else np.zeros(0)]), Us, Ub, f,
                         np.zeros(structure.alpha), structure.alpha)
     return np.maximum(x[:structure.alpha], 0.0) * F0 / Ls
 
@@ -399,12 +399,6 @@ class Sizing:
         return out
 
 
-def _positive(value: Any, field: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise StructureError(f"{field}: must be a positive finite number, got {value!r}")
-    return float(value)
-
-
 def _bar_radius(P: float, L: float, m: Material, sf: float, ratio: float) -> tuple[float, str]:
     """(outer radius m, governing mode) of the lightest bar of wall ratio ``ratio`` carrying |P| N at ``sf``:
     Euler buckling pi^3 E c4 r^4 / (4 L^2) >= sf P (c4 = 1 - (1 - ratio)^4) when compressed, and
@@ -425,7 +419,7 @@ def size_minimal_mass(structure: Structure, load: LoadCase | None, safety_factor
     """The lightest bars (solid rods, or tubes of wall = ``wall_ratio`` x outer radius) and strings that carry
     the member forces of ``load`` at ``safety_factor`` (see the module doc). Every bar and every string gets
     one material."""
-    sf = _positive(safety_factor, "safety_factor")
+    sf = positive(safety_factor, "safety_factor")
     section_from_ratio(1.0, wall_ratio)  # validates the ratio
     bm = _bar_material(bar_material, "bar_material")
     sm = material(string_material)
