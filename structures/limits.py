@@ -27,7 +27,7 @@ __all__ = [
     "MAX_RUN_STEPS", "MAX_RUN_BYTES", "trajectory_sample_bytes", "check_run_size",
     "MAX_RUN_FILE_BYTES", "MAX_NPZ_MEMBERS", "open_bounded", "read_npz",
     "FPS_RANGE", "SPEED_RANGE", "MAX_VIDEO_FRAMES", "check_playback",
-    "MAX_MODAL_COORDINATES", "MAX_COMPOSED_MEMBERS", "MAX_RECIPE_STEPS",
+    "MAX_MODAL_COORDINATES", "MAX_COMPOSED_MEMBERS", "MAX_RECIPE_STEPS", "MAX_MATERIALS_BYTES",
 ]
 
 MAX_JSON_BYTES = 64 * 2**20  # a structure or scenario file read from disk (the T2D1 arm is ~20 kB)
@@ -362,3 +362,9 @@ MAX_MODAL_COORDINATES = 3000
 MAX_COMPOSED_MEMBERS = 2000
 #: steps of one design recipe (each adds members, so MAX_COMPOSED_MEMBERS bounds them too)
 MAX_RECIPE_STEPS = 256
+
+
+# ====================================================================== user materials (structures.materials)
+
+#: a user-defined materials file (``tensegrity analyse --materials``): ~250 bytes a material, so thousands fit
+MAX_MATERIALS_BYTES = 2**20

@@ -13,17 +13,21 @@ Usage::
     material("aluminium_6061_t6")           # from the table; an unknown name lists the known ones
     Material("my_steel", 7850, 200e9, yield_strength=350e6, breaking_strength=450e6, source="own test")
     Tube(0.01, 0.001).second_moment          # pi (ro^4 - ri^4) / 4, m^4
+    read_materials("my_materials.json")      # {"materials": [{"name": ..., "density": ..., ...}]}: user table
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
+from collections.abc import Mapping
 from typing import Any, Union
 
 from .model import StructureError
 
-__all__ = ["Material", "MATERIALS", "material", "Rod", "Tube", "Section", "section_from_ratio", "positive"]
+__all__ = ["Material", "MATERIALS", "material", "material_from_dict", "read_materials", "Rod", "Tube", "Section",
+           "section_from_ratio", "positive"]
 
 #: plausible ranges of the SI figures (a value outside is almost surely in the wrong unit): kg/m^3, Pa, Pa
 DENSITY_RANGE = (10.0, 3e4)  # aerogels ~ 10 kg/m^3 .. osmium 2.26e4
@@ -38,6 +42,37 @@ def positive(value: Any, where: str, unit: str = "") -> float:
         of = f" of {unit}" if unit else ""
         raise StructureError(f"{where}: must be a positive finite number{of}, got {value!r}")
     return float(value)
+
+
+#: the figures of a material: (plausible range, unit, an example in SI units); yield_strength may be None
+FIGURES: dict[str, tuple[tuple[float, float], str, str]] = {
+    "density": (DENSITY_RANGE, "kg/m^3", "2700 for aluminium"),
+    "youngs_modulus": (MODULUS_RANGE, "Pa", "69e9 for 69 GPa"),
+    "yield_strength": (STRENGTH_RANGE, "Pa", "276e6 for 276 MPa"),
+    "breaking_strength": (STRENGTH_RANGE, "Pa", "3.3e9 for 3.3 GPa"),
+}
+MAX_NAME_CHARS = 80  # a material's name (it appears in one-line messages and on the command line)
+
+
+def _check_name(name: Any, where: str) -> None:
+    """A material name: non-empty text of at most :data:`MAX_NAME_CHARS` characters, no control characters."""
+    if not isinstance(name, str) or not name.strip():
+        raise StructureError(f"{where}: must be a non-empty text, got {repr(name)[:40]}")
+    if len(name) > MAX_NAME_CHARS or not name.isprintable():
+        raise StructureError(f"{where}: at most {MAX_NAME_CHARS} printable characters, got {name[:40]!r}"
+                             f"{'...' if len(name) > 40 else ''} ({len(name)} characters)")
+
+
+def _check_figure(field: str, value: Any, where: str) -> None:
+    """One figure of :data:`FIGURES`: a positive finite number inside its plausible range (``None`` allowed
+    for ``yield_strength``: a fibre); a StructureError starting with ``where`` otherwise."""
+    if value is None and field == "yield_strength":
+        return
+    (lo, hi), unit, example = FIGURES[field]
+    positive(value, where, unit)
+    if not lo <= value <= hi:
+        raise StructureError(f"{where}: {value:g} {unit} is outside the plausible {lo:g}..{hi:g} {unit} "
+                             f"(give SI units, e.g. {example})")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,21 +97,9 @@ class Material:
     source: str = "user-defined"
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name.strip():
-            raise StructureError(f"material.name: must be a non-empty text, got {self.name!r}")
-        for field, value, (lo, hi), unit, example in (
-            ("density", self.density, DENSITY_RANGE, "kg/m^3", "2700 for aluminium"),
-            ("youngs_modulus", self.youngs_modulus, MODULUS_RANGE, "Pa", "69e9 for 69 GPa"),
-            ("yield_strength", self.yield_strength, STRENGTH_RANGE, "Pa", "276e6 for 276 MPa"),
-            ("breaking_strength", self.breaking_strength, STRENGTH_RANGE, "Pa", "3.3e9 for 3.3 GPa"),
-        ):
-            if value is None and field == "yield_strength":
-                continue
-            where = f"material {self.name!r}: {field}"
-            positive(value, where, unit)
-            if not lo <= value <= hi:
-                raise StructureError(f"{where}: {value:g} {unit} is outside the plausible {lo:g}..{hi:g} {unit} "
-                                     f"(give SI units, e.g. {example})")
+        _check_name(self.name, "material.name")
+        for field in FIGURES:
+            _check_figure(field, getattr(self, field), f"material {self.name!r}: {field}")
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-friendly figures (SI units)."""
@@ -114,16 +137,80 @@ MATERIALS: dict[str, Material] = {m.name: m for m in (
 )}
 
 
-def material(spec: "str | Material") -> Material:
-    """The material named ``spec`` in :data:`MATERIALS` (``spec`` itself when it is a :class:`Material`);
-    an unknown name is a StructureError listing the known ones."""
+def material(spec: "str | Material", extra: Mapping[str, Material] | None = None) -> Material:
+    """The material named ``spec`` in :data:`MATERIALS` or in ``extra`` (user materials, e.g. from
+    :func:`read_materials`); ``spec`` itself when it is a :class:`Material`. An unknown name is a
+    StructureError listing the known ones."""
     if isinstance(spec, Material):
         return spec
     if isinstance(spec, str) and spec in MATERIALS:
         return MATERIALS[spec]
+    if isinstance(spec, str) and extra and spec in extra:
+        return extra[spec]
     shown = repr(spec)[:60]
-    raise StructureError(f"material: unknown material {shown}; known: {', '.join(sorted(MATERIALS))} "
+    users = sorted(extra or ())
+    more = f" and {len(users) - 10} more" if len(users) > 10 else ""  # a long user table: one readable line
+    known = ", ".join([*sorted(MATERIALS), *users[:10]]) + more
+    raise StructureError(f"material: unknown material {shown}; known: {known} "
                          f"(or define one with structures.materials.Material)")
+
+
+_REQUIRED = ("name", *FIGURES)  # yield_strength included: null for a fibre, never left out by accident
+_OPTIONAL = ("source",)
+MAX_SOURCE_CHARS = 2000  # a material's source text
+
+
+def material_from_dict(d: Any, where: str) -> Material:
+    """A user-defined :class:`Material` from a JSON object ``d`` with the fields of Material (SI units;
+    ``yield_strength`` null for a fibre that cannot be a bar; ``source`` optional). Every figure is checked
+    as the table's are (positive, finite, in its plausible range); an unknown or missing key, or a wrong
+    type, is a StructureError starting ``<where>.<field>``."""
+    if not isinstance(d, dict):
+        raise StructureError(f"{where}: expected an object with {', '.join(_REQUIRED)}, got {type(d).__name__}")
+    for key in d:
+        if key not in _REQUIRED and key not in _OPTIONAL:
+            raise StructureError(f"{where}.{str(key)[:40]}: unknown field (a material has "
+                                 f"{', '.join(_REQUIRED + _OPTIONAL)})")
+    for key in _REQUIRED:
+        if key not in d:
+            hint = " (null for a fibre that cannot be a bar)" if key == "yield_strength" else ""
+            raise StructureError(f"{where}.{key}: missing{hint}")
+    _check_name(d["name"], f"{where}.name")
+    for field in FIGURES:
+        _check_figure(field, d[field], f"{where}.{field}")
+    source = d.get("source", "user-defined")
+    if not isinstance(source, str) or len(source) > MAX_SOURCE_CHARS:
+        raise StructureError(f"{where}.source: must be a text of at most {MAX_SOURCE_CHARS} characters")
+    return Material(d["name"], float(d["density"]), float(d["youngs_modulus"]),
+                    None if d["yield_strength"] is None else float(d["yield_strength"]),
+                    float(d["breaking_strength"]), source)
+
+
+def read_materials(path: str | os.PathLike) -> dict[str, Material]:
+    """The user-defined materials of a JSON file ``{"materials": [{"name": ..., "density": ..., ...}, ...]}``
+    (:func:`material_from_dict` each), name -> Material, read within
+    :data:`structures.limits.MAX_MATERIALS_BYTES`. A name of the built-in table or given twice is refused;
+    every failure is a one-line StructureError starting with the path."""
+    from .limits import MAX_MATERIALS_BYTES, read_json
+
+    label = str(path)
+    doc = read_json(path, label, max_bytes=MAX_MATERIALS_BYTES)
+    if not isinstance(doc, dict) or set(doc) != {"materials"}:
+        got = sorted(doc)[:5] if isinstance(doc, dict) else type(doc).__name__
+        raise StructureError(f'{label}: expected an object with one key "materials" (a list), got {got}')
+    entries = doc["materials"]
+    if not isinstance(entries, list):
+        raise StructureError(f"{label}: materials: expected a list of materials, got {type(entries).__name__}")
+    out: dict[str, Material] = {}
+    for i, entry in enumerate(entries):
+        m = material_from_dict(entry, f"{label}: materials[{i}]")
+        if m.name in MATERIALS:
+            raise StructureError(f"{label}: materials[{i}].name: {m.name!r} is a built-in material; choose "
+                                 f"another name")
+        if m.name in out:
+            raise StructureError(f"{label}: materials[{i}].name: {m.name!r} is given twice")
+        out[m.name] = m
+    return out
 
 
 def _check_length(field: str, value: Any) -> float:

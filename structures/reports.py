@@ -6,8 +6,9 @@ residual ||Gamma gamma - mu||, the controller's wall times, and how far each obj
 reference, and :func:`energy_balance` what the controlled strings did to the energy (where a relative
 energy drift means nothing: the controller adds and removes energy on purpose).
 
-:func:`analyse_design` / :func:`analysis_report` judge a design (stability, modes, minimal-mass sizing under
-a load case): the report ``tensegrity analyse --json`` prints and the studio's Analysis panel downloads.
+:func:`analyse_design` / :func:`analysis_report` judge a design (stability, modes, minimal-mass sizing and the
+strength as built under a load case): the report ``tensegrity analyse --json`` prints and the studio's
+Analysis panel downloads; :func:`analysis_csv` the same per member as CSV.
 """
 
 from __future__ import annotations
@@ -23,9 +24,11 @@ if TYPE_CHECKING:
     from .control import ControlSpec
     from .model import Structure
     from .simulate import Trajectory
-    from .strength import LoadCase, Sizing
+    from .materials import Material
+    from .strength import LoadCase, Sizing, StrengthReport
 
-__all__ = ["control_summary", "energy_balance", "DesignAnalysis", "analyse_design", "analysis_report"]
+__all__ = ["control_summary", "energy_balance", "DesignAnalysis", "analyse_design", "analysis_report",
+           "analysis_rows", "analysis_csv", "CSV_COLUMNS"]
 
 #: control_status codes in Trajectory.extra (see structures.simulate.simulate)
 STATUS_SOLVED, STATUS_FALLBACK, STATUS_SOFT = 0, 1, 2
@@ -132,7 +135,12 @@ class DesignAnalysis:
         structure: the design. stability: :func:`structures.analysis.stability` about its prestressed
             equilibrium. modes: :func:`structures.analysis.modes` (None when it is not in equilibrium).
         load: the load case (None: prestress only). sizing: :func:`structures.strength.size_minimal_mass`
-            under it (None for a design without members). bar_material, string_material: the names asked.
+            under it (None for a design without members). bar_material, string_material: the names of the
+            materials asked (a Material object's ``name``).
+        strength: :func:`structures.strength.check` of the design as built
+            (:func:`structures.strength.as_built`: its bar radii, string areas from their stiffness) under
+            the same load and materials as the sizing; None before sizing, or when the design cannot be
+            built as it stands, and then ``strength_note`` says why in one line (e.g. bars of radius 0).
     """
 
     structure: "Structure"
@@ -142,24 +150,39 @@ class DesignAnalysis:
     sizing: "Sizing | None"
     bar_material: str
     string_material: str
+    strength: "StrengthReport | None" = None
+    strength_note: str = ""
 
-    def sized(self, load: "LoadCase | None", safety_factor: float, bar_material: str, string_material: str,
-              wall_ratio: float = 1.0) -> "DesignAnalysis":
+    def sized(self, load: "LoadCase | None", safety_factor: float, bar_material: "str | Material",
+              string_material: "str | Material", wall_ratio: float = 1.0,
+              bar_radius: float | None = None) -> "DesignAnalysis":
         """This analysis with the minimal-mass sizing under ``load`` at ``safety_factor`` (bars as tubes of
-        wall ``wall_ratio`` x outer radius, 1: solid; :func:`structures.strength.size_minimal_mass`); itself
-        for a design without members. StructureError (one line) when the sizing is refused."""
-        from .strength import size_minimal_mass
+        wall ``wall_ratio`` x outer radius, 1: solid; :func:`structures.strength.size_minimal_mass`) and the
+        strength of the design as built under the same load and materials (materials: table names or
+        Material objects); itself for a design without members. StructureError (one line) when the sizing is
+        refused; a design that cannot be built as it stands gets ``strength`` None and ``strength_note``.
+        ``bar_radius`` (m): the as-built radius of bars whose own is 0 (:func:`structures.strength.as_built`)."""
+        from .materials import material, positive
+        from .model import StructureError
+        from .strength import as_built, check, size_minimal_mass
 
         s = self.structure
         if not (s.beta or s.alpha):
             return self
         z = size_minimal_mass(s, load, safety_factor, bar_material, string_material, wall_ratio=wall_ratio)
-        return dataclasses.replace(self, load=load, sizing=z, bar_material=bar_material,
-                                   string_material=string_material)
+        if bar_radius is not None:  # a bad option is the user's mistake, not a design that cannot be built
+            positive(bar_radius, "bar_radius", "m")
+        try:
+            r, note = check(s, load, *as_built(s, bar_material, string_material, bar_radius), forces=z.forces), ""
+        except StructureError as exc:  # the design's own sections (sizing has checked the load and materials)
+            r, note = None, f"not checked as built: {exc}"
+        return dataclasses.replace(self, load=load, sizing=z, bar_material=material(bar_material).name,
+                                   string_material=material(string_material).name, strength=r, strength_note=note)
 
     def report(self) -> dict[str, Any]:
         """The JSON-ready report ``tensegrity analyse --json`` prints: structure, stability, modes (without
-        the shapes), and with members load, forces (N) and sizing (m, m^2, kg)."""
+        the shapes), and with members load, forces (N), sizing (m, m^2, kg) and strength as built
+        (:meth:`structures.strength.StrengthReport.as_dict`; null with ``strength_note`` when not checked)."""
         from .strength import LoadCase
 
         out: dict[str, Any] = {"structure": self.structure.summary(), "stability": self.stability.as_dict()}
@@ -175,21 +198,79 @@ class DesignAnalysis:
                              "bar_radius_m": z.bar_radius.tolist(), "bar_mode": list(z.bar_mode),
                              "bar_mass_kg": z.bar_mass.tolist(), "string_area_m2": z.string_area.tolist(),
                              "string_mass_kg": z.string_mass.tolist(), "total_mass_kg": z.total_mass}
+            out["strength"] = None if self.strength is None else self.strength.as_dict()
+            if self.strength_note:
+                out["strength_note"] = self.strength_note
         return out
 
 
+#: the columns of :func:`analysis_csv`, in order
+CSV_COLUMNS = ("member", "kind", "nodes", "length_m", "force_N", "capacity_N", "mode", "utilisation", "mass_kg",
+               "sized_radius_m", "sized_area_m2", "sized_mass_kg")
+
+
+def _csv_number(x: Any) -> str:
+    """A figure as CSV text: the shortest repr that reads back to the same float ('' for None)."""
+    return "" if x is None else repr(float(x))
+
+
+def analysis_rows(a: DesignAnalysis) -> list[dict[str, str]]:
+    """One row per member (bars b1.., then strings s1..) of :data:`CSV_COLUMNS`: the member's label, kind,
+    end nodes ("n1-n2"), length (m); as built (:attr:`DesignAnalysis.strength`) its force (N; bars > 0
+    compression, < 0 tension; strings tension), capacity (N), mode (buckling/yield/breaking/unloaded),
+    utilisation and mass (kg); sized (:attr:`DesignAnalysis.sizing`) its radius (bars, m) or area (strings,
+    m^2) and mass (kg). Fields without a figure (no sizing, not checked as built) are empty."""
+    s, r, z = a.structure, a.strength, a.sizing
+    built = r.as_dict() if r is not None else None
+    rows = []
+    for kind, members, lengths in (("bar", s.bars, s.bar_lengths), ("string", s.strings, s.string_lengths)):
+        for i, (u, v) in enumerate(members):
+            row = dict.fromkeys(CSV_COLUMNS, "")
+            row.update(member=f"{kind[0]}{i + 1}", kind=kind, nodes=f"{s.labels[u]}-{s.labels[v]}",
+                       length_m=_csv_number(lengths[i]))
+            if built is not None:
+                e = built["bars" if kind == "bar" else "strings"][i]
+                row.update(force_N=_csv_number(e["force_N" if kind == "bar" else "tension_N"]),
+                           capacity_N=_csv_number(e["capacity_N"]), mode=e["mode"],
+                           utilisation=_csv_number(e["utilisation"]), mass_kg=_csv_number(e["mass_kg"]))
+            elif z is not None:
+                row["force_N"] = _csv_number((z.forces.bar_force if kind == "bar" else z.forces.string_tension)[i])
+            if z is not None and kind == "bar":
+                row.update(sized_radius_m=_csv_number(z.bar_radius[i]), sized_mass_kg=_csv_number(z.bar_mass[i]))
+            elif z is not None:
+                row.update(sized_area_m2=_csv_number(z.string_area[i]), sized_mass_kg=_csv_number(z.string_mass[i]))
+            rows.append(row)
+    return rows
+
+
+def analysis_csv(a: DesignAnalysis) -> str:
+    """The analysis as CSV text (header row, then :func:`analysis_rows`; LF line ends), for
+    ``csv.DictReader`` and spreadsheets."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(analysis_rows(a))
+    return buf.getvalue()
+
+
 def analyse_design(structure: "Structure", load: "LoadCase | None" = None, *, sizing: bool = True,
-                   safety_factor: float = 2.0, bar_material: str = "aluminium_6061_t6",
-                   string_material: str = "dyneema_sk75", wall_ratio: float = 1.0) -> DesignAnalysis:
+                   safety_factor: float = 2.0, bar_material: "str | Material" = "aluminium_6061_t6",
+                   string_material: "str | Material" = "dyneema_sk75", wall_ratio: float = 1.0,
+                   bar_radius: float | None = None) -> DesignAnalysis:
     """Stability and modes about the design's prestressed equilibrium (its reference shape, no loads), and,
-    when ``sizing`` and it has members, :meth:`DesignAnalysis.sized` under ``load``. StructureError (one
-    line) for an unknown material, a bad factor or a load the design cannot carry."""
+    when ``sizing`` and it has members, :meth:`DesignAnalysis.sized` under ``load`` (the sizing and the
+    strength as built). StructureError (one line) for an unknown material, a bad factor or a load the
+    design cannot carry."""
     from . import analysis
+    from .materials import material
 
     st = analysis.stability(structure)
     m = analysis.modes(structure) if st.verdict != "not in equilibrium" else None
-    a = DesignAnalysis(structure, st, m, None, None, bar_material, string_material)
-    return a.sized(load, safety_factor, bar_material, string_material, wall_ratio) if sizing else a
+    a = DesignAnalysis(structure, st, m, None, None, material(bar_material).name, material(string_material).name)
+    return a.sized(load, safety_factor, bar_material, string_material, wall_ratio, bar_radius) if sizing else a
 
 
 def analysis_report(structure: "Structure", load: "LoadCase | None" = None, **options: Any) -> dict[str, Any]:

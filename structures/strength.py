@@ -26,6 +26,9 @@ Checks (members pinned at their joints):
 - a string: its tension against breaking, A sigma_u.
 Utilisation = force / capacity per member, the governing mode, and the design's safety factor 1 / max.
 
+The design as built (:func:`as_built`): its bars solid rods of the structure's own bar radii, its strings
+solid rods whose area gives their stiffness (k = E A / rho for the linear law of App. A, Eq. A.1).
+
 Minimal-mass sizing for a load case at a safety factor SF: each bar's outer radius is the larger of the
 buckling and yield requirements (solid rod: r = (4 SF P L^2 / (pi^3 E))^(1/4) and r = sqrt(SF P /
 (pi sigma_y)); a tube of wall = ratio x radius scales these by its shape factors), each string's area
@@ -45,11 +48,11 @@ import numpy as np
 
 from . import statics
 from .dynamics import gravity_forces
-from .materials import Material, Section, material, positive, section_from_ratio
+from .materials import Material, Rod, Section, material, positive, section_from_ratio
 from .model import Structure, StructureError
 
 __all__ = ["LoadCase", "MemberForces", "MemberSpec", "StrengthReport", "Sizing", "member_forces", "check",
-           "size_minimal_mass", "euler_load", "EQUILIBRIUM_RTOL", "ROUNDOFF_RTOL", "MODEL"]
+           "size_minimal_mass", "as_built", "euler_load", "EQUILIBRIUM_RTOL", "ROUNDOFF_RTOL", "MODEL"]
 
 #: relative tolerance of an equilibrium (unbalanced force / largest member force or load)
 EQUILIBRIUM_RTOL = 1e-6
@@ -59,7 +62,7 @@ ROUNDOFF_RTOL = 1e-9
 MODEL = ("member forces: the prestress plus the least change of string tensions that balances the load "
          "(Eq. 3.2, strings only pull), at the reference shape; statically admissible, not the elastic "
          "distribution of a redundant design")
-BUCKLING, YIELD, BREAKING = "buckling", "yield", "breaking"
+BUCKLING, YIELD, BREAKING, UNLOADED = "buckling", "yield", "breaking", "unloaded"
 
 
 # ============================================================================================ load case
@@ -288,14 +291,23 @@ class StrengthReport:
     def total_mass(self) -> float:
         return float(self.bar_mass.sum() + self.string_mass.sum())
 
-    def lines(self) -> list[str]:
-        """The report as text lines (labels b1.., s1..)."""
+    def modes(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """(bars, strings): what limits each loaded member (buckling/yield; breaking), ``"unloaded"`` for a
+        member that carries no force (its capacity is then the compressive one, for a bar)."""
+        bars = tuple(UNLOADED if P == 0 else m for P, m in zip(self.forces.bar_force, self.bar_mode))
+        strings = tuple(UNLOADED if T == 0 else BREAKING for T in self.forces.string_tension)
+        return bars, strings
+
+    def lines(self, header: bool = True) -> list[str]:
+        """The report as text lines (labels b1.., s1..); without ``header``, no load and model lines (when
+        they have been said already)."""
         sf = self.safety_factor
-        out = [f"load: {self.load}", MODEL,
-               f"safety factor {sf:.3g}" + (f", governed by {self.governing}" if math.isfinite(sf)
-                                             else " (no member is loaded)"),
-               f"mass {self.total_mass:.4g} kg (bars {self.bar_mass.sum():.4g}, strings {self.string_mass.sum():.4g}); "
-               f"the structure's own bar_mass {self.structure_bar_mass:.4g} kg"]
+        out = [f"load: {self.load}", MODEL] if header else []
+        out += [f"safety factor {sf:.3g}" + (f", governed by {self.governing}" if math.isfinite(sf)
+                                              else " (no member is loaded)")
+                + (": below 1, the design fails under this load" if sf < 1 else ""),
+                f"mass {self.total_mass:.4g} kg (bars {self.bar_mass.sum():.4g}, strings "
+                f"{self.string_mass.sum():.4g}); the structure's own bar_mass {self.structure_bar_mass:.4g} kg"]
         for i, P in enumerate(self.forces.bar_force):
             sense = "compression" if P > 0 else "tension" if P < 0 else "unloaded"
             out.append(f"  b{i + 1}: {abs(P):.4g} N {sense}, capacity {self.bar_capacity[i]:.4g} N "
@@ -308,15 +320,16 @@ class StrengthReport:
     def as_dict(self) -> dict[str, Any]:
         """JSON-friendly figures (SI units; an unbounded safety factor is null)."""
         sf = self.safety_factor
+        bar_modes, string_modes = self.modes()
         return {"load": self.load, "model": MODEL, "safety_factor": sf if math.isfinite(sf) else None,
                 "governing": self.governing, "total_mass_kg": self.total_mass,
                 "structure_bar_mass_kg": self.structure_bar_mass,
                 "bars": [{"label": f"b{i + 1}", "force_N": float(self.forces.bar_force[i]),
-                          "capacity_N": float(self.bar_capacity[i]), "mode": self.bar_mode[i],
+                          "capacity_N": float(self.bar_capacity[i]), "mode": bar_modes[i],
                           "utilisation": float(self.bar_utilisation[i]), "mass_kg": float(self.bar_mass[i])}
                          for i in range(len(self.bar_mode))],
                 "strings": [{"label": f"s{j + 1}", "tension_N": float(self.forces.string_tension[j]),
-                             "capacity_N": float(self.string_capacity[j]),
+                             "capacity_N": float(self.string_capacity[j]), "mode": string_modes[j],
                              "utilisation": float(self.string_utilisation[j]), "mass_kg": float(self.string_mass[j])}
                             for j in range(len(self.string_mass))]}
 
@@ -336,14 +349,16 @@ def _bar_capacity(m: Material, sec: Section, L: float, P: float) -> tuple[float,
 
 
 def check(structure: Structure, load: LoadCase | None, bars: MemberSpec | Sequence[MemberSpec] = (),
-          strings: MemberSpec | Sequence[MemberSpec] = ()) -> StrengthReport:
+          strings: MemberSpec | Sequence[MemberSpec] = (), *, forces: MemberForces | None = None) -> StrengthReport:
     """Strength and mass of ``structure`` under ``load`` with bars and strings made as ``bars``/``strings``
-    (one :class:`MemberSpec` for all, or one per member). See the module doc for the model and checks."""
+    (one :class:`MemberSpec` for all, or one per member). See the module doc for the model and checks.
+    ``forces``: the member forces of this very load, when already computed (e.g. ``Sizing.forces``: the
+    convex program is not solved twice)."""
     bspecs = _specs(bars, structure.beta, "bars")
     sspecs = _specs(strings, structure.alpha, "strings")
     bmats = [_bar_material(s.material, f"bars[{i}]") for i, s in enumerate(bspecs)]
     smats = [material(s.material) for s in sspecs]
-    f = member_forces(structure, load)
+    f = member_forces(structure, load) if forces is None else forces
     Lb, Ls = structure.bar_lengths, structure.string_lengths
     caps = [_bar_capacity(m, s.section, float(Lb[i]), float(f.bar_force[i]))
             for i, (m, s) in enumerate(zip(bmats, bspecs))]
@@ -356,6 +371,41 @@ def check(structure: Structure, load: LoadCase | None, bars: MemberSpec | Sequen
         bar_mass=np.array([m.density * s.section.area * Lb[i] for i, (m, s) in enumerate(zip(bmats, bspecs))]),
         string_mass=np.array([m.density * s.section.area * Ls[j] for j, (m, s) in enumerate(zip(smats, sspecs))]),
         structure_bar_mass=float(structure.bar_mass.sum()), load=(load or LoadCase()).describe())
+
+
+def as_built(structure: Structure, bar_material: Material | str, string_material: Material | str,
+             bar_radius: float | None = None) -> tuple[list[MemberSpec], list[MemberSpec]]:
+    """The design's own members as (bar specs, string specs) for :func:`check`: bar i a solid
+    ``Rod(structure.bar_radius[i])`` of ``bar_material``; string j a solid rod of ``string_material`` whose
+    area makes its stiffness: the string law of App. A (Eq. A.1) is linear, t = k (L - rho), and an elastic
+    string of modulus E and area A has k = E A / rho, so A_j = k_j rho_j / E (m^2; k N/m, rho m, E Pa).
+
+    Materials are names of :data:`~structures.materials.MATERIALS` or Material objects. A bar without a
+    radius, or a string without a finite positive area (stiffness or rest length 0, or an area lost to
+    floating point), is a StructureError naming ``bars[i].radius`` / ``strings[j]`` and the figures, unless
+    ``bar_radius`` (m) is given: the radius of every bar whose own radius is 0 (a design that does not say;
+    the shipped ones, whose radius only sets the inertia of Eq. 2.12, leave it 0)."""
+    bm = _bar_material(bar_material, "bar_material")
+    sm = material(string_material)
+    fill = None if bar_radius is None else positive(bar_radius, "bar_radius", "m")
+    bars = []
+    for i, r in enumerate(structure.bar_radius):
+        if r == 0 and fill is not None:
+            r = fill
+        if not (math.isfinite(r) and r > 0):
+            raise StructureError(f"bars[{i}].radius: {float(r):g} m; a bar as built needs a positive radius "
+                                 f"(its section is a solid rod of that radius; set the bars' radius)")
+        bars.append(MemberSpec(bm, Rod(float(r))))
+    strings = []
+    for j, (k, rho) in enumerate(zip(structure.stiffness, structure.rest_length)):
+        area = float(k) * float(rho) / sm.youngs_modulus
+        if not (math.isfinite(area) and area > 0 and math.isfinite(math.sqrt(area / math.pi))
+                and math.sqrt(area / math.pi) > 0):
+            raise StructureError(f"strings[{j}]: no cross-section as built: A = k rho / E = {float(k):g} N/m x "
+                                 f"{float(rho):g} m / {sm.youngs_modulus:g} Pa = {area:g} m^2 (needs a positive "
+                                 f"stiffness and rest length)")
+        strings.append(MemberSpec(sm, Rod(math.sqrt(area / math.pi))))
+    return bars, strings
 
 
 # ============================================================================================ sizing
@@ -404,7 +454,7 @@ def _bar_radius(P: float, L: float, m: Material, sf: float, ratio: float) -> tup
     Euler buckling pi^3 E c4 r^4 / (4 L^2) >= sf P (c4 = 1 - (1 - ratio)^4) when compressed, and
     yield pi c2 r^2 sigma_y >= sf |P| (c2 = 1 - (1 - ratio)^2)."""
     if P == 0:
-        return 0.0, "unloaded"
+        return 0.0, UNLOADED
     c2, c4 = 1.0 - (1.0 - ratio) ** 2, 1.0 - (1.0 - ratio) ** 4
     r_yield = math.sqrt(sf * abs(P) / (math.pi * m.yield_strength * c2))
     if P < 0:

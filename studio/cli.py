@@ -3,7 +3,8 @@
 Subcommands: ``preset`` (list presets, or write one to a file), ``info`` (what a structure or scenario file
 holds, and whether it is in static equilibrium), ``simulate`` (run a scenario, open or closed loop, write the
 trajectory), ``check`` (whether a scenario's control objectives can be met, before running it) and
-``export`` (a run or a structure to meshes, tables, video, a replay page or MJCF). Room is kept for ``studio``.
+``export`` (a run or a structure to meshes, tables, video, a replay page, MJCF or its analysis) and
+``analyse`` (modes, stability, strength and minimal-mass sizing of a design). Room is kept for ``studio``.
 
 Exit status: 0 success; 1 a simulation that diverged (its trajectory up to that point is still written), or
 ``check`` finding the objectives infeasible; 2 a user mistake (bad file, bad option): one line
@@ -596,7 +597,15 @@ loads: --gravity GX,GY,GZ (m/s^2) and --load LABEL=FX,FY,FZ (N, on node LABEL, e
 scenario's own gravity and external_forces are the load case when neither is given. The modes are those of
 the design's prestressed equilibrium (its reference shape, no loads); the forces and the sizing are under the
 load case (the prestress plus the least change of the string tensions that balances it, Eq. 3.2).
-materials: %s"""
+As built: the same load on the design's own members (bars solid rods of its bar radii, strings of the area
+their stiffness gives, A = k rho / E): utilisation per member, safety factor, governing member.
+materials: %s; --materials FILE.json adds your own ({"materials": [{"name": ..., "density": kg/m^3,
+"youngs_modulus": Pa, "yield_strength": Pa or null, "breaking_strength": Pa, "source": ...}]}).
+--csv OUT.csv writes one row per member (as built and sized)."""
+
+#: the analysis options of ``analyse``; ``export --analysis`` analyses with these
+_ANALYSE_DEFAULTS = {"bar_material": "aluminium_6061_t6", "string_material": "dyneema_sk75", "wall_ratio": 1.0,
+                     "safety_factor": 2.0}
 
 
 def _add_analyse_parser(sub) -> None:
@@ -613,12 +622,19 @@ def _add_analyse_parser(sub) -> None:
     p.add_argument("--gravity", metavar="GX,GY,GZ", help="uniform gravity of the load case, m/s^2")
     p.add_argument("--load", action="append", default=[], metavar="LABEL=FX,FY,FZ",
                    help="a node load of the load case, N (repeatable)")
-    p.add_argument("--bar-material", default="aluminium_6061_t6", metavar="NAME", help="bars' material")
-    p.add_argument("--string-material", default="dyneema_sk75", metavar="NAME", help="strings' material")
-    p.add_argument("--wall-ratio", type=float, default=1.0, metavar="R",
+    p.add_argument("--bar-material", default=_ANALYSE_DEFAULTS["bar_material"], metavar="NAME",
+                   help="bars' material")
+    p.add_argument("--string-material", default=_ANALYSE_DEFAULTS["string_material"], metavar="NAME",
+                   help="strings' material")
+    p.add_argument("--materials", metavar="FILE.json", help="user-defined materials, usable by name above")
+    p.add_argument("--wall-ratio", type=float, default=_ANALYSE_DEFAULTS["wall_ratio"], metavar="R",
                    help="bars as tubes of wall = R x outer radius (1: solid rods)")
-    p.add_argument("--safety-factor", type=float, default=2.0, metavar="SF", help="for the sizing (2)")
+    p.add_argument("--safety-factor", type=float, default=_ANALYSE_DEFAULTS["safety_factor"], metavar="SF",
+                   help="for the sizing (2)")
+    p.add_argument("--bar-radius", type=float, metavar="M",
+                   help="as built: the radius (m) of bars whose own radius is 0 (unset; the shipped designs)")
     p.add_argument("--json", action="store_true", help="print the analysis as JSON")
+    p.add_argument("--csv", metavar="OUT.csv", help="also write the analysis per member as CSV")
     p.set_defaults(run=_cmd_analyse)
 
 
@@ -667,25 +683,46 @@ def _mode_lines(m: Any, labels: Sequence[str], most: int) -> list[str]:
     return out
 
 
+def _analysis_lines(a: Any, report: dict[str, Any], source: str, most: int) -> list[str]:
+    """``analyse``'s text: counts, stability, the ``most`` lowest modes, the sizing and the strength as built."""
+    s = a.structure
+    lines = [f"{s.name or source}: {s.n} nodes, {s.beta} bars, {s.alpha} strings, {len(s.pinned)} pinned",
+             *("stability: " + line if i == 0 else "  " + line for i, line in enumerate(a.stability.lines()))]
+    if a.modes is not None:
+        lines += _mode_lines(a.modes, s.labels, most)
+    if a.sizing is not None:
+        lines.append(f"load case: {report['load']}")
+        lines += a.sizing.lines()
+        if a.strength is None:
+            lines.append(a.strength_note)
+        else:
+            lines.append(f"as built (bars {a.bar_material} rods of the design's bar radii, strings "
+                         f"{a.string_material} of area k rho / E, Eq. A.1):")
+            lines += ["  " + line for line in a.strength.lines(header=False)]
+    return lines
+
+
 def _cmd_analyse(args: argparse.Namespace) -> int:
-    from structures.reports import analyse_design
+    from structures.materials import material, read_materials
+    from structures.reports import analyse_design, analysis_csv
 
     obj = load_any(args.file)
     scenario = obj if isinstance(obj, Scenario) else None
     s = obj.structure if scenario is not None else obj
     if args.modes < 1:
         raise StructureError(f"--modes {args.modes}: must be at least 1")
+    if args.csv is not None:
+        _check_target(Path(args.csv), "--csv")
+    user = read_materials(args.materials) if args.materials is not None else {}
     load = _load_case(args, s, scenario)
-    a = analyse_design(s, load, safety_factor=args.safety_factor, bar_material=args.bar_material,
-                       string_material=args.string_material, wall_ratio=args.wall_ratio)
+    a = analyse_design(s, load, safety_factor=args.safety_factor, bar_material=material(args.bar_material, user),
+                       string_material=material(args.string_material, user), wall_ratio=args.wall_ratio,
+                       bar_radius=args.bar_radius)
     report = a.report()
-    lines = [f"{s.name or args.file}: {s.n} nodes, {s.beta} bars, {s.alpha} strings, {len(s.pinned)} pinned",
-             *("stability: " + line if i == 0 else "  " + line for i, line in enumerate(a.stability.lines()))]
-    if a.modes is not None:
-        lines += _mode_lines(a.modes, s.labels, args.modes)
-    if a.sizing is not None:
-        lines.append(f"load case: {report['load']}")
-        lines += a.sizing.lines()
+    lines = _analysis_lines(a, report, args.file, args.modes)
+    if args.csv is not None:
+        _write_via_temp(Path(args.csv), "--csv", lambda tmp: tmp.write_text(analysis_csv(a), encoding="utf-8"))
+        lines.append(f"wrote {args.csv} ({s.beta + s.alpha} rows)")
     if args.json:
         print(json.dumps(report, indent=2, allow_nan=False, default=json_default))
     else:
@@ -708,6 +745,9 @@ outputs and names (in --out DIR; default the run folder, or the current folder f
   --csv        nodes.csv (t_s,node,label,x_m,y_m,z_m) and strings.csv
                (t_s,string,a,b,gamma_N_per_m,tension_N,rest_length_command_m)
   --json       trajectory.json (format tensegrity-trajectory/1)
+  --analysis   analysis.json (the report of tensegrity analyse --json) and analysis.csv (one row per
+               member) of the design: a run's structure under the gravity it ran with, a scenario's under
+               its gravity and external forces, a structure unloaded; default materials and safety factor
   --out may name a file instead of a folder when it receives a single output (one mesh file, the frames
   zip, or the JSON).
 
@@ -739,10 +779,12 @@ def _add_export_parser(sub: Any) -> None:
                    help="samples for --mesh, --csv and --json, Python slice rules (e.g. 0::10, 100:, or one "
                         "index K); default every sample; out-of-range START/STOP is an error")
     p.add_argument("--out", metavar="PATH|DIR",
-                   help="folder for the --mesh/--csv/--json files (created if its parent exists), or a file "
-                        "name when there is a single such output; default the run folder (a structure: .)")
+                   help="folder for the --mesh/--csv/--json/--analysis files (created if its parent exists), or "
+                        "a file name when there is a single such output; default the run folder (a structure: .)")
     p.add_argument("--csv", action="store_true", help="write nodes.csv and strings.csv (a run only)")
     p.add_argument("--json", action="store_true", help="write trajectory.json (a run only)")
+    p.add_argument("--analysis", action="store_true",
+                   help="write analysis.json and analysis.csv: modes, stability, sizing, strength as built")
     p.add_argument("--video", metavar="OUT.mp4",
                    help="render the run to a video file (a run only): H.264 for .mp4/.m4v/.mov, VP9 for .webm; "
                         "both play in browsers")
@@ -870,13 +912,34 @@ def _load_export_source(text: str) -> tuple[Any, Structure, np.ndarray, str]:
     return None, obj, np.array(obj.N), path.stem
 
 
+def _export_analysis(traj: Any, structure: Structure, source: str) -> dict[str, str]:
+    """``export --analysis``: {"analysis_json": the report of ``analyse --json``, "analysis_csv": its CSV}
+    of the design with :data:`_ANALYSE_DEFAULTS`, under its load case (a run: the gravity it ran with; a
+    scenario: its gravity and external forces; a structure: none). Computed before anything is written."""
+    from structures.reports import analyse_design, analysis_csv
+    from structures.strength import LoadCase
+
+    scenario = None if traj is not None else _export_scenario(source)
+    if traj is not None:
+        load = None if traj.gravity is None else LoadCase(gravity=traj.gravity)
+    elif scenario is not None and (scenario.gravity is not None or scenario.external_forces is not None):
+        load = LoadCase(gravity=scenario.gravity, W=scenario.external_forces)
+    else:
+        load = None
+    a = analyse_design(structure, load, **_ANALYSE_DEFAULTS)
+    report = json.dumps(a.report(), indent=2, allow_nan=False, default=json_default) + "\n"
+    return {"analysis_json": report, "analysis_csv": analysis_csv(a)}
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     traj, structure, N_struct, stem = _load_export_source(args.source)
     is_run = traj is not None
     wants = {"--mesh": args.mesh is not None, "--csv": args.csv, "--json": args.json,
-             "--video": args.video is not None, "--html": args.html is not None, "--mjcf": args.mjcf is not None}
+             "--video": args.video is not None, "--html": args.html is not None, "--mjcf": args.mjcf is not None,
+             "--analysis": args.analysis}
     if not any(wants.values()):
-        raise StructureError("export: nothing to export: give --mesh, --csv, --json, --video, --html or --mjcf")
+        raise StructureError("export: nothing to export: give --mesh, --csv, --json, --analysis, --video, --html "
+                             "or --mjcf")
     if not is_run:
         run_only = [f for f in ("--csv", "--json", "--video", "--html") if wants[f]]
         if args.frames is not None:
@@ -925,6 +988,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
         file_outputs += [("nodes_csv", "nodes.csv"), ("strings_csv", "strings.csv")]
     if wants["--json"]:
         file_outputs.append(("json", "trajectory.json"))
+    if wants["--analysis"]:
+        file_outputs += [("analysis_json", "analysis.json"), ("analysis_csv", "analysis.csv")]
     default_dir = Path(args.source) if is_run else Path(".")
     create_dir: Path | None = None
     targets: dict[str, Path] = {}
@@ -942,7 +1007,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
             targets = {kind: out / name for kind, name in file_outputs}
         else:
             if len(file_outputs) > 1:
-                what = "--csv writes two files" if wants["--csv"] else "there are several outputs"
+                what = ("--csv writes two files" if wants["--csv"] else "--analysis writes two files"
+                        if wants["--analysis"] else "there are several outputs")
                 raise StructureError(f"--out {args.out}: a file name, but {what}; give a folder")
             kind, name = file_outputs[0]
             expected = Path(name).suffix
@@ -951,8 +1017,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
                                      f"{'the frames zip' if mesh_zip else 'this output'}, or a folder")
             targets = {kind: out}
     elif args.out is not None:
-        raise StructureError("--out: only applies to --mesh, --csv and --json (--video, --html and --mjcf "
-                             "take their own file names)")
+        raise StructureError("--out: only applies to --mesh, --csv, --json and --analysis (--video, --html and "
+                             "--mjcf take their own file names)")
     for kind, path in targets.items():
         _check_target(path, "--out", will_create=create_dir)
     for flag, value in (("--video", args.video), ("--html", args.html), ("--mjcf", args.mjcf)):
@@ -986,6 +1052,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
                   "forces through data.xfrc_applied)")
     if wants["--csv"] or wants["--json"]:
         from structures.export import tables
+    analysis = _export_analysis(traj, structure, args.source) if wants["--analysis"] else {}
 
     # ------------------------------------------------ write
     if create_dir is not None:
@@ -1042,6 +1109,11 @@ def _cmd_export(args: argparse.Namespace) -> int:
         if wants["--json"]:
             tables.write_json(traj, targets["json"], frames)
             written.append(str(targets["json"]))
+        for kind, text in analysis.items():
+            _write_via_temp(targets[kind], "--analysis",
+                            lambda tmp, text=text: tmp.write_text(text, encoding="utf-8"))
+            rows = f" ({structure.beta + structure.alpha} rows)" if kind == "analysis_csv" else ""
+            written.append(f"{targets[kind]}{rows}")
     finally:
         if create_dir is not None and create_dir.is_dir() and not any(create_dir.iterdir()):
             create_dir.rmdir()  # nothing went in: leave no empty folder behind

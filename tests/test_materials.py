@@ -1,10 +1,13 @@
-"""Materials and sections: the cited table, user materials (validated, SI units), rod and tube properties."""
+"""Materials and sections: the cited table, user materials (validated, SI units; read from a file within the
+limits), rod and tube properties."""
 
+import json
 import math
 
 import pytest
 
-from structures.materials import MATERIALS, Material, Rod, Tube, material, section_from_ratio
+from structures.materials import (MATERIALS, Material, Rod, Tube, material, material_from_dict, read_materials,
+                                  section_from_ratio)
 from structures.model import StructureError
 
 
@@ -78,3 +81,83 @@ def test_rod_radius_and_wall_ratio_validated():
         Rod(-0.01)
     with pytest.raises(StructureError, match=r"wall_ratio: must be in \(0, 1\]"):
         section_from_ratio(0.01, 1.5)
+
+
+# ------------------------------------------------------------------------------------------ user materials
+MY_STEEL = {"name": "my_s355", "density": 7850, "youngs_modulus": 210e9, "yield_strength": 355e6,
+            "breaking_strength": 470e6, "source": "EN 10025-2 S355 minimum"}
+MY_CORD = {"name": "my_cord", "density": 1140, "youngs_modulus": 3e9, "yield_strength": None,
+           "breaking_strength": 600e6}
+
+
+def write_materials(tmp_path, entries, name="materials.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps({"materials": entries}))
+    return path
+
+
+def test_user_materials_round_trip_through_a_file(tmp_path):
+    path = write_materials(tmp_path, [MY_STEEL, MY_CORD])
+    got = read_materials(path)
+    assert list(got) == ["my_s355", "my_cord"]
+    s = got["my_s355"]
+    assert (s.density, s.youngs_modulus, s.yield_strength, s.breaking_strength, s.source) == \
+        (7850.0, 210e9, 355e6, 470e6, "EN 10025-2 S355 minimum")
+    assert got["my_cord"].yield_strength is None and got["my_cord"].source == "user-defined"
+    assert material_from_dict(s.as_dict(), "x") == s  # as_dict -> from_dict is the identity
+    assert material("my_cord", got) is got["my_cord"]  # names usable beside the table
+    with pytest.raises(StructureError, match="unknown material 'nope'; known: .*steel_s235.*my_cord"):
+        material("nope", got)
+
+
+@pytest.mark.parametrize("change, fragment", [
+    ({"density": -7850}, "m.json: materials[0].density: must be a positive finite number of kg/m^3, got -7850"),
+    ({"density": 7.85}, "m.json: materials[0].density: 7.85 kg/m^3 is outside the plausible"),
+    ({"youngs_modulus": "210 GPa"}, "m.json: materials[0].youngs_modulus: must be a positive finite number"),
+    ({"yield_strength": True}, "m.json: materials[0].yield_strength: must be a positive finite number"),
+    ({"colour": "grey"}, "m.json: materials[0].colour: unknown field (a material has name, density"),
+    ({"name": ""}, "m.json: materials[0].name: must be a non-empty text"),
+    ({"name": "a\nb"}, "m.json: materials[0].name: at most 80 printable characters"),
+    ({"name": "steel_s235"}, "m.json: materials[0].name: 'steel_s235' is a built-in material"),
+    ({"source": 5}, "m.json: materials[0].source: must be a text"),
+])
+def test_a_bad_user_material_is_refused_naming_file_entry_and_field(tmp_path, change, fragment):
+    path = write_materials(tmp_path, [{**MY_STEEL, **change}], "m.json")
+    with pytest.raises(StructureError) as e:
+        read_materials(path)
+    message = str(e.value)
+    assert message.startswith(str(tmp_path) + "/" + fragment), message
+    assert "\n" not in message
+
+
+@pytest.mark.parametrize("missing", ["name", "density", "youngs_modulus", "yield_strength", "breaking_strength"])
+def test_a_missing_field_is_refused(tmp_path, missing):
+    entry = {k: v for k, v in MY_STEEL.items() if k != missing}
+    with pytest.raises(StructureError, match=rf"materials\[0\]\.{missing}: missing"):
+        read_materials(write_materials(tmp_path, [entry]))
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ('{"materials": {}}', "materials: expected a list of materials, got dict"),
+    ('{"materials": [], "extra": 1}', 'expected an object with one key "materials"'),
+    ('[1, 2]', 'expected an object with one key "materials"'),
+    ('{"materials": [5]}', "materials[0]: expected an object with name"),
+    ('{"materials": [{"name": "a"}], "materials": []}', "key 'materials' appears twice"),
+    ('{"materials": [1e999]}', "materials[0]: expected an object"),
+])
+def test_a_malformed_materials_file_is_one_line(tmp_path, text, fragment):
+    path = tmp_path / "bad.json"
+    path.write_text(text)
+    with pytest.raises(StructureError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
+        read_materials(path)
+
+
+def test_a_name_given_twice_a_device_and_a_huge_file_are_refused(tmp_path):
+    with pytest.raises(StructureError, match=r"materials\[1\]\.name: 'my_s355' is given twice"):
+        read_materials(write_materials(tmp_path, [MY_STEEL, MY_STEEL]))
+    with pytest.raises(StructureError, match="^/dev/zero: not a regular file"):
+        read_materials("/dev/zero")
+    big = tmp_path / "big.json"
+    big.write_text('{"materials": [' + ", ".join([json.dumps(MY_STEEL)] * 10_000) + "]}")  # 1.5 MiB
+    with pytest.raises(StructureError, match="file too large .* the limit is 1.0 MiB"):
+        read_materials(big)
