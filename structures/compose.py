@@ -7,6 +7,8 @@ Usage::
     r = compose.tkd1_recipe(2, dim=3)                        # T^2 then D on the last stage, as a Recipe
     s = compose.build_recipe(r)                              # the structure; s.meta["recipe"] is r.to_dict()
     s = compose.build_recipe(r.replace_step(1, compose.Step("T", [0], {"alpha_T": 30.0})))
+    s = compose.build_recipe(compose.preset_recipe("t2d1-arm", {}))  # a preset, step by step
+    perm = compose.node_permutation(presets.build("t2d1-arm"), s)  # its nodes' indices in s
 
 The operators (a bar ``(a, b)`` of length ``l`` and direction ``d``; ``m`` = 2 in 2D, 3 in 3D):
 
@@ -59,7 +61,7 @@ from . import formats, limits, presets, statics
 from .model import DEFAULT_DAMPING, DEFAULT_STIFFNESS, Structure, StructureError, member_lengths
 
 __all__ = ["Step", "Recipe", "t_iterate", "d_iterate", "add_strings", "build_recipe", "tkd1_recipe",
-           "arm_recipe", "OPS", "ROLES", "MASS_RULES"]
+           "arm_recipe", "preset_recipe", "node_permutation", "OPS", "ROLES", "MASS_RULES", "PRESET_RECIPES"]
 
 #: step operations: T-iteration, D-iteration, and strings added between existing nodes
 OPS = ("T", "D", "S")
@@ -559,3 +561,90 @@ def arm_recipe(deployed: bool = False) -> Recipe:
                                                            "mass": "inherit"}),
              Step("S", [], {"pairs": [[2, 10], [3, 11], [4, 12]]}))
     return Recipe({"structure": formats.structure_to_dict(s)}, steps)
+
+
+# ============================================================================================== presets as recipes
+#: the presets that :func:`preset_recipe` writes as recipes, and the parameters each understands
+PRESET_RECIPES = {"tkd1": ("k", "dim", "alpha_T", "radial_length", "alpha_D", "ell_D", "tip_phase_deg",
+                           "gamma_min", "stiffness", "damping", "bar_mass", "bar_radius"),
+                  "t2d1-arm": ("deployed", "gamma_min", "stiffness", "damping", "bar_mass", "bar_radius")}
+
+
+def _per_stage(value: Any, k: int, name: str) -> list[Any]:
+    """A preset's per-stage list (k values, or one for all) as k values; None stays k Nones."""
+    if value is None:
+        return [None] * k
+    values = list(value) if isinstance(value, (list, tuple)) else [value]
+    if len(values) == 1:
+        values = values * k
+    if len(values) != k:
+        raise StructureError(f"preset_recipe: {name} must have 1 or {k} values (one per stage), got {len(values)}")
+    return values
+
+
+def _with_members(r: Recipe, p: dict) -> Recipe:
+    """``r`` with the preset's member properties: the base's bars get ``bar_mass`` kg and ``bar_radius`` m
+    (each step inherits them: mass rule "inherit"), every step's new strings ``stiffness`` N/m and ``damping``
+    N s/m, and the final prestress at ``gamma_min`` N/m."""
+    base = formats.structure_from_dict(r.base["structure"], "preset_recipe.base")
+    base = base.replace(bar_mass=np.full(base.beta, float(p.get("bar_mass", 1.0))),
+                        bar_radius=np.full(base.beta, float(p.get("bar_radius", 0.0))))
+    strings = {key: float(p[key]) for key in ("stiffness", "damping") if p.get(key) is not None}
+    steps = tuple(dataclasses.replace(st, params={**st.params, **strings}) for st in r.steps)
+    return dataclasses.replace(r, base={"structure": formats.structure_to_dict(base)}, steps=steps,
+                               gamma_min=float(p.get("gamma_min", r.gamma_min)))
+
+
+def preset_recipe(name: str, params: dict | None = None) -> Recipe:
+    """The recipe that builds ``presets.build(name, params)`` step by step (the same structure up to node
+    numbering: :func:`node_permutation`), for the presets of :data:`PRESET_RECIPES`: ``"tkd1"`` through
+    :func:`tkd1_recipe` (per-stage ``alpha_T`` or ``radial_length`` as each T step's ``alpha_T`` /
+    ``vertical``, ``tip_phase_deg`` as the T steps' ``phase_deg`` = 90 + it) and ``"t2d1-arm"`` through
+    :func:`arm_recipe`; member properties as :func:`_with_members`. ``params`` as resolved by the preset
+    (``Structure.meta["params"]``). StructureError for another preset or a parameter it does not know."""
+    if name not in PRESET_RECIPES:
+        raise StructureError(f"preset_recipe: preset {name!r} has no recipe (those that do: "
+                             f"{', '.join(PRESET_RECIPES)})")
+    p = dict(presets.build(name, params).meta["params"])  # resolved and checked by the preset itself
+    unknown = sorted(set(p) - set(PRESET_RECIPES[name]))
+    if unknown:
+        raise StructureError(f"preset_recipe: preset {name!r} parameter {unknown[0]!r} has no recipe equivalent")
+    if name == "t2d1-arm":
+        return _with_members(arm_recipe(bool(p["deployed"])), p)
+    k, dim = int(p["k"]), int(p["dim"])
+    r = tkd1_recipe(k, dim, alpha_D=float(p["alpha_D"]), ell_D=float(p["ell_D"]))
+    angles, radial = _per_stage(p["alpha_T"], k, "alpha_T"), _per_stage(p.get("radial_length"), k, "radial_length")
+    steps = list(r.steps)
+    for j in range(k):
+        knob = {"vertical": float(radial[j])} if radial[j] is not None else {"alpha_T": float(angles[j])}
+        rest = {key: v for key, v in steps[j].params.items() if key not in ("alpha_T", "vertical")}
+        if dim == 3:
+            rest["phase_deg"] = 90.0 + float(p.get("tip_phase_deg", 60.0))
+        steps[j] = dataclasses.replace(steps[j], params={**knob, **rest})
+    return _with_members(dataclasses.replace(r, steps=tuple(steps)), p)
+
+
+def node_permutation(a: Structure, b: Structure, atol: float = 1e-9) -> np.ndarray:
+    """(a.n,) int: the index in ``b`` of each node of ``a``, matched by position (within ``atol`` m): the
+    renumbering between two builds of one design (a preset and its recipe, :func:`preset_recipe`).
+    StructureError when the node sets differ (another count, a node of one with no node of the other within
+    ``atol``, or two nodes within ``atol`` of one another, which makes the matching ambiguous)."""
+    if a.n != b.n:
+        raise StructureError(f"node_permutation: the structures have {a.n} and {b.n} nodes")
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(b.N.T)
+    dist, idx = tree.query(a.N.T, k=min(2, b.n))
+    dist, idx = dist.reshape(a.n, -1), idx.reshape(a.n, -1)
+    far = int(np.argmax(dist[:, 0]))
+    if dist[far, 0] > atol:
+        raise StructureError(f"node_permutation: node {a.labels[far]} at {np.round(a.N[:, far], 6).tolist()} m has "
+                             f"no node of the other structure within {atol:g} m (nearest {dist[far, 0]:.3g} m)")
+    if b.n > 1 and dist[:, 1].min() <= atol:
+        i = int(np.argmin(dist[:, 1]))
+        raise StructureError(f"node_permutation: nodes {b.labels[idx[i, 0]]} and {b.labels[idx[i, 1]]} lie within "
+                             f"{atol:g} m of one another: the matching by position is ambiguous")
+    perm = idx[:, 0].astype(int)
+    if len(np.unique(perm)) != a.n:  # cannot happen once each node has one near neighbour, but say so if it does
+        raise StructureError("node_permutation: two nodes match the same node of the other structure")
+    return perm

@@ -290,3 +290,52 @@ def test_iterating_part_of_a_preset_base():
         C.build_recipe({"base": {"preset": "nope"}})
     with pytest.raises(StructureError, match=r"recipe\.base\.structure: "):
         C.build_recipe({"base": {"structure": {"format": "tensegrity-structure/1", "nodes": "x"}}})
+
+
+# ---------------------------------------------------------------------------------------- renumbering
+def test_node_permutation_finds_a_hand_made_renumbering():
+    s = presets.build("tkd1", {"k": 1, "dim": 3})
+    order = np.array([3, 0, 7, 1, 5, 2, 11, 9, 4, 6, 8, 10])  # new node j is old node order[j]
+    assert sorted(order) == list(range(s.n))  # T1D1 in 3D: 12 nodes
+    inverse = np.empty(s.n, dtype=int)
+    inverse[order] = np.arange(s.n)  # old node i is new node inverse[i]
+    shuffled = Structure.build(s.N[:, order], inverse[s.bars], inverse[s.strings])
+    np.testing.assert_array_equal(C.node_permutation(s, shuffled), inverse)
+    np.testing.assert_array_equal(C.node_permutation(s, s), np.arange(s.n))
+
+
+def test_node_permutation_refuses_node_sets_that_differ():
+    s = presets.build("tkd1", {"k": 1, "dim": 2})
+    N = np.array(s.N)
+    N[1, 3] += 1e-6  # one node 1 um off: more than the 1e-9 m tolerance
+    with pytest.raises(StructureError, match=r"node_permutation: node n4 at .* has no node of the other structure "
+                                             r"within 1e-09 m \(nearest 1e-06 m\)"):
+        C.node_permutation(s, s.with_nodes(N))
+    assert C.node_permutation(s, s.with_nodes(N), atol=1e-5)[3] == 3  # within a looser tolerance it matches
+    with pytest.raises(StructureError, match=rf"node_permutation: the structures have {s.n} and 2 nodes"):
+        C.node_permutation(s, _bar())
+    twins = Structure.build(np.array([[0.0, 1e-12, 1.0], [0, 0, 0], [0, 0, 0]]), [(0, 2), (1, 2)])
+    with pytest.raises(StructureError, match=r"within 1e-09 m of one another: the matching by position is ambiguous"):
+        C.node_permutation(twins, twins)
+
+
+@pytest.mark.parametrize("name, params", [
+    ("tkd1", {"k": 2, "dim": 3}),
+    ("tkd1", {"k": 3, "dim": 2, "alpha_T": [40.0, 45.0, 50.0], "stiffness": 250.0, "bar_mass": 2.0}),
+    ("tkd1", {"k": 2, "dim": 3, "radial_length": [0.9, 0.4], "tip_phase_deg": 30.0}),
+    ("t2d1-arm", {"deployed": True, "gamma_min": 2.0, "damping": 0.5}),
+])
+def test_preset_recipe_builds_the_preset_up_to_numbering(name, params):
+    g = presets.build(name, params)
+    s = C.build_recipe(C.preset_recipe(name, params))
+    perm = _assert_same_structure(g, s)
+    np.testing.assert_array_equal(C.node_permutation(g, s), perm)  # the library's matching is the optimal one
+    _assert_same_prestress(g, s, perm)
+    for field in ("stiffness", "damping", "bar_mass", "bar_radius"):
+        np.testing.assert_allclose(np.sort(getattr(s, field)), np.sort(getattr(g, field)), err_msg=field)
+
+
+def test_preset_recipe_refuses_presets_without_one():
+    with pytest.raises(StructureError, match=r"preset_recipe: preset 'dbar' has no recipe \(those that do: tkd1, "
+                                             r"t2d1-arm\)"):
+        C.preset_recipe("dbar", {})

@@ -6,8 +6,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from structures import compose, presets
+from structures.model import StructureError
 from studio.panels import compose as panel
 
 
@@ -47,3 +49,97 @@ def test_a_recipe_edited_by_hand_is_restarted_from_the_design_as_it_is():
     assert "recipe" not in r.base["structure"].get("meta", {})  # no recipe nested in the base
     assert panel.live_recipe(moved) is None  # Remove step refuses it: a rebuild would lose the move
     assert len(panel.recipe_for(s).steps) == 1  # an untouched design keeps its recipe
+
+
+def test_library_messages_name_steps_one_based():
+    msg = "recipe.steps[0] (T): bars[0] = 4 is out of range (the structure has 2 bars: indices 0..1, b1..b2)"
+    assert panel.one_based(msg) == "step 1 (T): bars[0] = 4 is out of range (the structure has 2 bars: indices " \
+                                   "0..1, b1..b2)"  # a field path (bars[0]) stays 0-based, as files write it
+    # rebuilt without step 1 (0-based 0): the failing steps[0] is the list's step 2
+    assert panel.one_based(msg, removed=0).startswith("step 2 (T): bars[0] = 4 is out of range")
+    assert panel.one_based("recipe.steps[2] (D).bars: selector {'step': 1, 'role': 'dbar'} must name an earlier "
+                           "step (0..1) and a role") == \
+        "step 3 (D).bars: selector {'step': 1, 'role': 'dbar'} must name an earlier step (1..2) and a role"
+    assert panel.one_based("recipe.steps[1] (D).bars: step 0 created no bars of role 'dbar' (its roles: none)") == \
+        "step 2 (D).bars: step 1 created no bars of role 'dbar' (its roles: none)"
+    assert panel.one_based("recipe: step 5 does not exist (the recipe has 3 steps: 0..2)") == \
+        "recipe: step 6 does not exist (the recipe has 3 steps: 1..3)"
+    # the real library message, end to end
+    r = compose.Recipe({"preset": "tbar", "params": {"dim": 2}}, (compose.Step("T", [0]), compose.Step("T", [4])))
+    with pytest.raises(StructureError) as exc:
+        compose.build_recipe(r.remove_step(0))
+    shown = panel.one_based(str(exc.value), removed=0)
+    assert shown.startswith("step 2 (T): bars[0] = 4 is out of range") and "recipe.steps" not in shown
+
+
+def test_step_fields_and_the_edited_step():
+    t = compose.Step("T", {"step": 0, "role": "horizontal"}, {"alpha_T": 30.0, "dim": 3, "phase_deg": 10.0})
+    assert panel.step_fields(t) == {"alpha_T": 30.0, "vertical": 0.0}
+    assert panel.step_fields(compose.Step("T", [0], {"vertical": 1.5})) == {"alpha_T": 45.0, "vertical": 1.5}
+    assert panel.step_fields(compose.Step("D", [1], {})) == {"alpha_D": 30.0}  # compose's default
+    assert panel.step_fields(compose.Step("S", [], {"pairs": [[0, 1]]})) is None
+    e = panel.edited_step(t, 20.0, 0.0, 99.0)
+    assert e.bars == t.bars and e.params == {"alpha_T": 20.0, "dim": 3, "phase_deg": 10.0}
+    assert panel.edited_step(t, 20.0, 0.7, 99.0).params == {"vertical": 0.7, "dim": 3, "phase_deg": 10.0}
+    assert panel.edited_step(compose.Step("D", [1], {"alpha_D": 30.0}), 1.0, 1.0, 40.0).params == {"alpha_D": 40.0}
+    with pytest.raises(StructureError, match="no parameters to edit"):
+        panel.edited_step(compose.Step("S", [], {"pairs": [[0, 1]]}), 1.0, 0.0, 1.0)
+
+
+def test_an_unedited_preset_is_the_recipe_base_and_an_edited_one_is_not():
+    s = presets.build("tkd1", {"k": 2, "dim": 3})
+    assert panel.preset_base(s) == {"preset": "tkd1", "params": s.meta["params"]}
+    out = panel.iterate(s, panel.iteration_step("D", [0], 20.0, 0.0, 3))
+    assert out.meta["recipe"]["base"] == {"preset": "tkd1", "params": s.meta["params"]}  # compact, no dump
+    assert panel.live_recipe(out) is not None and "preset" in panel.recipe_markdown(panel.recipe_of(out))
+    stiffer = s.replace(stiffness=s.stiffness * 2)  # a hand edit the preset does not rebuild
+    assert "preset" in stiffer.meta and panel.preset_base(stiffer) is None
+    assert "structure" in panel.recipe_for(stiffer).base
+    # a stiffness edit after an iteration: the recipe no longer describes the design (a rebuild would lose it)
+    assert panel.live_recipe(out.replace(stiffness=out.stiffness * 2)) is None
+
+
+def test_expand_preset_renumbers_and_refuses_what_it_cannot():
+    s = presets.build("tkd1", {"k": 2, "dim": 2})
+    new, perm = panel.expand_preset(s)
+    assert len(new.meta["recipe"]["steps"]) == 3  # T, T, D
+    np.testing.assert_allclose(new.N[:, perm], s.N, atol=1e-9)  # old node i sits where new node perm[i] does
+    assert not np.array_equal(perm, np.arange(s.n))  # the numbering differs, so the objectives must follow
+    assert "numbering: the recipe's" in panel.recipe_markdown(panel.recipe_of(new))
+    with pytest.raises(StructureError, match=r"expand preset: only the tkd1 and t2d1-arm presets expand into steps; "
+                                             r"this design is preset 'dbar'"):
+        panel.expand_preset(presets.build("dbar"))
+    N = np.array(s.N)
+    N[1, 3] += 0.1
+    with pytest.raises(StructureError, match=r"expand preset: the design was edited after preset tkd1 built it"):
+        panel.expand_preset(s.with_nodes(N))
+    arm = {"objectives": [{"kind": "position", "nodes": "free", "axes": "x",
+                           "trajectory": {"type": "deployment", "x1": 7.0, "duration": 3.0}}]}
+    assert panel.deployment_objective(arm) == 0 and panel.deployment_objective(None) is None
+
+
+def test_renumbering_moves_the_objectives_nodes_and_the_initial_state():
+    from studio.session import renumber_nodes
+
+    perm = np.array([2, 0, 1])  # old node 0 -> new 2, 1 -> 0, 2 -> 1
+    control = {"objectives": [{"kind": "position", "nodes": [0, 2], "axes": "x", "target": [[1.0], [2.0]]},
+                               {"kind": "position", "nodes": "free", "axes": "y"}]}
+    N0 = np.array([[0.0, 1.0, 2.0], [0.0, 0.0, 0.0], [5.0, 6.0, 7.0]])
+    c, run = renumber_nodes(control, {"duration": 1.0, "initial_nodes": N0}, perm)
+    assert c["objectives"][0]["nodes"] == [2, 1] and c["objectives"][0]["target"] == [[1.0], [2.0]]
+    assert c["objectives"][1]["nodes"] == "free" and control["objectives"][0]["nodes"] == [0, 2]  # a copy
+    np.testing.assert_array_equal(run["initial_nodes"], [[1.0, 2.0, 0.0], [0, 0, 0], [6.0, 7.0, 5.0]])
+    with pytest.raises(StructureError, match=r"control\.gamma_ref: a per-string list cannot follow"):
+        renumber_nodes({"objectives": [], "gamma_ref": [1.0, 2.0]}, {}, perm)
+
+
+def test_the_ghost_is_only_what_the_iteration_makes():
+    s = presets.build("tkd1", {"k": 1, "dim": 3})
+    out = panel.iterate(s, panel.iteration_step("D", [2], 30.0, 0.0, 3))
+    bars, strings = panel.ghost_segments(out, s)
+    # Sec. 4.2's 3D D-bar in place of b3: 6 bars (one of them keeps index 2), the axial string + the triangle
+    assert bars.shape == (6, 2, 3) and strings.shape == (4, 2, 3)
+    # the first new string is the axial one, between the old bar's ends
+    np.testing.assert_allclose(np.sort(strings[0], axis=0), np.sort(s.N[:, s.bars[2]].T, axis=0), atol=1e-6)
+    full_bars, full_strings = panel.ghost_segments(out)
+    assert (len(full_bars), len(full_strings)) == (out.beta, out.alpha)
