@@ -31,7 +31,7 @@ from structures.export.colors import (
 )
 from structures.model import Structure
 
-__all__ = ["StructureView", "bar_frames", "viser_rgb", "SELECTED", "Sizes", "member_sizes", "pick",
+__all__ = ["StructureView", "bar_frames", "viser_rgb", "SELECTED", "MemberColors", "Sizes", "member_sizes", "pick",
            "ray_point_distance", "ray_segment_distance", "label_points"]
 
 SELECTED = np.array([255, 196, 0], dtype=np.uint8)  # selected nodes and members: amber
@@ -71,6 +71,15 @@ def bar_frames(N: np.ndarray, bars: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     q[flip] = (0.0, 1.0, 0.0, 0.0)
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return 0.5 * (a + b), q, L
+
+
+@dataclasses.dataclass(frozen=True)
+class MemberColors:
+    """Colours (sRGB uint8) that replace the default bar colour and the strings' tension colours: bars
+    (beta, 3), strings (alpha, 3) — e.g. by utilisation (:func:`structures.export.colors.utilisation_colors`)."""
+
+    bars: np.ndarray
+    strings: np.ndarray
 
 
 @dataclasses.dataclass(frozen=True)
@@ -293,10 +302,10 @@ class StructureView:
     def show(self, s: Structure, N: np.ndarray, tension: np.ndarray | None = None, vmax: float = 1.0, *,
              selected_nodes: Sequence[int] = (), selected_bars: Sequence[int] = (),
              selected_strings: Sequence[int] = (), reference: np.ndarray | None = None,
-             pickable: bool = True) -> None:
-        """Draw ``s`` at node positions N (3, n), strings coloured by tension (alpha,) N over [0, vmax];
-        selected nodes and members highlighted; ``reference`` (3, n) target positions (NaN = none) as a
-        ghost. Rebuilds the scene objects only when the topology changed. ``pickable`` False marks a
+             pickable: bool = True, member_colors: MemberColors | None = None) -> None:
+        """Draw ``s`` at node positions N (3, n), strings coloured by tension (alpha,) N over [0, vmax], or
+        every member by ``member_colors`` (e.g. utilisation) when given; selected nodes and members
+        highlighted; ``reference`` (3, n) target positions (NaN = none) as a ghost. Rebuilds the scene objects only when the topology changed. ``pickable`` False marks a
         playback frame: the labels (if shown) stay hidden until the next still frame (moving 100 labels a
         frame costs more than the rest of the frame)."""
         if self.structure is not s:
@@ -317,7 +326,7 @@ class StructureView:
             self.bars.batched_positions = mid.astype(np.float32)
             self.bars.batched_wxyzs = q.astype(np.float32)
             self.bars.batched_scales = np.column_stack([r, r, L]).astype(np.float32)
-            c = np.tile(BAR, (s.beta, 1))
+            c = np.tile(BAR, (s.beta, 1)) if member_colors is None else np.array(member_colors.bars, dtype=np.uint8)
             if len(selected_bars):
                 c[list(selected_bars)] = SELECTED
             self.bars.batched_colors = viser_rgb(c)
@@ -325,7 +334,10 @@ class StructureView:
         self.nodes.batched_colors = viser_rgb(self._node_colors(s, selected_nodes))
         if self.strings is not None:
             self.strings.points = self._string_points(s, N)
-            cols = tension_colors(np.zeros(s.alpha) if tension is None else tension, vmax)
+            if member_colors is not None:
+                cols = np.array(member_colors.strings, dtype=np.uint8)
+            else:
+                cols = tension_colors(np.zeros(s.alpha) if tension is None else tension, vmax)
             if len(selected_strings):
                 cols[list(selected_strings)] = SELECTED
             self.strings.colors = np.repeat(viser_rgb(cols)[:, None, :], 2, axis=1)

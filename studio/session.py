@@ -28,7 +28,7 @@ from structures.fileio import atomic_write_text
 from structures.model import Structure, StructureError
 from structures.simulate import LiveRun, Trajectory, initial_state
 
-from .scene import StructureView
+from .scene import MemberColors, StructureView
 
 __all__ = ["Session", "Autosaved", "default_design", "read_autosaves", "prune_autosaves", "run_settings_of",
            "AUTOSAVE", "AUTOSAVE_DIR", "SCENARIO_FIELDS"]
@@ -87,6 +87,32 @@ def _deployed_shape(s: Structure, ref: np.ndarray) -> np.ndarray:
     model = DeploymentModel(s)
     x = float(ref[0, model.end_node])
     return model.nodes(model.theta_from_end_x(min(max(x, 0.0), model.span_max)))
+
+
+def renumber_nodes(control: dict[str, Any] | None, run: dict[str, Any], perm: np.ndarray
+                   ) -> tuple[dict[str, Any] | None, dict[str, Any]]:
+    """The objectives and run settings of a design whose nodes are renumbered (old node i is new node
+    ``perm[i]``): explicit node lists remapped (selectors such as "free" stay), the scenario's (3, n) node
+    fields' columns moved. StructureError for a per-string control field (``gamma_ref``, ``bounds``), whose
+    strings this cannot follow."""
+    perm = np.asarray(perm, dtype=int)
+    out = copy.deepcopy(control)
+    if out:
+        for key, value in (("gamma_ref", out.get("gamma_ref")), *(out.get("bounds") or {}).items()):
+            if isinstance(value, list):
+                raise StructureError(f"control.{key}: a per-string list cannot follow the renumbering; set one "
+                                     "value for every string first")
+        for o in out.get("objectives", []):
+            if isinstance(o, dict) and isinstance(o.get("nodes"), list):
+                o["nodes"] = [int(perm[int(i)]) for i in o["nodes"]]
+    moved = dict(run)
+    for f in _STATE_FIELDS:
+        v = run.get(f)
+        if v is not None and np.shape(v) == (3, len(perm)):
+            arr = np.empty((3, len(perm)))
+            arr[:, perm] = np.asarray(v, dtype=float)
+            moved[f] = arr
+    return out, moved
 
 
 def _scenario_part(run: dict[str, Any]) -> dict[str, Any]:
@@ -212,28 +238,37 @@ class Session:
         self.deferred_start: int | None = None  # a Run pressed while the solver warms up: the run count it awaits
         self._runs_asked = 0
         self.drawn_tensions: tuple[float, float] | None = None  # (lowest, highest) N of the taut strings drawn
+        #: (design, colours) the members are drawn with at rest instead of bar grey and tension (e.g. by
+        #: utilisation, the Analysis panel's): used only while that design is the session's
+        self.member_colors: tuple[Structure, MemberColors] | None = None
         self.draw()
         self._sim_thread.start()
         self._play_thread.start()
 
     # ============================================================================ design and edits
-    def edit(self, change: Callable[[Structure], Structure], what: str) -> bool:
+    def edit(self, change: Callable[[Structure], Structure], what: str,
+             renumbered: np.ndarray | None = None) -> bool:
         """Apply ``change`` to the design through the structure's validation; an invalid edit is refused
-        with a notification that says why and the design stays as it was. Returns whether it applied."""
+        with a notification that says why and the design stays as it was. Returns whether it applied.
+        ``renumbered`` (n,): the change renumbers the nodes, old node i being new node ``renumbered[i]``; the
+        objectives and the scenario's node fields follow (:func:`renumber_nodes`), in the same undoable step."""
         with self.lock:
             try:
                 new = change(self.structure)
                 if not isinstance(new, Structure):
                     raise StructureError(f"{what}: the edit gave no structure")
                 Dynamics(new)  # refuse frameworks the dynamics cannot take (self-stressed bar clusters)
-                if self.control:  # and edits that would leave the objectives invalid (e.g. pinning a target)
-                    formats.control_from_dict(self.control, new, source="objectives")
+                control, run = self.control, self.run_settings
+                if renumbered is not None:
+                    control, run = renumber_nodes(control, run, renumbered)
+                if control:  # and edits that would leave the objectives invalid (e.g. pinning a target)
+                    formats.control_from_dict(control, new, source="objectives")
             except StructureError as exc:
                 self.notify(f"{what}: refused", str(exc), True)
                 return False
             self.history.append(self._snapshot())
             self.future.clear()
-            self.structure = new
+            self.structure, self.control, self.run_settings = new, control, run
             dropped = self._fit_initial_state(new)
             self._after_design_change()
         if dropped:
@@ -685,6 +720,7 @@ class Session:
             s = self.structure
             live = self.live
             k = self.frame_index()
+            colors = None
             if live is not None and k >= 0 and live.dyn.structure is s:
                 N = live.N_samples[k]
                 tension = strings.tensions(s, N, live.gamma[k]) if s.alpha else None
@@ -696,12 +732,24 @@ class Session:
                 tension = strings.static_tensions(s, N) if s.alpha else None
                 ref = self.rest_reference()
                 vmax = tension_range(tension) if tension is not None else 1.0
+                colors = self.rest_member_colors()
             self.vmax = vmax  # the colour scale drawn is the one the legend reads: one value, set here
             self.drawn_tensions = drawn_span(tension)
             self.view.show(s, N, tension, vmax, selected_nodes=self.selected_nodes,
                            selected_bars=self.selected_bars, selected_strings=self.selected_strings,
-                           reference=ref, pickable=not self.playing)
+                           reference=ref, pickable=not self.playing, member_colors=colors)
         self.frame_ms = (time.perf_counter() - t0) * 1e3
+
+    def set_member_colors(self, colors: MemberColors | None) -> None:
+        """Draw the current design's members at rest in ``colors`` (None: bars grey, strings by tension)."""
+        with self.lock:
+            self.member_colors = None if colors is None else (self.structure, colors)
+            self.draw()
+
+    def rest_member_colors(self) -> MemberColors | None:
+        """The member colours set for the current design (:meth:`set_member_colors`), else None."""
+        mc = self.member_colors
+        return mc[1] if mc is not None and mc[0] is self.structure else None
 
     def rest_reference(self) -> np.ndarray | None:
         """(3, n) where the position objectives lead (their references at the end of the run), NaN

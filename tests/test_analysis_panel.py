@@ -86,8 +86,10 @@ class _Handle:
 
 def _panel():
     names = ("analyse", "status", "verdict", "modes", "animate", "bar_material", "string_material",
-             "safety_factor", "gravity", "masses", "download")
-    return panel.AnalysisPanel(**{k: _Handle(False if k == "animate" else None) for k in names})
+             "safety_factor", "gravity", "bar_radius", "masses", "strength", "colour", "legend", "readout",
+             "download", "download_csv")
+    return panel.AnalysisPanel(**{k: _Handle(False if k in ("animate", "colour") else None) for k in names},
+                               material_fields={})
 
 
 @pytest.mark.parametrize("options, message", [
@@ -100,7 +102,8 @@ def test_hostile_sizing_options_are_one_line_refusals_and_keep_the_modes(options
     from types import SimpleNamespace
 
     s = presets.build("tbar", {"dim": 2})
-    session = SimpleNamespace(lock=threading.RLock(), design_version=3, structure=s)
+    session = SimpleNamespace(lock=threading.RLock(), design_version=3, structure=s,
+                              set_member_colors=lambda colors: None)
     p = _panel()
     p.running = True
     panel._analysis_work(p, session, 3, s, None, options)

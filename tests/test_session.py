@@ -132,3 +132,27 @@ def test_the_ghost_of_a_deployment_is_the_deployed_shape(server, tmp_path):
         assert np.abs(ghost[1:, free] - s.N[1:, free]).max() > 0.1  # y, z moved too
     finally:
         sess.close()
+
+
+def test_member_colours_apply_at_rest_to_their_design_only(session):
+    """Member colours (the Analysis panel's utilisation) replace bar grey and the tension colours at rest,
+    and are dropped as soon as the design is another one."""
+    from structures.export.colors import BAR, tension_colors, viser_rgb
+    from studio.scene import MemberColors
+
+    s = session.structure
+    bars = np.tile(np.array([10, 20, 30], np.uint8), (s.beta, 1))
+    strings = np.tile(np.array([40, 50, 60], np.uint8), (s.alpha, 1))
+    session.set_member_colors(MemberColors(bars, strings))
+    assert np.array_equal(session.view.bars.batched_colors, viser_rgb(bars))
+    assert np.array_equal(session.view.strings.colors[:, 0], viser_rgb(strings))
+    session.click_node(0)
+    session.click_node(2)
+    assert session.add_member("string")  # another design: its own colours again
+    assert session.rest_member_colors() is None
+    assert np.array_equal(session.view.bars.batched_colors, viser_rgb(np.tile(BAR, (s.beta, 1))))
+    t = session.structure
+    from structures import strings as string_law
+    expected = viser_rgb(tension_colors(string_law.static_tensions(t, t.N), session.vmax))
+    expected[-1] = viser_rgb(np.array([[255, 196, 0]], np.uint8))[0]  # the new string is selected
+    assert np.array_equal(session.view.strings.colors[:, 0], expected)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["BAR", "NODE", "PINNED", "SLACK", "REFERENCE", "BACKGROUND", "tension_colors", "tension_range",
-           "drawn_span", "colormap", "viser_rgb"]
+           "drawn_span", "colormap", "viser_rgb", "UTILISATION_BANDS", "utilisation_colors"]
 
 BAR = np.array([70, 70, 78], dtype=np.uint8)  # bars: dark grey (the thesis draws them grey/black)
 NODE = np.array([30, 30, 34], dtype=np.uint8)
@@ -53,6 +53,29 @@ def tension_colors(tension: np.ndarray, vmax: float) -> np.ndarray:
     t = np.asarray(tension, dtype=float)
     out = colormap(t / vmax)
     out[~(t > 0)] = SLACK
+    return out
+
+
+#: members by utilisation (force / capacity): the upper end of each band and its colour (sRGB), read as a
+#: legend; unloaded members (0) are SLACK grey. Bands, not a gradient: an engineer reads utilisation against
+#: thresholds (half, 0.8, the capacity), and none of them is the amber of a selection.
+UTILISATION_BANDS: tuple[tuple[float, tuple[int, int, int], str], ...] = (
+    (0.5, (49, 130, 189), "up to 0.5"),
+    (0.8, (49, 163, 84), "0.5-0.8"),
+    (1.0, (230, 85, 13), "0.8-1"),
+    (float("inf"), (197, 27, 138), "over 1: fails"),
+)
+
+
+def utilisation_colors(u: np.ndarray) -> np.ndarray:
+    """(k, 3) uint8 colours of utilisations u (k,) (force / capacity, >= 0) by :data:`UTILISATION_BANDS`
+    (band upper ends inclusive; inf, a load on no capacity, fails); 0 (unloaded) and NaN SLACK grey."""
+    u = np.asarray(u, dtype=float)
+    out = np.tile(SLACK, (u.size, 1))
+    lower = 0.0
+    for upper, rgb, _ in UTILISATION_BANDS:
+        out[(u > lower) & (u <= upper)] = rgb
+        lower = upper
     return out
 
 

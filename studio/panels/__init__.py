@@ -15,9 +15,10 @@ class Context:
     client: Any
     refreshers: list[Callable[[], None]] = dataclasses.field(default_factory=list)
     #: set by the panels that own them (tests and other panels read them): the Structure panel's T_kD_1
-    #: rebuild worker and the Objectives panel's controls
+    #: rebuild worker, the Objectives and the Analysis panels' controls
     tkd1_builder: Any = None
     objectives_panel: Any = None
+    analysis_panel: Any = None
 
     @property
     def gui(self):

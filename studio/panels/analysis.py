@@ -15,18 +15,21 @@ import json
 import math
 import threading
 import time
+from typing import Any
 
 import numpy as np
 import viser
 
 from structures import strings
 from structures.analysis import Modes
+from structures.export.colors import UTILISATION_BANDS, utilisation_colors
 from structures.fileio import json_default
-from structures.materials import MATERIALS
+from structures.materials import MATERIALS, Material
 from structures.model import Structure, StructureError
-from structures.reports import DesignAnalysis, analyse_design
-from structures.strength import LoadCase
+from structures.reports import DesignAnalysis, analyse_design, analysis_csv
+from structures.strength import BREAKING, LoadCase, StrengthReport
 
+from ..scene import MemberColors
 from ..text import md_text
 from . import Context
 
@@ -38,6 +41,7 @@ DEFAULT_GRAVITY = (0.0, 0.0, -9.81)  # m/s^2, when the scenario has none (z up, 
 PLANAR_GRAVITY = (0.0, -9.81, 0.0)  # m/s^2, for a planar design (z = 0: its plane is x-y, "down" is -y)
 NO_MODES = "-"  # the modes dropdown before an analysis
 BAR_MATERIAL, STRING_MATERIAL = "aluminium_6061_t6", "dyneema_sk75"  # the CLI's defaults
+DEFAULT_BAR_RADIUS_MM = 10.0  # as built: bars of no radius of their own are solid rods of this radius
 
 
 # ============================================================================ pure parts
@@ -105,6 +109,81 @@ def mass_table(a: DesignAnalysis) -> str:
             f"| strings | {float(z.string_mass.sum()):.4g} |\n| the design's own bars | {z.structure_bar_mass:.4g} |")
 
 
+def utilisation_member_colors(r: StrengthReport) -> MemberColors:
+    """The members coloured by their utilisation as built (:data:`UTILISATION_BANDS`)."""
+    return MemberColors(bars=utilisation_colors(r.bar_utilisation), strings=utilisation_colors(r.string_utilisation))
+
+
+def utilisation_legend() -> str:
+    """The utilisation bands as a row of coloured blocks with their ranges (markdown with inline HTML)."""
+    blocks = [f'<span style="background:rgb({r},{g},{b});display:inline-block;width:14px;height:10px"></span> '
+              f"{text}" for _, (r, g, b), text in UTILISATION_BANDS]
+    return "utilisation (force / capacity): " + " · ".join(blocks) + " · unloaded grey"
+
+
+def strength_text(a: DesignAnalysis) -> str:
+    """The design as built (its bar radii, string areas from their stiffness) under the load: its safety
+    factor and governing member, markdown."""
+    r = a.strength
+    if r is None:
+        return md_text(a.strength_note)
+    sf = r.safety_factor
+    head = (f"as built ({md_text(r.load)}): safety factor {sf:.3g}, governed by {md_text(r.governing)}"
+            if math.isfinite(sf) else f"as built ({md_text(r.load)}): no member is loaded")
+    if math.isfinite(sf) and sf < 1:
+        head += " · **fails**"
+    return head + f" · mass {r.total_mass:.4g} kg"
+
+
+def _bar_line(a: DesignAnalysis, r: StrengthReport, i: int) -> str:
+    P = float(r.forces.bar_force[i])
+    sense = "compression" if P > 0 else "tension" if P < 0 else "unloaded"
+    u = float(r.bar_utilisation[i])
+    line = (f"b{i + 1}: {abs(P):.4g} N {sense}, capacity {r.bar_capacity[i]:.4g} N ({r.bar_mode[i]}), "
+            f"utilisation {u:.3g}" + (f" (safety factor {1 / u:.3g})" if u > 0 else ""))
+    if a.sizing is not None:
+        line += f"; sized radius {a.sizing.bar_radius[i] * 1e3:.3g} mm"
+    return line
+
+
+def _string_line(a: DesignAnalysis, r: StrengthReport, j: int) -> str:
+    u = float(r.string_utilisation[j])
+    line = (f"s{j + 1}: {float(r.forces.string_tension[j]):.4g} N tension, capacity {r.string_capacity[j]:.4g} N "
+            f"({BREAKING}), utilisation {u:.3g}" + (f" (safety factor {1 / u:.3g})" if u > 0 else ""))
+    if a.sizing is not None:
+        line += f"; sized area {a.sizing.string_area[j] * 1e6:.3g} mm^2"
+    return line
+
+
+def member_readout(a: DesignAnalysis | None, bars: list[int], strings_: list[int]) -> str:
+    """Force, capacity, utilisation and safety factor (as built) of the selected members, one line each
+    (labels b1.., s1..; markdown); a hint when none is selected."""
+    if a is None or a.strength is None:
+        return ""
+    if not bars and not strings_:
+        return "select members in the scene to read their utilisation"
+    r = a.strength
+    lines = [_bar_line(a, r, i) for i in bars if i < len(r.bar_mode)]
+    lines += [_string_line(a, r, j) for j in strings_ if j < len(r.string_mass)]
+    return "  \n".join(md_text(x) for x in lines)
+
+
+def custom_material(name: str, density: float, modulus_gpa: float, yield_mpa: float, breaking_mpa: float,
+                    known: dict[str, Material]) -> Material:
+    """A user-defined material from the panel's fields (E in GPa, strengths in MPa; yield 0: none, a fibre
+    that cannot be a bar); StructureError naming the field (the Material's own checks) or a taken name."""
+    name = name.strip()
+    if name in known:
+        raise StructureError(f"material name: {name!r} is taken (built-in or already added); choose another")
+    return Material(name, float(density), float(modulus_gpa) * 1e9, float(yield_mpa) * 1e6 if yield_mpa else None,
+                    float(breaking_mpa) * 1e6, "user-defined in the studio")
+
+
+def report_csv(a: DesignAnalysis) -> bytes:
+    """The analysis as CSV (a row per member: :func:`structures.reports.analysis_csv`), UTF-8."""
+    return analysis_csv(a).encode()
+
+
 def report_json(a: DesignAnalysis) -> bytes:
     """The report as ``tensegrity analyse --json`` prints it, UTF-8."""
     return (json.dumps(a.report(), indent=2, allow_nan=False, default=json_default) + "\n").encode()
@@ -124,8 +203,17 @@ class AnalysisPanel:
     string_material: viser.GuiDropdownHandle
     safety_factor: viser.GuiNumberHandle
     gravity: viser.GuiCheckboxHandle
+    bar_radius: viser.GuiNumberHandle
     masses: viser.GuiMarkdownHandle
+    strength: viser.GuiMarkdownHandle
+    colour: viser.GuiCheckboxHandle
+    legend: viser.GuiMarkdownHandle
+    readout: viser.GuiMarkdownHandle
     download: viser.GuiButtonHandle
+    download_csv: viser.GuiButtonHandle
+    material_fields: dict[str, Any]
+    materials: dict[str, Material] = dataclasses.field(default_factory=lambda: dict(MATERIALS))
+    shown_readout: tuple = ()  # (result, selection) the read-out was made for
     result: DesignAnalysis | None = None
     result_version: int = -1
     options: dict[str, int] = dataclasses.field(default_factory=dict)
@@ -135,9 +223,11 @@ class AnalysisPanel:
 
 
 def build(ctx: Context) -> None:
-    panel = _make_controls(ctx.gui)
+    panel = ctx.analysis_panel = _make_controls(ctx.gui)
     _attach(panel, ctx)
+    _attach_materials(panel, ctx.session)
     ctx.session.design_listeners.append(lambda: _forget_design(panel))
+    ctx.refreshers.append(lambda: _refresh_readout(panel, ctx.session))
 
 
 def _make_controls(gui) -> AnalysisPanel:
@@ -153,10 +243,32 @@ def _make_controls(gui) -> AnalysisPanel:
             string_material=gui.add_dropdown("string material", names, initial_value=STRING_MATERIAL),
             safety_factor=gui.add_number("safety factor", 2.0, min=1.0, step=0.1),
             gravity=gui.add_checkbox("gravity", False, hint="the scenario's gravity, else (0, 0, -9.81) m/s^2 (planar designs: (0, -9.81, 0))"),
+            bar_radius=gui.add_number("bar radius where unset (mm)", DEFAULT_BAR_RADIUS_MM, min=0.01, step=0.5,
+                                      hint="as built: bars whose own radius is 0 (the shipped designs) are solid "
+                                           "rods of this radius"),
+            strength=gui.add_markdown(""),
+            colour=gui.add_checkbox("Colour members by utilisation", False, disabled=True,
+                                    hint="the design as built: its bar radii, string areas from their stiffness"),
+            legend=gui.add_markdown(""),
+            readout=gui.add_markdown(""),
             masses=gui.add_markdown(""),
             download=gui.add_button("Download analysis (JSON)", disabled=True),
+            download_csv=gui.add_button("Download analysis (CSV)", disabled=True),
         )
+        handles["material_fields"] = _material_controls(gui)
     return AnalysisPanel(**handles)
+
+
+def _material_controls(gui) -> dict[str, Any]:
+    """The fields of a user-defined material (figures in the units engineers quote)."""
+    with gui.add_folder("New material", expand_by_default=False):
+        return dict(name=gui.add_text("name", "my_material"),
+                    density=gui.add_number("density (kg/m^3)", 1000.0, min=0.0, step=10.0),
+                    modulus=gui.add_number("Young's modulus (GPa)", 10.0, min=0.0, step=0.1),
+                    yield_=gui.add_number("yield strength (MPa, 0: none)", 100.0, min=0.0, step=1.0,
+                                          hint="0 for a fibre: no compressive strength, strings only"),
+                    breaking=gui.add_number("breaking strength (MPa)", 100.0, min=0.0, step=1.0),
+                    add=gui.add_button("Add material"))
 
 
 def _attach(panel: AnalysisPanel, ctx: Context) -> None:
@@ -176,12 +288,61 @@ def _attach(panel: AnalysisPanel, ctx: Context) -> None:
         if panel.animate.value:
             _start_animation(panel, ctx.session)
 
-    @panel.download.on_click
-    def _(event) -> None:
-        with panel.lock:
-            a = panel.result
-        if a is not None and event.client is not None:
-            event.client.send_file_download("analysis.json", report_json(a), save_immediately=True)
+    @panel.colour.on_update
+    def _(_) -> None:
+        _show_utilisation(panel, ctx.session)
+
+    def download(name: str, content) -> None:
+        def send(event) -> None:
+            with panel.lock:
+                a = panel.result
+            if a is not None and event.client is not None:
+                event.client.send_file_download(name, content(a), save_immediately=True)
+        return send
+
+    panel.download.on_click(download("analysis.json", report_json))
+    panel.download_csv.on_click(download("analysis.csv", report_csv))
+
+
+def _attach_materials(panel: AnalysisPanel, session) -> None:
+    f = panel.material_fields
+
+    @f["add"].on_click
+    def _(_) -> None:
+        try:
+            with panel.lock:
+                m = custom_material(f["name"].value, f["density"].value, f["modulus"].value, f["yield_"].value,
+                                    f["breaking"].value, panel.materials)
+                panel.materials[m.name] = m
+        except StructureError as exc:
+            session.notify("new material: refused", str(exc), True)
+            return
+        names = list(panel.materials)
+        panel.bar_material.options = names
+        panel.string_material.options = names
+        session.notify("new material", f"{m.name} added to the bar and string materials"
+                       + ("" if m.yield_strength else " (strings only: it has no yield strength)"), False)
+
+
+def _show_utilisation(panel: AnalysisPanel, session) -> None:
+    """Colour the members by utilisation (or back to grey bars and tension-coloured strings)."""
+    with session.lock, panel.lock:
+        a = panel.result
+        on = bool(panel.colour.value) and a is not None and a.strength is not None \
+            and a.structure is session.structure
+        panel.legend.content = utilisation_legend() if on else ""
+        session.set_member_colors(utilisation_member_colors(a.strength) if on else None)
+
+
+def _refresh_readout(panel: AnalysisPanel, session) -> None:
+    """A refresher: the selected members' utilisation, remade when the result or the selection changes."""
+    with session.lock:
+        key = (id(panel.result), tuple(session.selected_bars), tuple(session.selected_strings))
+        bars, strings_ = list(session.selected_bars), list(session.selected_strings)
+    if key == panel.shown_readout:
+        return
+    panel.shown_readout = key
+    panel.readout.content = member_readout(panel.result, bars, strings_)
 
 
 def _forget_design(panel: AnalysisPanel) -> None:
@@ -192,7 +353,8 @@ def _forget_design(panel: AnalysisPanel) -> None:
         if not panel.running:
             panel.status.content = "not analysed yet"
     panel.animate.value = False
-    panel.masses.content = ""
+    panel.masses.content = panel.strength.content = panel.legend.content = ""
+    panel.colour.value = False
     _show_result(panel, None)
 
 
@@ -204,7 +366,9 @@ def _show_result(panel: AnalysisPanel, a: DesignAnalysis | None) -> None:
     first = next((k for k, i in options.items() if a.modes.frequencies_hz[i] != 0), None) if options else None
     panel.modes.value = first or (next(iter(options)) if options else NO_MODES)
     panel.modes.disabled = panel.animate.disabled = not options
-    panel.download.disabled = a is None
+    panel.download.disabled = panel.download_csv.disabled = a is None
+    panel.strength.content = strength_text(a) if a is not None else ""
+    panel.colour.disabled = a is None or a.strength is None
 
 
 # ---------------------------------------------------------------------------- the analysis thread
@@ -219,8 +383,11 @@ def _start_analysis(panel: AnalysisPanel, session) -> None:
     with session.lock:
         version, s = session.design_version, session.structure
         load = load_case(bool(panel.gravity.value), session.run_settings.get("gravity"), session.structure.planar)
-    options = dict(safety_factor=float(panel.safety_factor.value), bar_material=panel.bar_material.value,
-                   string_material=panel.string_material.value)
+    with panel.lock:
+        options = dict(safety_factor=float(panel.safety_factor.value),
+                       bar_material=panel.materials[panel.bar_material.value],
+                       string_material=panel.materials[panel.string_material.value],
+                       bar_radius=float(panel.bar_radius.value) * 1e-3)
     threading.Thread(target=_analysis_work, args=(panel, session, version, s, load, options),
                      name="tensegrity-analysis", daemon=True).start()
 
@@ -256,6 +423,7 @@ def _analysis_work(panel: AnalysisPanel, session, version: int, s: Structure, lo
         panel.status.content = status
         panel.masses.content = masses
         _show_result(panel, a)  # outside the panel's lock: a new mode choice restarts a running animation
+        _show_utilisation(panel, session)  # a re-analysis (other materials, load) recolours at once
 
 
 # ---------------------------------------------------------------------------- the animation thread

@@ -130,3 +130,100 @@ def test_a_run_start_stops_the_animation(open_tab):
     session.pause()  # a still frame of the run, not of the mode: the run's sample at the playback time
     wait_until(lambda: np.allclose(tab.node_positions(), session.live.N_samples[session.frame_index()].T, atol=1e-6),
                what="the run's frame drawn")
+
+
+def _expected_utilisation(s, radius_m: float):
+    """The T-bar's utilisations as built (library: strength.check on strength.as_built) under its prestress
+    (the free T-bar carries no gravity: nothing is pinned), with the panel's default materials."""
+    from structures import strength
+
+    bars, strings = strength.as_built(s, "aluminium_6061_t6", "dyneema_sk75", radius_m)
+    return strength.check(s, None, bars, strings)
+
+
+def test_members_coloured_by_utilisation_with_a_legend_and_a_readout(open_tab, tmp_path):
+    from structures.export.colors import BAR, utilisation_colors, viser_rgb
+
+    tab = open_tab()
+    tab.choose("Preset", TBAR)
+    wait_until(lambda: tab.session.structure.n == 4, what="the T-bar")
+    tab.open_folder("Analysis")
+    page = tab.page
+    tab.button("Analyse").click()
+    page.get_by_text(VERDICT).wait_for(timeout=HANG_MS)
+    s = tab.session.structure
+    r = _expected_utilisation(s, 0.010)  # the panel's default: 10 mm where the design gives no radius
+    page.get_by_text("as built (no load").wait_for(timeout=HANG_MS)
+    colour = page.get_by_label("Colour members by utilisation", exact=True)
+    colour.check()
+    page.get_by_text("over 1: fails").wait_for(timeout=HANG_MS)  # the legend
+    want_bars = viser_rgb(utilisation_colors(r.bar_utilisation)).astype(float)
+    want_strings = viser_rgb(utilisation_colors(r.string_utilisation)).astype(float)
+    wait_until(lambda: np.array_equal(tab.array("/design/bars", "batched_colors", 3), want_bars),
+               what="the bars in their utilisation colours")
+    strings_drawn = tab.array("/design/strings", "colors", 3)[::2]  # two vertices a segment
+    assert np.array_equal(strings_drawn, want_strings)
+    assert not np.array_equal(want_bars, viser_rgb(np.tile(BAR, (s.beta, 1))).astype(float))  # a real change
+
+    with tab.session.lock:
+        tab.session.click_bar(0)
+    line = f"b1: {abs(r.forces.bar_force[0]):.4g} N compression"
+    page.get_by_text(line).wait_for(timeout=HANG_MS)
+    assert page.get_by_text(f"utilisation {r.bar_utilisation[0]:.3g}").count() >= 1
+
+    with page.expect_download(timeout=HANG_MS) as dl:
+        tab.button("Download analysis (CSV)").click()
+    path = tmp_path / "analysis.csv"
+    dl.value.save_as(path)
+    import csv
+
+    rows = {row["member"]: row for row in csv.DictReader(path.open())}
+    assert set(rows) == {f"b{i + 1}" for i in range(s.beta)} | {f"s{j + 1}" for j in range(s.alpha)}
+    assert float(rows["b1"]["utilisation"]) == pytest.approx(r.bar_utilisation[0], rel=1e-12)
+
+    colour.uncheck()
+    wait_until(lambda: np.array_equal(tab.array("/design/bars", "batched_colors", 3)[1:],
+                                      viser_rgb(np.tile(BAR, (s.beta - 1, 1))).astype(float)),
+               what="the bars grey again")
+    assert page.get_by_text("over 1: fails").count() == 0
+
+
+def test_a_user_material_is_offered_and_used(open_tab, tmp_path):
+    tab = _tbar_analysed(open_tab)
+    page = tab.page
+    tab.open_folder("New material")
+    # viser 1.1's text input is not tied to its label (the label's htmlFor names another id): find it by value
+    (name,) = wait_until(lambda: [b for b in page.locator("input").all()
+                                  if b.input_value() == "my_material"], what="the material's name field")
+    name.fill("test_rod")
+    for label, value in (("density (kg/m^3)", 4000), ("Young's modulus (GPa)", 100),
+                         ("yield strength (MPa, 0: none)", 500), ("breaking strength (MPa)", 600)):
+        box = page.get_by_label(label, exact=True)
+        box.fill(str(value))
+        box.press("Enter")
+    fields = tab.app.contexts[tab.client_id].analysis_panel.material_fields
+    wait_until(lambda: (fields["name"].value, fields["density"].value, fields["modulus"].value,
+                        fields["yield_"].value, fields["breaking"].value) == ("test_rod", 4000, 100, 500, 600),
+               what="the fields to arrive")
+    tab.button("Add material").click()
+    page.get_by_text("test_rod added").wait_for(timeout=HANG_MS)
+    tab.choose("bar material", "test_rod")
+    tab.button("Analyse").click()
+    wait_until(lambda: tab.button("Analyse").is_enabled() and tab.button("Download analysis (JSON)").is_enabled(),
+               what="the analysis")
+    page.get_by_text("bars test\\_rod").or_(page.get_by_text("bars test_rod")).first.wait_for(timeout=HANG_MS)
+    with page.expect_download(timeout=HANG_MS) as dl:
+        tab.button("Download analysis (JSON)").click()
+    path = tmp_path / "analysis.json"
+    dl.value.save_as(path)
+    report = json.loads(path.read_text())
+    assert report["sizing"]["bar_material"] == "test_rod"
+    # the sizing used its figures: a yielding bar's radius sqrt(SF |P| / (pi sigma_y)), a buckling one
+    # (4 SF P L^2 / (pi^3 E))^(1/4): either way the larger, with E = 100 GPa and sigma_y = 500 MPa
+    import math
+
+    P = report["forces"]["bar_force_N"][0]
+    L = float(tab.session.structure.bar_lengths[0])
+    r_y = math.sqrt(2.0 * abs(P) / (math.pi * 500e6))
+    r_b = (4 * 2.0 * P * L ** 2 / (math.pi ** 3 * 100e9)) ** 0.25 if P > 0 else 0.0
+    assert report["sizing"]["bar_radius_m"][0] == pytest.approx(max(r_y, r_b), rel=1e-9)
