@@ -129,6 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_export_parser(sub)
     _add_analyse_parser(sub)
+    _add_complexity_parser(sub)
 
     p = sub.add_parser("studio", help="serve the browser design studio",
                        description="Serve Tensegrity Studio (viser) and print its address, which carries this "
@@ -1119,4 +1120,57 @@ def _cmd_export(args: argparse.Namespace) -> int:
             create_dir.rmdir()  # nothing went in: leave no empty folder behind
     for line in written:
         print(f"wrote {line}")
+    return 0
+
+
+# ====================================================================== complexity
+
+def _add_complexity_parser(sub) -> None:
+    p = sub.add_parser("complexity", help="mass against complexity q: one compressive member as a bar, T- and "
+                                          "D-iterations, each minimal-mass sized",
+                       description="One member of length L under a compressive load P (equal and opposite end "
+                                   "loads) as the bar itself (q = 0), T-iterated and D-iterated q = 1..K times "
+                                   "(thesis Sec. 4.1, Figs. 4.1/4.2), each minimal-mass sized for the same load "
+                                   "at a safety factor (structures.complexity).")
+    p.add_argument("--length", type=float, default=1.0, metavar="M", help="the member's length, m (1)")
+    p.add_argument("--load", type=float, default=1000.0, metavar="N", help="the compressive load, N (1000)")
+    p.add_argument("--q-max", type=int, default=4, metavar="K", help="the largest complexity (4)")
+    p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="2D (Figs. 4.1/4.2) or 3D (Sec. 4.2)")
+    p.add_argument("--alpha-t", type=float, default=45.0, metavar="DEG", help="T-bar angle (45)")
+    p.add_argument("--alpha-d", type=float, default=30.0, metavar="DEG", help="D-bar angle (30)")
+    p.add_argument("--best-angles", metavar="DEG,DEG,..",
+                   help="instead, the lightest design per q over these angles (both T and D)")
+    p.add_argument("--bar-material", default=_ANALYSE_DEFAULTS["bar_material"], metavar="NAME")
+    p.add_argument("--string-material", default=_ANALYSE_DEFAULTS["string_material"], metavar="NAME")
+    p.add_argument("--wall-ratio", type=float, default=_ANALYSE_DEFAULTS["wall_ratio"], metavar="R",
+                   help="bars as tubes of wall = R x outer radius (1: solid rods)")
+    p.add_argument("--safety-factor", type=float, default=_ANALYSE_DEFAULTS["safety_factor"], metavar="SF")
+    p.add_argument("--stability", action="store_true",
+                   help="also the string mass that keeps each sized design stable under SF x the load (slower)")
+    p.add_argument("--json", action="store_true", help="print the study as JSON")
+    p.set_defaults(run=_cmd_complexity)
+
+
+def _angles(text: str) -> tuple[float, ...]:
+    try:
+        angles = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        angles = ()
+    if not angles or len(angles) > 20:
+        raise StructureError(f"--best-angles {text[:40]}: expected 1 to 20 angles in degrees, e.g. 10,30,45")
+    return angles
+
+
+def _cmd_complexity(args: argparse.Namespace) -> int:
+    from structures import complexity
+
+    options = {"safety_factor": args.safety_factor, "bar_material": args.bar_material,
+               "string_material": args.string_material, "dim": args.dim, "wall_ratio": args.wall_ratio,
+               "stability": args.stability}
+    if args.best_angles is not None:
+        study = complexity.best_angles(args.length, args.load, args.q_max, _angles(args.best_angles), **options)
+    else:
+        study = complexity.mass_study(args.length, args.load, args.q_max, alpha_T=args.alpha_t, alpha_D=args.alpha_d,
+                                      **options)
+    print(json.dumps(study.as_dict(), indent=2) if args.json else "\n".join(study.lines()))
     return 0
