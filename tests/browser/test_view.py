@@ -217,14 +217,11 @@ def test_follow_mode_moves_the_camera_with_the_design_and_a_run_is_framed(open_t
     from studio.framing import Pose
     from studio.panels.view import apply_pose
 
-    def camera() -> np.ndarray:
-        return np.asarray(tab.page.evaluate(_CAMERA_AND_CENTROID_JS)[0])
-
-    framed_at = camera()
     apply_pose(tab.client, Pose(np.array([300.0, -300.0, 200.0]), np.zeros(3), np.array([0, 0, 1.0])))
     wait_until(lambda: max(spread(tab)) < 50, what="the design a speck far away")
     tab.button("Run (restart)").click()
-    wait_until(lambda: np.linalg.norm(camera() - framed_at) < 0.05 * np.linalg.norm(framed_at), what="the run framed")
+    # framed again (the camera glides back, then follows the drifting design: compare the framing, not a pose)
+    framed(tab, "the run")
     wait_until(lambda: session.play_t > 0.3, what="the run playing")
     # while it plays, the camera moves with the design's centroid (both read from the page)
     cam0, c0 = (np.asarray(v) for v in tab.page.evaluate(_CAMERA_AND_CENTROID_JS))
