@@ -37,3 +37,16 @@ def test_serves_on_loopback_and_prints_the_address(tmp_path):
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_python_m_studio_runs_every_tensegrity_command():
+    """``python -m studio COMMAND`` is ``tensegrity COMMAND`` for every subcommand (analyse was missing)."""
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-m", "studio", "analyse", "assets/tbar_free.json", "--json"],
+                         capture_output=True, text=True, timeout=300, cwd=root)
+    assert out.returncode == 0, out.stderr
+
+    assert json.loads(out.stdout)["stability"]["verdict"] == "stable"
