@@ -311,10 +311,10 @@ class StrengthReport:
         for i, P in enumerate(self.forces.bar_force):
             sense = "compression" if P > 0 else "tension" if P < 0 else "unloaded"
             out.append(f"  b{i + 1}: {abs(P):.4g} N {sense}, capacity {self.bar_capacity[i]:.4g} N "
-                       f"({self.bar_mode[i]}), utilisation {self.bar_utilisation[i]:.3f}, {self.bar_mass[i]:.4g} kg")
+                       f"({self.bar_mode[i]}), utilisation {self.bar_utilisation[i]:.3g}, {self.bar_mass[i]:.4g} kg")
         for j, T in enumerate(self.forces.string_tension):
             out.append(f"  s{j + 1}: {T:.4g} N tension, capacity {self.string_capacity[j]:.4g} N ({BREAKING}), "
-                       f"utilisation {self.string_utilisation[j]:.3f}, {self.string_mass[j]:.4g} kg")
+                       f"utilisation {self.string_utilisation[j]:.3g}, {self.string_mass[j]:.4g} kg")
         return out
 
     def as_dict(self) -> dict[str, Any]:

@@ -786,6 +786,8 @@ def _add_export_parser(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="write trajectory.json (a run only)")
     p.add_argument("--analysis", action="store_true",
                    help="write analysis.json and analysis.csv: modes, stability, sizing, strength as built")
+    p.add_argument("--bar-radius", type=float, metavar="M",
+                   help="with --analysis: as built, the radius (m) of bars whose own radius is 0 (as analyse's)")
     p.add_argument("--video", metavar="OUT.mp4",
                    help="render the run to a video file (a run only): H.264 for .mp4/.m4v/.mov, VP9 for .webm; "
                         "both play in browsers")
@@ -913,7 +915,8 @@ def _load_export_source(text: str) -> tuple[Any, Structure, np.ndarray, str]:
     return None, obj, np.array(obj.N), path.stem
 
 
-def _export_analysis(traj: Any, structure: Structure, source: str) -> dict[str, str]:
+def _export_analysis(traj: Any, structure: Structure, source: str, bar_radius: float | None = None
+                     ) -> dict[str, str]:
     """``export --analysis``: {"analysis_json": the report of ``analyse --json``, "analysis_csv": its CSV}
     of the design with :data:`_ANALYSE_DEFAULTS`, under its load case (a run: the gravity it ran with; a
     scenario: its gravity and external forces; a structure: none). Computed before anything is written."""
@@ -927,7 +930,7 @@ def _export_analysis(traj: Any, structure: Structure, source: str) -> dict[str, 
         load = LoadCase(gravity=scenario.gravity, W=scenario.external_forces)
     else:
         load = None
-    a = analyse_design(structure, load, **_ANALYSE_DEFAULTS)
+    a = analyse_design(structure, load, **_ANALYSE_DEFAULTS, bar_radius=bar_radius)
     report = json.dumps(a.report(), indent=2, allow_nan=False, default=json_default) + "\n"
     return {"analysis_json": report, "analysis_csv": analysis_csv(a)}
 
@@ -941,6 +944,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
     if not any(wants.values()):
         raise StructureError("export: nothing to export: give --mesh, --csv, --json, --analysis, --video, --html "
                              "or --mjcf")
+    if args.bar_radius is not None and not args.analysis:
+        raise StructureError("--bar-radius: only with --analysis (it sets the bars' section as built)")
     if not is_run:
         run_only = [f for f in ("--csv", "--json", "--video", "--html") if wants[f]]
         if args.frames is not None:
@@ -1053,7 +1058,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
                   "forces through data.xfrc_applied)")
     if wants["--csv"] or wants["--json"]:
         from structures.export import tables
-    analysis = _export_analysis(traj, structure, args.source) if wants["--analysis"] else {}
+    analysis = _export_analysis(traj, structure, args.source, args.bar_radius) if wants["--analysis"] else {}
 
     # ------------------------------------------------ write
     if create_dir is not None:

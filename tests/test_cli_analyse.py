@@ -138,7 +138,7 @@ def test_user_materials_and_csv_end_to_end(capsys, tmp_path):
     assert p_cr == pytest.approx(484.5, rel=1e-3) and t_break == pytest.approx(1131.4, rel=1e-4)
     assert re.search(r"^as built \(bars soft_steel rods .* strings cord of area k rho / E", out, re.M), out
     assert f"safety factor {p_cr / 100:.3g}, governed by b1 (buckling)" in out
-    assert f"    b1: 100 N compression, capacity {p_cr:.4g} N (buckling), utilisation {100 / p_cr:.3f}" in out
+    assert f"    b1: 100 N compression, capacity {p_cr:.4g} N (buckling), utilisation {100 / p_cr:.3g}" in out
     assert f"    s1: 141.4 N tension, capacity {t_break:.4g} N (breaking)" in out
     assert out.rstrip().endswith(f"wrote {out_csv} (2 rows)")
     rows = list(csv.DictReader(out_csv.open()))
@@ -231,3 +231,18 @@ def test_export_analysis_refused_by_the_analysis_writes_nothing(capsys, tmp_path
                          "--out", out_dir)
     assert_user_error(code, err, "load: no set of string tensions balances this load")
     assert not out_dir.exists() or list(out_dir.iterdir()) == []
+
+
+def test_export_analysis_takes_the_bar_radius_for_bars_that_give_none(capsys, tmp_path):
+    """The shipped designs have bar radius 0: export --analysis --bar-radius checks them as built, the same
+    report as analyse --bar-radius; without --analysis the option is refused (it would do nothing)."""
+    src = "assets/t2d1_deploy.json"
+    code, out, err = run(capsys, "export", src, "--analysis", "--bar-radius", "0.01", "--out", tmp_path / "ex")
+    assert code == 0, err
+    code, printed, err = run(capsys, "analyse", src, "--json", "--bar-radius", "0.01")
+    assert code == 0, err
+    exported = json.loads((tmp_path / "ex" / "analysis.json").read_text())
+    assert exported == json.loads(printed) and exported["strength"] is not None
+    code, out, err = run(capsys, "export", src, "--json", "--bar-radius", "0.01", "--out", tmp_path / "ex2")
+    assert code == 2 and "--bar-radius: only with --analysis" in err
+    assert not (tmp_path / "ex2").exists()

@@ -143,3 +143,20 @@ def test_the_ghost_is_only_what_the_iteration_makes():
     np.testing.assert_allclose(np.sort(strings[0], axis=0), np.sort(s.N[:, s.bars[2]].T, axis=0), atol=1e-6)
     full_bars, full_strings = panel.ghost_segments(out)
     assert (len(full_bars), len(full_strings)) == (out.beta, out.alpha)
+
+
+def test_the_preview_says_what_it_adds_and_warns_when_new_nodes_land_on_others():
+    s = presets.build("tbar", {"dim": 2})
+    assert s.N[:, s.bars[0]].T.tolist() == [[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]  # b1 along x, half-length 1
+    # alpha_T 45 deg: the tips at (l/2) tan 45 = 1 m from b1's middle, i.e. at (0, +-1): the ends of b2
+    top = int(np.flatnonzero(np.all(np.isclose(s.N.T, [0.0, 1.0, 0.0]), axis=1))[0])
+    bottom = int(np.flatnonzero(np.all(np.isclose(s.N.T, [0.0, -1.0, 0.0]), axis=1))[0])
+    at45 = panel.iterate(s, panel.iteration_step("T", [0], 45.0, 0.0, 2))
+    assert sorted(panel.coincident_nodes(at45, s.n)) == sorted([(5, top), (6, bottom)])
+    text = panel.preview_text(s, at45, "T-iterate b1")
+    assert text.startswith("preview: T-iterate b1 adds 3 nodes, 3 bars, 4 strings (the new members in magenta)")
+    assert f"n6 on n{top + 1}" in text and f"n7 on n{bottom + 1}" in text and "warning" in text
+    # alpha_T 30 deg: the tips at tan 30 = 0.577 m, on no other node: no warning
+    at30 = panel.iterate(s, panel.iteration_step("T", [0], 30.0, 0.0, 2))
+    assert panel.coincident_nodes(at30, s.n) == []
+    assert "warning" not in panel.preview_text(s, at30, "T-iterate b1")

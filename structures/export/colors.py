@@ -58,12 +58,13 @@ def tension_colors(tension: np.ndarray, vmax: float) -> np.ndarray:
 
 #: members by utilisation (force / capacity): the upper end of each band and its colour (sRGB), read as a
 #: legend; unloaded members (0) are SLACK grey. Bands, not a gradient: an engineer reads utilisation against
-#: thresholds (half, 0.8, the capacity), and none of them is the amber of a selection.
+#: thresholds (half, 0.8, the capacity). None of them is near the amber of a selection, the orange of the
+#: targets (REFERENCE) or the pure red/green/blue of the axis triad: light blue, violet, crimson, magenta.
 UTILISATION_BANDS: tuple[tuple[float, tuple[int, int, int], str], ...] = (
-    (0.5, (49, 130, 189), "up to 0.5"),
-    (0.8, (49, 163, 84), "0.5-0.8"),
-    (1.0, (230, 85, 13), "0.8-1"),
-    (float("inf"), (197, 27, 138), "over 1: fails"),
+    (0.5, (116, 169, 207), "up to 0.5"),
+    (0.8, (117, 107, 177), "0.5-0.8"),
+    (1.0, (180, 0, 40), "0.8-1"),
+    (float("inf"), (255, 0, 255), "over 1: fails"),
 )
 
 

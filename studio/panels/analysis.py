@@ -40,6 +40,8 @@ SWEEP_PERIOD_S = 4.0  # s: a zero mode (no frequency) is swept linearly back and
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)  # m/s^2, when the scenario has none (z up, as the designs are built)
 PLANAR_GRAVITY = (0.0, -9.81, 0.0)  # m/s^2, for a planar design (z = 0: its plane is x-y, "down" is -y)
 NO_MODES = "-"  # the modes dropdown before an analysis
+#: appended to the status line when a sizing input was changed after the analysis shown
+INPUTS_CHANGED = "**inputs changed since (materials, safety factor, gravity or bar radius): press Analyse to update**"
 BAR_MATERIAL, STRING_MATERIAL = "aluminium_6061_t6", "dyneema_sk75"  # the CLI's defaults
 DEFAULT_BAR_RADIUS_MM = 10.0  # as built: bars of no radius of their own are solid rods of this radius
 
@@ -215,6 +217,8 @@ class AnalysisPanel:
     materials: dict[str, Material] = dataclasses.field(default_factory=lambda: dict(MATERIALS))
     shown_readout: tuple = ()  # (result, selection) the read-out was made for
     result: DesignAnalysis | None = None
+    analysed_inputs: tuple = ()  # the sizing inputs (:func:`_sizing_inputs`) the result was made with
+    done_status: str = ""  # the status line of the result ("analysed in ... s")
     result_version: int = -1
     options: dict[str, int] = dataclasses.field(default_factory=dict)
     running: bool = False
@@ -292,6 +296,9 @@ def _attach(panel: AnalysisPanel, ctx: Context) -> None:
     def _(_) -> None:
         _show_utilisation(panel, ctx.session)
 
+    for h in (panel.bar_material, panel.string_material, panel.safety_factor, panel.gravity, panel.bar_radius):
+        h.on_update(lambda _: _note_inputs(panel))
+
     def download(name: str, content) -> None:
         def send(event) -> None:
             with panel.lock:
@@ -322,6 +329,27 @@ def _attach_materials(panel: AnalysisPanel, session) -> None:
         panel.string_material.options = names
         session.notify("new material", f"{m.name} added to the bar and string materials"
                        + ("" if m.yield_strength else " (strings only: it has no yield strength)"), False)
+
+
+def _sizing_inputs(panel: AnalysisPanel) -> tuple:
+    """The fields a sizing and the strength as built depend on, as they stand now."""
+    return (panel.bar_material.value, panel.string_material.value, float(panel.safety_factor.value),
+            bool(panel.gravity.value), float(panel.bar_radius.value))
+
+
+def status_line(done: str, inputs_changed: bool) -> str:
+    """The status line of a shown result: ``done`` ("analysed in 0.16 s"), and :data:`INPUTS_CHANGED` when
+    a sizing input differs from the ones the result was made with (its masses and utilisations are then not
+    those of the fields)."""
+    return f"{done} · {INPUTS_CHANGED}" if inputs_changed else done
+
+
+def _note_inputs(panel: AnalysisPanel) -> None:
+    """A sizing field changed: say whether the shown result still matches the fields."""
+    with panel.lock:
+        if panel.result is None or panel.running:
+            return
+        panel.status.content = status_line(panel.done_status, _sizing_inputs(panel) != panel.analysed_inputs)
 
 
 def _show_utilisation(panel: AnalysisPanel, session) -> None:
@@ -362,9 +390,10 @@ def _show_result(panel: AnalysisPanel, a: DesignAnalysis | None) -> None:
     options = mode_options(a.modes) if a is not None and a.modes is not None else {}
     panel.options = options
     panel.verdict.content = verdict_text(a) if a is not None else ""
+    chosen = panel.modes.value  # a re-analysis of the same design keeps the user's mode
     panel.modes.options = list(options) or [NO_MODES]
     first = next((k for k, i in options.items() if a.modes.frequencies_hz[i] != 0), None) if options else None
-    panel.modes.value = first or (next(iter(options)) if options else NO_MODES)
+    panel.modes.value = chosen if chosen in options else first or (next(iter(options)) if options else NO_MODES)
     panel.modes.disabled = panel.animate.disabled = not options
     panel.download.disabled = panel.download_csv.disabled = a is None
     panel.strength.content = strength_text(a) if a is not None else ""
@@ -384,16 +413,17 @@ def _start_analysis(panel: AnalysisPanel, session) -> None:
         version, s = session.design_version, session.structure
         load = load_case(bool(panel.gravity.value), session.run_settings.get("gravity"), session.structure.planar)
     with panel.lock:
+        inputs = _sizing_inputs(panel)
         options = dict(safety_factor=float(panel.safety_factor.value),
                        bar_material=panel.materials[panel.bar_material.value],
                        string_material=panel.materials[panel.string_material.value],
                        bar_radius=float(panel.bar_radius.value) * 1e-3)
-    threading.Thread(target=_analysis_work, args=(panel, session, version, s, load, options),
+    threading.Thread(target=_analysis_work, args=(panel, session, version, s, load, options, inputs),
                      name="tensegrity-analysis", daemon=True).start()
 
 
 def _analysis_work(panel: AnalysisPanel, session, version: int, s: Structure, load: LoadCase | None,
-                   options: dict) -> None:
+                   options: dict, inputs: tuple | None = None) -> None:
     """The analysis thread: stability and modes, then the sizing (its refusal shown, the rest kept); the
     result is shown only if the design is still the one it began on."""
     t0 = time.perf_counter()
@@ -416,11 +446,13 @@ def _analysis_work(panel: AnalysisPanel, session, version: int, s: Structure, lo
             stale = session.design_version != version or session.structure is not s
             if not stale:
                 panel.result, panel.result_version = a, version
+                panel.analysed_inputs, panel.done_status = inputs or (), status
         panel.analyse.disabled = False
         if stale:
             panel.status.content = "not analysed yet"  # made for an older design: dropped
             return
-        panel.status.content = status
+        changed = a is not None and inputs is not None and _sizing_inputs(panel) != inputs  # edited meanwhile
+        panel.status.content = status_line(status, changed)
         panel.masses.content = masses
         _show_result(panel, a)  # outside the panel's lock: a new mode choice restarts a running animation
         _show_utilisation(panel, session)  # a re-analysis (other materials, load) recolours at once
@@ -468,6 +500,7 @@ def _animate(panel: AnalysisPanel, session, a: DesignAnalysis, k: int, stop: thr
                 break
             session.view.show(s, mode_frame(s.N, shape, f, time.monotonic() - t0), tension, session.vmax,
                               selected_nodes=session.selected_nodes, selected_bars=session.selected_bars,
-                              selected_strings=session.selected_strings, pickable=False)
+                              selected_strings=session.selected_strings, reference=session.rest_reference(),
+                              pickable=False, member_colors=session.rest_member_colors())
     if not stop.is_set():  # a run started: untick (its callback stops this animation and redraws)
         panel.animate.value = False

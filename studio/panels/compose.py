@@ -28,7 +28,8 @@ from .structure import LatestBuilder
 
 __all__ = ["build", "step_text", "recipe_markdown", "recipe_of", "live_recipe", "recipe_for", "iterate",
            "iteration_step", "ghost_segments", "bar_labels", "Preview", "PREVIEW", "one_based", "step_fields",
-           "edited_step", "preset_base", "expand_preset", "base_text", "deployment_objective", "RecipeControls"]
+           "edited_step", "preset_base", "expand_preset", "base_text", "deployment_objective", "RecipeControls",
+           "coincident_nodes", "preview_text"]
 
 PREVIEW = "/compose/preview"  # the ghost's scene objects live under this name
 #: the ghost's colours: magenta, apart from the objectives' orange targets, the amber selection, red pins
@@ -41,6 +42,7 @@ NO_STEP = "-"
 OP_NAMES = {"T": "T-iterate", "D": "D-iterate", "S": "add strings"}
 #: the parameter fields' defaults: those of compose.t_iterate / compose.d_iterate (0 = vertical from the angle)
 FIELD_DEFAULTS = {"alpha_T": 45.0, "vertical": 0.0, "alpha_D": 30.0}
+COINCIDENT_RTOL = 1e-6  # a new node this close to another (a fraction of the design's size) lies on it
 
 
 # ============================================================================ pure helpers (no GUI)
@@ -268,6 +270,34 @@ def ghost_segments(s: Structure, base: Structure | None = None) -> tuple[np.ndar
     return P[bars].astype(np.float32), P[strings].astype(np.float32)
 
 
+def coincident_nodes(s: Structure, first_new: int, rtol: float = COINCIDENT_RTOL) -> list[tuple[int, int]]:
+    """(new, other) 0-based pairs of nodes of ``s`` at one point: each node from ``first_new`` on (those an
+    iteration appended) that lies within ``rtol`` x the design's size (bounding-box diagonal) of another node."""
+    P = s.N.T
+    size = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0))) if len(P) else 0.0
+    out = []
+    for j in range(first_new, s.n):
+        d = np.linalg.norm(P[:j] - P[j], axis=1)
+        hit = np.flatnonzero(d <= rtol * max(size, 1e-12))
+        if len(hit):
+            out.append((j, int(hit[0])))
+    return out
+
+
+def preview_text(base: Structure, result: Structure, what: str) -> str:
+    """What a shown preview makes, for the panel (1-based labels, markdown): the counts it adds, where the
+    ghost is, what Apply and Cancel do, and a warning when a new node lands on another one (e.g. the 2D
+    T-bar's b1 T-iterated at alpha_T 45 deg: the tips fall on the vertical bar's ends, so nothing shows)."""
+    text = (f"preview: {what} adds {result.n - base.n} nodes, {result.beta - base.beta} bars, "
+            f"{result.alpha - base.alpha} strings (the new members in magenta); Apply keeps it, Cancel drops it")
+    pairs = coincident_nodes(result, base.n)
+    if pairs:
+        where = ", ".join(f"n{j + 1} on n{i + 1}" for j, i in pairs)
+        text += (f"  \n**warning: new nodes lie on others ({where})**: their members overlap the design's; "
+                 "change the angle or the vertical length")
+    return text
+
+
 # ============================================================================ panel state
 @dataclasses.dataclass
 class Preview:
@@ -278,6 +308,8 @@ class Preview:
     what: str = ""
     version: int = -1
     handles: list[Any] = dataclasses.field(default_factory=list)
+    summary: str = ""  # what the shown preview makes (:func:`preview_text`), "" when none is shown
+    status: Any = None  # viser.GuiMarkdownHandle: the panel's status line, which shows the summary
     lock: threading.RLock = dataclasses.field(default_factory=threading.RLock)
 
 
@@ -286,6 +318,9 @@ def _clear_ghost(preview: Preview) -> None:
         for h in preview.handles:
             h.remove()
         preview.handles, preview.result, preview.what, preview.version = [], None, "", -1
+        if preview.summary and preview.status is not None:
+            preview.status.content = ""
+        preview.summary = ""
 
 
 def _show_ghost(ctx: Context, preview: Preview, base: Structure, result: Structure, what: str) -> None:
@@ -301,6 +336,9 @@ def _show_ghost(ctx: Context, preview: Preview, base: Structure, result: Structu
                     f"{PREVIEW}/{name}", pts, viser_rgb(np.tile(colour, (len(pts), 2, 1))), thickness=width,
                     thickness_units="screen"))
         preview.result, preview.what, preview.version = result, what, ctx.session.design_version
+        preview.summary = preview_text(base, result, what)
+        if preview.status is not None:
+            preview.status.content = preview.summary
 
 
 @dataclasses.dataclass(frozen=True)
@@ -332,7 +370,7 @@ def build(ctx: Context) -> None:
         rc = RecipeControls(recipe, gui.add_dropdown("Recipe step", [NO_STEP]), gui.add_markdown(""),
                             gui.add_button("Update step"), gui.add_button("Remove step"),
                             gui.add_button("Expand preset into steps", disabled=True), fields)
-    preview = Preview()
+    preview = Preview(status=status)
     builder = _make_builder(ctx, preview, status)
     _bind_iteration(ctx, preview, builder, fields, buttons)
     _bind_recipe(ctx, rc)
@@ -351,8 +389,8 @@ def _make_builder(ctx: Context, preview: Preview, status) -> LatestBuilder:
     def refused(message: str) -> None:
         session.notify("compose: refused", one_based(message), True)
 
-    def show_status(text: str) -> None:
-        status.content = text
+    def show_status(text: str) -> None:  # idle (""): the shown preview's summary stays
+        status.content = text or preview.summary
 
     return LatestBuilder(session, make, lambda out: _show_ghost(ctx, preview, *out), show_status, refused,
                          debounce=0.0)
@@ -436,6 +474,8 @@ def _bind_recipe(ctx: Context, rc: RecipeControls) -> None:
         if list(step.options) != options:
             step.options = options
             rc.note.content = ""  # the steps changed: the note named one of the old list
+        elif r is not None and step.value != NO_STEP:  # same steps, new values (undo, redo): the fields follow
+            _fill_fields(r, int(step.value) - 1, rc)
         rc.expand.disabled = s.meta.get("preset") not in compose.PRESET_RECIPES
 
     @rc.remove.on_click
@@ -463,7 +503,7 @@ def _bind_recipe(ctx: Context, rc: RecipeControls) -> None:
 
 def _bind_step_fields(ctx: Context, rc: RecipeControls) -> None:
     """Picking a recipe step fills the parameter fields from it (an S step has none: the note says so)."""
-    step, note, fields = rc.step, rc.note, rc.fields
+    step, note = rc.step, rc.note
 
     @step.on_update
     def _(_) -> None:
@@ -471,15 +511,21 @@ def _bind_step_fields(ctx: Context, rc: RecipeControls) -> None:
         if r is None or step.value == NO_STEP or not 0 < int(step.value) <= len(r.steps):
             note.content = ""
             return
-        j = int(step.value) - 1
-        values = step_fields(r.steps[j])
-        if values is None:
-            note.content = f"step {j + 1} adds strings: it has no parameters to edit (Remove step removes it)"
-            return
-        for k, v in values.items():
-            fields[k].value = v
-        note.content = f"step {j + 1} ({r.steps[j].op}): its parameters are in the fields above; edit them, " \
-                       "then Update step"
+        _fill_fields(r, int(step.value) - 1, rc)
+
+
+def _fill_fields(r: compose.Recipe, j: int, rc: RecipeControls) -> None:
+    """The parameter fields from step ``j`` (0-based) of ``r`` and the note on it (an S step has none)."""
+    if not 0 <= j < len(r.steps):
+        return
+    values = step_fields(r.steps[j])
+    if values is None:
+        rc.note.content = f"step {j + 1} adds strings: it has no parameters to edit (Remove step removes it)"
+        return
+    for k, v in values.items():
+        rc.fields[k].value = v
+    rc.note.content = f"step {j + 1} ({r.steps[j].op}): its parameters are in the fields above; edit them, " \
+                      "then Update step"
 
 
 def _bind_expand(ctx: Context, expand) -> None:
@@ -509,6 +555,7 @@ def _bind_expand(ctx: Context, expand) -> None:
                 return
             ok = session.edit(lambda _s: new, f"expand preset {name} into steps", renumbered=perm)
         if ok:
+            session.clear_selection()  # the selection named the preset's numbering: it would mark other members
             session.notify(f"preset {name} expanded into {len(recipe_of(new).steps)} steps",
                            "nodes renumbered as the recipe builds them (base first, then each step's); the "
-                           "objectives' nodes follow. Pick a step to edit it.", False)
+                           "objectives' nodes follow, the selection is cleared. Pick a step to edit it.", False)

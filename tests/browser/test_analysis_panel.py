@@ -227,3 +227,53 @@ def test_a_user_material_is_offered_and_used(open_tab, tmp_path):
     r_y = math.sqrt(2.0 * abs(P) / (math.pi * 500e6))
     r_b = (4 * 2.0 * P * L ** 2 / (math.pi ** 3 * 100e9)) ** 0.25 if P > 0 else 0.0
     assert report["sizing"]["bar_radius_m"][0] == pytest.approx(max(r_y, r_b), rel=1e-9)
+
+
+def test_a_re_analysis_keeps_the_chosen_mode_and_changed_inputs_are_flagged(open_tab):
+    tab = _tbar_analysed(open_tab)
+    page = tab.page
+    panel = tab.app.contexts[tab.client_id].analysis_panel
+    # the last mode, not the default (the lowest non-zero one, mode 7)
+    label = wait_until(lambda: list(panel.options)[-1:], what="the modes listed")[0]
+    assert panel.modes.value != label
+    tab.choose("mode", label)
+    wait_until(lambda: panel.modes.value == label, what="the mode chosen")
+    changed = "inputs changed since (materials, safety factor, gravity or bar radius)"
+    assert _shown(tab, changed) == 0
+    box = page.get_by_label("safety factor", exact=True)
+    box.fill("3")
+    box.press("Enter")
+    # the masses shown were sized at safety factor 2: the status line says they no longer match the fields
+    page.get_by_text(changed, exact=False).wait_for(timeout=HANG_MS)
+    box.fill("2")
+    box.press("Enter")
+    wait_until(lambda: _shown(tab, changed) == 0, what="the note to go with the inputs back as analysed")
+    tab.page.get_by_label("gravity", exact=True).check()
+    page.get_by_text(changed, exact=False).wait_for(timeout=HANG_MS)
+    tab.button("Analyse").click()
+    wait_until(lambda: _shown(tab, changed) == 0 and tab.button("Analyse").is_enabled(),
+               what="the re-analysis with the new inputs")
+    # gravity on the free T-bar: nothing pinned carries it, so the sizing is refused (the re-analysis ran)
+    page.get_by_text("sizing refused: load: nothing is pinned", exact=False).wait_for(timeout=HANG_MS)
+    assert panel.modes.value == label  # the re-analysis kept the user's mode
+
+
+def test_an_animated_mode_keeps_the_targets_and_the_utilisation_colours(open_tab):
+    """The default arm has its deployment targets drawn; animating a mode keeps them (and the members'
+    utilisation colours when they are on), as any still frame of the design does."""
+    tab = open_tab()
+    page = tab.page
+    wait_until(lambda: tab.mounted("/design/targets"), what="the arm's targets")
+    tab.open_folder("Analysis")
+    tab.button("Analyse").click()
+    page.get_by_text("analysed in").wait_for(timeout=HANG_MS)
+    page.get_by_label("Colour members by utilisation", exact=True).check()
+    wait_until(lambda: tab.session.rest_member_colors() is not None, what="the utilisation colours")
+    coloured = tab.array("/design/bars", "batched_colors", 3)
+    N = tab.session.structure.N.T
+    page.get_by_label("Animate mode", exact=True).check()
+    wait_until(lambda: np.abs(tab.node_positions() - N).max() > 1e-3, what="the animation")
+    for _ in range(5):  # frames of the animation: targets still there, colours unchanged
+        assert tab.mounted("/design/targets")
+        assert np.array_equal(tab.array("/design/bars", "batched_colors", 3), coloured)
+        page.wait_for_timeout(100)

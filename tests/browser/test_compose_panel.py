@@ -94,6 +94,26 @@ def test_preview_apply_undo_and_remove_the_step(open_tab):
     wait_until(lambda: session.structure is s1, what="undo of the removal")
 
 
+def test_the_preview_says_what_it_adds_and_warns_of_nodes_on_nodes(open_tab):
+    tab = open_tab()
+    session = tab.session
+    _tbar_2d(tab)
+    session.click_bar(0)
+    # alpha_T 45 deg (the default) on the 2D T-bar's b1: the tips fall on b2's ends, the ghost hides in the design
+    tab.button("Preview T").click()
+    wait_until(lambda: tab.mounted(GHOST_BARS), what="the preview")
+    added = "preview: T-iterate b1 adds 3 nodes, 3 bars, 4 strings"
+    wait_until(lambda: tab.page.get_by_text(added, exact=False).count() == 1, what="what the preview adds")
+    assert tab.page.get_by_text("warning: new nodes lie on others (n6 on n", exact=False).count() == 1
+    _set_number(tab, "T angle alpha_T (deg)", 30.0)
+    tab.button("Preview T").click()
+    wait_until(lambda: tab.page.get_by_text(added, exact=False).count() == 1
+               and tab.page.get_by_text("warning: new nodes lie", exact=False).count() == 0,
+               what="the new preview, without a warning at 30 deg")
+    tab.button("Cancel").click()
+    wait_until(lambda: tab.page.get_by_text(added, exact=False).count() == 0, what="Cancel to clear the summary")
+
+
 def test_refusals_and_the_ghost_goes_with_cancel_and_design_changes(open_tab):
     tab = open_tab()
     session = tab.session
@@ -227,6 +247,8 @@ def test_update_a_step_rebuilds_the_design_and_undo_brings_back_the_old_one(open
     wait_until(lambda: session.structure is s1, what="undo")
     wait_until(lambda: np.allclose(tab.node_positions(), s1.N.T, atol=1e-5), what="the page to draw the old one")
     wait_until(lambda: _listed(tab, "T on b1 (alpha_T 30)") == 1, what="the list to follow the undo")
+    # step 1 is still picked: its fields follow the undone design (alpha_T 30, not the 60 undone)
+    wait_until(lambda: _field(tab, "T angle alpha_T (deg)") == 30.0, what="the field to follow the undo")
     # a node moved by hand: Update is refused with the reason, nothing changes
     assert session.move_node(0, s1.N[:, 0] + [0.0, 0.2, 0.0])
     moved, history = session.structure, len(session.history)
@@ -269,11 +291,14 @@ def test_expand_a_preset_into_steps_remaps_the_objectives_and_undoes(open_tab):
     control = {"objectives": [{"kind": "position", "nodes": [node], "axes": "y",
                                "target": [[float(s0.N[1, node]) + 0.1]]}]}
     assert session.set_control(control)
+    session.click_node(node)  # a selection in the preset's numbering
     history = len(session.history)
     wait_until(expand.is_enabled, what="Expand enabled on T_kD_1")
     expand.click()
     wait_until(lambda: "recipe" in session.structure.name, what="the preset expanded")
     s1 = session.structure
+    # the renumbering would have it mark another node: it is cleared
+    wait_until(lambda: session.selected_nodes == [], what="the selection cleared")
     assert len(session.history) == history + 1
     perm = _matching(s0, s1)  # the same nodes, numbered by the recipe
     assert not np.array_equal(perm, np.arange(s0.n))
