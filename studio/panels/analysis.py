@@ -137,24 +137,24 @@ def strength_text(a: DesignAnalysis) -> str:
     return head + f" · mass {r.total_mass:.4g} kg"
 
 
+def _utilisation_text(u: float) -> str:
+    return f"utilisation {u:.3g}" + (f" (safety factor {1 / u:.3g})" if u > 0 else "")
+
+
 def _bar_line(a: DesignAnalysis, r: StrengthReport, i: int) -> str:
     P = float(r.forces.bar_force[i])
     sense = "compression" if P > 0 else "tension" if P < 0 else "unloaded"
-    u = float(r.bar_utilisation[i])
     line = (f"b{i + 1}: {abs(P):.4g} N {sense}, capacity {r.bar_capacity[i]:.4g} N ({r.bar_mode[i]}), "
-            f"utilisation {u:.3g}" + (f" (safety factor {1 / u:.3g})" if u > 0 else ""))
-    if a.sizing is not None:
-        line += f"; sized radius {a.sizing.bar_radius[i] * 1e3:.3g} mm"
-    return line
+            + _utilisation_text(float(r.bar_utilisation[i])))
+    sized = "" if a.sizing is None else f"; sized radius {a.sizing.bar_radius[i] * 1e3:.3g} mm"
+    return line + sized
 
 
 def _string_line(a: DesignAnalysis, r: StrengthReport, j: int) -> str:
-    u = float(r.string_utilisation[j])
     line = (f"s{j + 1}: {float(r.forces.string_tension[j]):.4g} N tension, capacity {r.string_capacity[j]:.4g} N "
-            f"({BREAKING}), utilisation {u:.3g}" + (f" (safety factor {1 / u:.3g})" if u > 0 else ""))
-    if a.sizing is not None:
-        line += f"; sized area {a.sizing.string_area[j] * 1e6:.3g} mm^2"
-    return line
+            f"({BREAKING}), " + _utilisation_text(float(r.string_utilisation[j])))
+    sized = "" if a.sizing is None else f"; sized area {a.sizing.string_area[j] * 1e6:.3g} mm^2"
+    return line + sized
 
 
 def member_readout(a: DesignAnalysis | None, bars: list[int], strings_: list[int]) -> str:
@@ -216,6 +216,7 @@ class AnalysisPanel:
     material_fields: dict[str, Any]
     materials: dict[str, Material] = dataclasses.field(default_factory=lambda: dict(MATERIALS))
     shown_readout: tuple = ()  # (result, selection) the read-out was made for
+    colors: MemberColors | None = None  # the utilisation colours this panel set last
     result: DesignAnalysis | None = None
     analysed_inputs: tuple = ()  # the sizing inputs (:func:`_sizing_inputs`) the result was made with
     done_status: str = ""  # the status line of the result ("analysed in ... s")
@@ -232,6 +233,7 @@ def build(ctx: Context) -> None:
     _attach_materials(panel, ctx.session)
     ctx.session.design_listeners.append(lambda: _forget_design(panel))
     ctx.refreshers.append(lambda: _refresh_readout(panel, ctx.session))
+    ctx.refreshers.append(lambda: _refresh_colour_box(panel, ctx.session))
 
 
 def _make_controls(gui) -> AnalysisPanel:
@@ -359,7 +361,25 @@ def _show_utilisation(panel: AnalysisPanel, session) -> None:
         on = bool(panel.colour.value) and a is not None and a.strength is not None \
             and a.structure is session.structure
         panel.legend.content = utilisation_legend() if on else ""
-        session.set_member_colors(utilisation_member_colors(a.strength) if on else None)
+        if on:
+            panel.colors = utilisation_member_colors(a.strength)
+            session.set_member_colors(panel.colors)
+        elif _mine(panel, session):  # another panel's colours (a self-stress mode) are left alone
+            session.set_member_colors(None)
+
+
+def _mine(panel: AnalysisPanel, session) -> bool:
+    """Whether the members are drawn in this panel's colours."""
+    mc = session.member_colors
+    return mc is not None and panel.colors is not None and mc[1] is panel.colors
+
+
+def _refresh_colour_box(panel: AnalysisPanel, session) -> None:
+    """A refresher: another panel took over the member colours (e.g. a self-stress mode): untick."""
+    with session.lock:
+        taken = panel.colour.value and panel.colors is not None and not _mine(panel, session)
+    if taken:
+        panel.colour.value = False
 
 
 def _refresh_readout(panel: AnalysisPanel, session) -> None:

@@ -157,6 +157,7 @@ def test_members_coloured_by_utilisation_with_a_legend_and_a_readout(open_tab, t
     colour = page.get_by_label("Colour members by utilisation", exact=True)
     colour.check()
     page.get_by_text("over 1: fails").wait_for(timeout=HANG_MS)  # the legend
+    page.get_by_text("members drawn in the Analysis or Diagnostics panel's colours").wait_for(timeout=HANG_MS)
     want_bars = viser_rgb(utilisation_colors(r.bar_utilisation)).astype(float)
     want_strings = viser_rgb(utilisation_colors(r.string_utilisation)).astype(float)
     wait_until(lambda: np.array_equal(tab.array("/design/bars", "batched_colors", 3), want_bars),
@@ -186,6 +187,7 @@ def test_members_coloured_by_utilisation_with_a_legend_and_a_readout(open_tab, t
                                       viser_rgb(np.tile(BAR, (s.beta - 1, 1))).astype(float)),
                what="the bars grey again")
     assert page.get_by_text("over 1: fails").count() == 0
+    page.get_by_text("tension 0").first.wait_for(timeout=HANG_MS)  # the Simulation legend reads tension again
 
 
 def test_a_user_material_is_offered_and_used(open_tab, tmp_path):
@@ -268,12 +270,42 @@ def test_an_animated_mode_keeps_the_targets_and_the_utilisation_colours(open_tab
     tab.button("Analyse").click()
     page.get_by_text("analysed in").wait_for(timeout=HANG_MS)
     page.get_by_label("Colour members by utilisation", exact=True).check()
+    from structures.export.colors import viser_rgb
+
     wait_until(lambda: tab.session.rest_member_colors() is not None, what="the utilisation colours")
-    coloured = tab.array("/design/bars", "batched_colors", 3)
+    want = viser_rgb(tab.session.rest_member_colors().bars).astype(float)
+    wait_until(lambda: np.array_equal(tab.array("/design/bars", "batched_colors", 3), want),
+               what="the page to draw them")
+    coloured = want
     N = tab.session.structure.N.T
     page.get_by_label("Animate mode", exact=True).check()
     wait_until(lambda: np.abs(tab.node_positions() - N).max() > 1e-3, what="the animation")
     for _ in range(5):  # frames of the animation: targets still there, colours unchanged
         assert tab.mounted("/design/targets")
         assert np.array_equal(tab.array("/design/bars", "batched_colors", 3), coloured)
+        page.wait_for_timeout(100)
+
+
+def test_a_self_stress_mode_takes_over_the_colours_and_the_box_unticks(open_tab):
+    """Two panels colour members: a self-stress mode chosen while utilisation colours are on replaces them
+    and unticks the Analysis box — and that untick leaves the mode's colours alone."""
+    import re
+
+    tab = open_tab()
+    page, session = tab.page, tab.session
+    tab.open_folder("Analysis")
+    tab.button("Analyse").click()
+    page.get_by_text("analysed in").wait_for(timeout=HANG_MS)
+    box = page.get_by_label("Colour members by utilisation", exact=True)
+    box.check()
+    wait_until(lambda: session.rest_member_colors() is not None, what="the utilisation colours")
+    utilisation = session.rest_member_colors()
+    tab.button("Check (diagnostics)").click()
+    page.get_by_text(re.compile(r"self-stress modes: 11 ")).wait_for(timeout=HANG_MS)
+    tab.choose("self-stress mode", "mode 1 of 11")
+    wait_until(lambda: not box.is_checked(), what="the Analysis box to untick")
+    mode = session.rest_member_colors()
+    assert mode is not None and mode is not utilisation
+    for _ in range(5):  # the untick did not clear the mode's colours
+        assert session.rest_member_colors() is mode
         page.wait_for_timeout(100)
