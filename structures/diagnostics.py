@@ -55,6 +55,8 @@ class Diagnostics:
     singular_values: np.ndarray
     warnings: list[str]
     node_labels: tuple[str, ...] = ()  # the structure's labels (n1 ..): what :meth:`lines` names nodes by
+    unmet_rows: tuple[int, ...] = ()  # the rows (0-based, in ``row_labels``' order) listed in ``unmet``
+    redundant_rows: tuple[tuple[int, ...], ...] = ()  # the rows each combination of ``redundant`` involves
 
     @property
     def count_ok(self) -> bool:
@@ -120,6 +122,11 @@ def _combination(v: np.ndarray, labels: list[str]) -> str:
     return text[2:] if text.startswith("+ ") else text
 
 
+def _terms(v: np.ndarray) -> tuple[int, ...]:
+    """The rows a combination ``v`` involves: those :func:`_combination` names."""
+    return tuple(int(i) for i in np.flatnonzero(np.abs(v / v[np.argmax(np.abs(v))]) > 1e-8))
+
+
 def _sparse_basis(Z: np.ndarray) -> list[np.ndarray]:
     """A sparser basis of span(Z) (m, k): reduced row echelon form of Z^T with largest-entry pivots, so
     that each vector involves few rows (for the arm: one D-bar's middle nodes and ends each)."""
@@ -160,7 +167,9 @@ def diagnose(structure: Structure, spec: ControlSpec, *, initial_nodes: np.ndarr
     m, alpha = Gamma.shape
     U, sv, Vt = np.linalg.svd(Gamma)
     rank = _rank(sv, Gamma.shape)
-    redundant = [_combination(v, labels) for v in _sparse_basis(U[:, rank:])]
+    basis = _sparse_basis(U[:, rank:])
+    redundant = [_combination(v, labels) for v in basis]
+    redundant_rows = tuple(_terms(v) for v in basis)
     if m > alpha:
         warnings.append(f"{m} objective rows for {alpha} strings (Section 3.4: j*h <= alpha)")
     if rank < m:
@@ -178,8 +187,9 @@ def diagnose(structure: Structure, spec: ControlSpec, *, initial_nodes: np.ndarr
     res = float(np.linalg.norm(Gamma @ gamma - mu))
     feasible = status == "solved" and res <= tol * max(1.0, float(np.linalg.norm(mu)))
     per_row = np.abs(Gamma @ gamma - mu)
-    unmet = [labels[i] for i in np.flatnonzero(per_row > tol * max(1.0, float(np.abs(mu).max())))] \
-        if not feasible else []
+    unmet_rows = tuple(int(i) for i in np.flatnonzero(per_row > tol * max(1.0, float(np.abs(mu).max())))) \
+        if not feasible else ()
+    unmet = [labels[i] for i in unmet_rows]
     suggestions: list[Suggestion] = []
     anchors: list = []
     if suggest and not feasible:
@@ -188,7 +198,8 @@ def diagnose(structure: Structure, spec: ControlSpec, *, initial_nodes: np.ndarr
         if not suggestions:
             anchors = suggest_anchor_strings(ctrl, N0, Gamma, mu, tol, exhaustive=exhaustive)
     return Diagnostics(m, alpha, rank, redundant, stresses, feasible, res, f"{status} ({solver_status})",
-                       unmet, suggestions, anchors, labels, sv, warnings, tuple(s.labels))
+                       unmet, suggestions, anchors, labels, sv, warnings, tuple(s.labels), unmet_rows,
+                       redundant_rows)
 
 
 def _free_floating_warnings(s: Structure, spec: ControlSpec) -> list[str]:

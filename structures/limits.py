@@ -368,3 +368,10 @@ MAX_RECIPE_STEPS = 256
 
 #: a user-defined materials file (``tensegrity analyse --materials``): ~250 bytes a material, so thousands fit
 MAX_MATERIALS_BYTES = 2**20
+
+
+# ====================================================================== studio form fields (studio.panels.objective_list)
+
+#: one text field of the studio's objectives editor (a target, a gain matrix, per-string bounds): the T2D1
+#: arm's 25 x 25 gain matrix is ~15 kB
+MAX_FORM_FIELD_BYTES = 2**20

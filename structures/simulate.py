@@ -6,7 +6,9 @@ Everything that shows or saves results (CLI, export, studio) reads :class:`Traje
 
 from __future__ import annotations
 
+import bisect
 import contextlib
+import copy
 import dataclasses
 import hashlib
 import json
@@ -29,7 +31,7 @@ from .model import Structure, StructureError, node_ref
 if TYPE_CHECKING:
     from .control import ControlSpec, Controller
 
-__all__ = ["Trajectory", "simulate", "INTEGRATORS"]
+__all__ = ["Trajectory", "simulate", "INTEGRATORS", "LiveRun", "Pull"]
 
 #: an adaptive run may take at most this many steps per dt of the run (at least DOP853_MIN_STEPS): a stiffer
 #: system (1e15 N/m strings shrink the steps to ~1e-8 s) ends "diverged" with what was computed, not in hours
@@ -223,6 +225,8 @@ _CLOSED_LOOP_ARRAYS: dict[str, tuple[tuple[str | int, ...], str]] = {
     "control_status": (("T",), "status"), "gamma_command": (("T", "alpha"), "finite"),
     "rest_length_command": (("T", "alpha"), "finite"), "reference": (("T", 3, "n"), "nan"),
 }
+#: a run pushed in the studio (LiveRun.set_pull) also holds the push held from each sample on, N
+_PUSH_ARRAYS: dict[str, tuple[tuple[str | int, ...], str]] = {"push_force": (("T", 3, "n"), "finite")}
 
 
 def _check_run_arrays(arrays: dict[str, np.ndarray], s: Structure, label: str) -> int:
@@ -232,10 +236,10 @@ def _check_run_arrays(arrays: dict[str, np.ndarray], s: Structure, label: str) -
     missing = [k for k in _CORE_ARRAYS if k not in arrays]
     if missing:
         raise StructureError(f"{label}: missing arrays {', '.join(missing)}")
-    unknown = [k for k in arrays if k not in _CORE_ARRAYS and k not in _CLOSED_LOOP_ARRAYS]
+    unknown = [k for k in arrays if k not in {**_CORE_ARRAYS, **_CLOSED_LOOP_ARRAYS, **_PUSH_ARRAYS}]
     if unknown:
         raise StructureError(f"{label}: unexpected array {unknown[0]!r} (a run holds "
-                             f"{', '.join([*_CORE_ARRAYS, *_CLOSED_LOOP_ARRAYS])})")
+                             f"{', '.join([*_CORE_ARRAYS, *_CLOSED_LOOP_ARRAYS, *_PUSH_ARRAYS])})")
     loop = [k for k in _CLOSED_LOOP_ARRAYS if k in arrays]
     if loop and len(loop) != len(_CLOSED_LOOP_ARRAYS):
         absent = [k for k in _CLOSED_LOOP_ARRAYS if k not in arrays]
@@ -247,7 +251,7 @@ def _check_run_arrays(arrays: dict[str, np.ndarray], s: Structure, label: str) -
     if T == 0:
         raise StructureError(f"{label}: holds no samples")
     sizes = {"T": T, "n": s.n, "alpha": s.alpha}
-    for name, (dims, values) in {**_CORE_ARRAYS, **_CLOSED_LOOP_ARRAYS}.items():
+    for name, (dims, values) in {**_CORE_ARRAYS, **_CLOSED_LOOP_ARRAYS, **_PUSH_ARRAYS}.items():
         if name not in arrays:
             continue
         a = arrays[name]
@@ -551,13 +555,30 @@ class LiveRun:
     controller still acts at every step. With ``horizon`` (steps) the run's size is checked up front
     (:func:`structures.limits.check_run_size` against ``budget`` bytes): an oversize run is a StructureError
     before anything is allocated, and the controller's references are tabulated once when they fit.
+
+    A push (an external force the controller does not know of, as a hand on the structure) acts from the
+    next step on: a spring pulling a free node (:meth:`set_pull`, the studio's drag) or, replayed, the rows
+    of ``forces`` (S, 3, n) N, row i held over step i. Each is recorded; :meth:`arrays` then holds
+    ``push_force`` (T, 3, n), the push held from each sample on, so ``forces=traj.extra["push_force"]``
+    reproduces a pushed run.
     """
 
     CODES = {"solved": 0, "fallback": 1, "soft": 2}
 
     def __init__(self, dyn: Dynamics, ctrl: "Controller | None", N0: np.ndarray, Nd0: np.ndarray, dt: float,
-                 horizon: int | None = None, keep_every: int = 1, budget: int = limits.MAX_RUN_BYTES):
+                 horizon: int | None = None, keep_every: int = 1, budget: int = limits.MAX_RUN_BYTES,
+                 forces: np.ndarray | None = None):
         self.dyn, self.ctrl, self.dt = dyn, ctrl, float(dt)
+        #: (S, 3, n) N: a recorded push replayed, row i held over step i (a run's ``push_force``), or None
+        self.forces = None if forces is None else push_schedule(forces, dyn.structure)
+        #: the steps the replayed push acts over (its nonzero rows), increasing
+        self._forced = None if self.forces is None else np.flatnonzero(self.forces.any(axis=(1, 2)))
+        #: the spring pull acting now (:class:`Pull`; :meth:`set_pull`), read once per step by the owner
+        self.pull: Pull | None = None
+        #: the pushes applied: step i and its (3, n) force, N, held over that step (append-only lists,
+        #: ``push_steps`` last, so the first ``len(push_steps)`` entries of both are complete)
+        self.push_forces: list[np.ndarray] = []
+        self.push_steps: list[int] = []
         if keep_every < 1 or (ctrl is None and keep_every != 1):
             raise ValueError("LiveRun: keep_every must be 1, or at least 1 for a closed loop")
         self.keep_every = int(keep_every)
@@ -637,8 +658,11 @@ class LiveRun:
     def _advance(self, nsteps: int) -> int:
         taken = 0
         while taken < nsteps and self.status == "ok":
-            if self.ctrl is None:
-                r = rk4(self.dyn, self.N, self.Nd, self.dt, nsteps - taken, t0=self.steps * self.dt)
+            F = self._push_force()
+            dyn = self.dyn if F is None else with_push(self.dyn, F)
+            if self.ctrl is None:  # free response: unpushed steps in one compiled batch, a pushed one alone
+                batch = 1 if F is not None else min(nsteps - taken, self._unforced_steps())
+                r = rk4(dyn, self.N, self.Nd, self.dt, batch, t0=self.steps * self.dt)
                 for i in range(len(r.t)):
                     self.steps += 1
                     self.N_samples.append(r.N_out[i])
@@ -648,9 +672,11 @@ class LiveRun:
                 taken += r.steps
                 self.N, self.Nd = r.N, r.Nd
                 self.status = r.status
-                break
+                if not r.steps:
+                    break
+                continue
             gamma, rho = self._pending
-            r = rk4(self.dyn, self.N, self.Nd, self.dt, 1, gamma=gamma, rest_length=rho)
+            r = rk4(dyn, self.N, self.Nd, self.dt, 1, gamma=gamma, rest_length=rho)
             if r.status != "ok":
                 self.status = r.status
                 break
@@ -660,6 +686,55 @@ class LiveRun:
             self._pending = self._sample()
         return taken
 
+    # -- pushes (the studio's spring drag; a recorded push replayed) ----------------------------------------
+    def set_pull(self, pull: "Pull | None") -> None:
+        """Pull a free node with a spring from the next step on (None: let go); StructureError naming the
+        node when it is not one of the structure's free nodes. Any thread may call it."""
+        s = self.dyn.structure
+        if pull is not None and not (0 <= pull.node < s.n and not s.pinned_mask[pull.node]):
+            what = node_ref(pull.node, s.labels) if 0 <= pull.node < s.n else f"node index {pull.node}"
+            raise StructureError(f"push: {what} is {'pinned' if 0 <= pull.node < s.n else 'not in the design'}; "
+                                 "pull a free node")
+        self.pull = pull
+
+    def _push_force(self) -> np.ndarray | None:
+        """(3, n) the push held over the coming step, N (the replayed row plus the pull at the current
+        state), recorded; None when nothing pushes."""
+        F = None
+        if self.forces is not None and self.steps < len(self.forces) and self.forces[self.steps].any():
+            F = self.forces[self.steps].copy()
+        pull = self.pull
+        if pull is not None:
+            P = pull.force(self.N)
+            F = P if F is None else F + P
+        if F is not None:
+            self.push_forces.append(F)
+            self.push_steps.append(self.steps)
+        return F
+
+    def _unforced_steps(self) -> int:
+        """Steps from now to the next replayed push (a large number when none is left)."""
+        if self._forced is None:
+            return limits.MAX_RUN_STEPS
+        i = int(np.searchsorted(self._forced, self.steps))
+        return int(self._forced[i]) - self.steps if i < len(self._forced) else limits.MAX_RUN_STEPS
+
+    def push_at(self, m: int) -> np.ndarray | None:
+        """(3, n) the push held from sample ``m`` on, N, or None when there was none."""
+        k = len(self.push_steps)
+        step = m * self.keep_every
+        i = bisect.bisect_left(self.push_steps, step, 0, k)
+        return self.push_forces[i] if i < k and self.push_steps[i] == step else None
+
+    def _push_samples(self, T: int) -> np.ndarray:
+        """(T, 3, n) the push held from each sample on, N (zero where there was none)."""
+        s = self.dyn.structure
+        out = np.zeros((T, 3, s.n))
+        k = len(self.push_steps)
+        for step, F in zip(self.push_steps[:k], self.push_forces[:k]):
+            if step % self.keep_every == 0 and step // self.keep_every < T:
+                out[step // self.keep_every] = F
+        return out
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The samples so far as arrays: t (T,), N, Nd (T, 3, n), gamma (T, alpha) and, closed loop,
@@ -679,6 +754,8 @@ class LiveRun:
                             zip(self.rest_length_command[:T], self.N_samples[:T], self.Nd_samples[:T],
                                 self.gamma_command[:T])]).reshape(T, s.alpha),
                        reference=np.array(self.reference[:T]).reshape(-1, 3, s.n))
+        if self.push_steps:
+            out["push_force"] = self._push_samples(T)
         return out
 
     def trajectory(self) -> Trajectory:
@@ -689,6 +766,51 @@ class LiveRun:
         traj.status, traj.dt, traj.steps, traj.evaluations = self.status, self.dt, self.steps, 4 * self.steps
         traj.duration = self.steps * self.dt
         return traj
+
+
+@dataclasses.dataclass(frozen=True)
+class Pull:
+    """A spring pulling free node ``node`` (0-based) towards ``anchor`` (3,), m, with stiffness ``k``, N/m:
+    the external force F = k (anchor - x_node) on that node alone (the perturbation of MuJoCo's viewer),
+    evaluated at the start of each step and held over it (zero-order hold, as the controller's gamma)."""
+
+    node: int
+    anchor: np.ndarray
+    k: float
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.anchor, dtype=float)
+        if a.shape != (3,) or not np.all(np.isfinite(a)):
+            raise StructureError(f"push: the anchor must be 3 finite coordinates (m), got {a.tolist()}")
+        if not (np.isfinite(self.k) and self.k > 0):
+            raise StructureError(f"push: the stiffness must be a positive number of N/m, got {self.k}")
+        object.__setattr__(self, "anchor", a)
+
+    def force(self, N: np.ndarray) -> np.ndarray:
+        """(3, n) the spring's force at node positions N (3, n), N."""
+        F = np.zeros_like(N)
+        F[:, self.node] = self.k * (self.anchor - N[:, self.node])
+        return F
+
+
+def push_schedule(forces: np.ndarray, s: Structure) -> np.ndarray:
+    """``forces`` checked as a push to replay: (S, 3, n) finite newtons (a run's ``push_force``)."""
+    F = np.asarray(forces, dtype=float)
+    if F.ndim != 3 or F.shape[1:] != (3, s.n):
+        raise StructureError(f"push_force: expected (steps, 3, {s.n}) node forces, got shape {F.shape}")
+    if not np.all(np.isfinite(F)):
+        raise StructureError("push_force: must be finite numbers (N)")
+    return F
+
+
+def with_push(dyn: Dynamics, F: np.ndarray) -> Dynamics:
+    """``dyn`` with the push F (3, n), N, added to its external forces W (pinned nodes' share dropped, as
+    :class:`Dynamics` drops a load on a support); a shallow copy: the kernels' tables are shared."""
+    pushed = copy.copy(dyn)
+    W = dyn.W + F
+    W[:, dyn.structure.pinned_mask] = 0.0
+    pushed.W = np.ascontiguousarray(W)
+    return pushed
 
 
 def _reference_bytes(ctrl: "Controller") -> int:

@@ -22,7 +22,8 @@ from structures import formats, limits, warmup
 from structures.model import Structure, StructureError
 
 from . import access
-from .panels import Context, analysis, compose, edit, export, objectives, plots, simulate, structure, view
+from .panels import (Context, analysis, compose, diagnostics, edit, export, loads, nodes, objectives,
+                     plots, simulate, structure, view)
 from .session import Autosaved, Session, read_autosaves, run_settings_of
 from .text import md_text
 
@@ -103,7 +104,8 @@ class Studio:
 
         session.notify = notify
         client.gui.add_markdown("**Tensegrity Studio** — Class-k dynamics and force-density shape control")
-        for panel in (structure, edit, compose, objectives, analysis, simulate, plots, export, view):
+        for panel in (structure, edit, nodes, compose, objectives, diagnostics, loads, analysis, simulate, plots,
+                      export, view):
             panel.build(ctx)
         if self.restorable:
             self._offer_restore(ctx)

@@ -15,7 +15,7 @@ import json
 import secrets
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +25,7 @@ from structures import formats, limits, presets, statics, strings
 from structures.dynamics import Dynamics
 from structures.export.colors import drawn_span, tension_range
 from structures.fileio import atomic_write_text
-from structures.model import Structure, StructureError
+from structures.model import DEFAULT_DAMPING, DEFAULT_STIFFNESS, Structure, StructureError
 from structures.simulate import LiveRun, Trajectory, initial_state
 
 from .scene import MemberColors, StructureView
@@ -39,6 +39,11 @@ KEEP_AUTOSAVES = 10  # the newest autosaves kept; older ones are deleted when a 
 OFFER_AUTOSAVES = 5  # offered for restore at a start, newest first
 FPS = 30.0
 SPEEDS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0)
+SIM_POLL_S = 0.01  # s: how long the simulation thread waits when it has nothing to do
+#: s: while the push tool is on, the run is computed at most this far ahead of the frame shown, so that a
+#: push acts at the time the user sees (as in MuJoCo's viewer, where the physics runs at the display's pace)
+PUSH_LEAD_S = 0.1
+PUSH_HZ = 1.0  # Hz: the push spring's default stiffness makes the design's whole mass ring at this frequency
 
 
 def arm_control(x1: float = 7.0, T: float = 3.0, hold: float = 2.0, psi: float = 20.0,
@@ -118,6 +123,72 @@ def renumber_nodes(control: dict[str, Any] | None, run: dict[str, Any], perm: np
 def _scenario_part(run: dict[str, Any]) -> dict[str, Any]:
     """The :data:`SCENARIO_FIELDS` set in ``run`` (what undo and redo restore with a design)."""
     return {f: run[f] for f in SCENARIO_FIELDS if run.get(f) is not None}
+
+
+def with_string(s: Structure, a: int, b: int) -> Structure:
+    """``s`` with a string from node a to node b (0-based), tension-free at its current length (rest length =
+    length, m), of the design's mean stiffness (N/m; the default without strings) and no damping."""
+    L = float(np.linalg.norm(s.N[:, b] - s.N[:, a]))
+    return s.replace(strings=np.vstack([s.strings, [[a, b]]]),
+                     stiffness=np.append(s.stiffness, s.stiffness.mean() if s.alpha else DEFAULT_STIFFNESS),
+                     damping=np.append(s.damping, DEFAULT_DAMPING), rest_length=np.append(s.rest_length, L))
+
+
+def with_new_nodes(s: Structure, points: np.ndarray, pinned: bool, node_mass: float = 0.0,
+                   string_from: Sequence[int | None] = ()) -> Structure:
+    """``s`` with nodes appended at ``points`` (k, 3), m: pinned, or free with a point mass ``node_mass`` (kg;
+    a free node in no bar needs one); new node i gets a string from node ``string_from[i]`` when that is not
+    None (:func:`with_string`). New labels continue the thesis's n1.. (a label already taken gets primes)."""
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    n, k = s.n, len(P)
+    labels: list[str] = list(s.labels)
+    for i in range(n, n + k):
+        label = f"n{i + 1}"
+        while label in labels:
+            label += "'"
+        labels.append(label)
+    masses = np.zeros(n) if s.node_mass is None else np.asarray(s.node_mass, dtype=float)
+    out = s.replace(N=np.hstack([s.N, P.T]), labels=tuple(labels),
+                    node_mass=np.append(masses, np.full(k, 0.0 if pinned else float(node_mass))),
+                    pinned=tuple(sorted(set(s.pinned) | (set(range(n, n + k)) if pinned else set()))))
+    for i, a in enumerate(string_from):
+        if a is not None:
+            out = with_string(out, int(a), n + i)
+    return out
+
+
+def grow_node_fields(run: dict[str, Any], points: np.ndarray) -> dict[str, Any]:
+    """The run settings of a design given new nodes at ``points`` (k, 3), m: the scenario's (3, n) node
+    fields grow by them (initial positions at the points, at rest, unloaded)."""
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    grown = dict(run)
+    for f, new in (("initial_nodes", P.T), ("initial_velocities", np.zeros((3, len(P)))),
+                   ("external_forces", np.zeros((3, len(P))))):
+        if run.get(f) is not None:
+            grown[f] = np.hstack([np.asarray(run[f], dtype=float), new])
+    return grown
+
+
+def _kept_value(field: str, v: Any) -> Any:
+    """A run setting as kept: the node matrices and gravity as read-only float arrays (an undo snapshot
+    shares them; StructureError naming ``field`` when they are not numbers), anything else as given."""
+    if field not in ("gravity", *_STATE_FIELDS):
+        return v
+    try:
+        a = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        raise StructureError(f"{field}: expected numbers, got {str(v)[:40]!r}") from None
+    a.flags.writeable = False
+    return a
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    """Whether two run settings are equal (arrays by shape and values; None only equals None)."""
+    if a is None or b is None:
+        return a is b
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.shape(a) == np.shape(b) and bool(np.array_equal(a, b))
+    return bool(a == b)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -234,6 +305,10 @@ class Session:
         self._sim_thread = threading.Thread(target=self._simulate_loop, name="tensegrity-sim", daemon=True)
         self._play_thread = threading.Thread(target=self._playback_loop, name="tensegrity-play", daemon=True)
         self.frame_ms = 0.0  # server-side cost of the last frame update
+        self.loop = False  # playback starts again at t = 0 when it reaches the end of a finished run
+        #: the run before the current one (its samples, for the ghost that compares them), or None
+        self.previous: LiveRun | None = None
+        self.push_mode = False  # the push tool is on: the run is computed just ahead of the frame shown
         self._rest_ref: tuple[Structure, Any, float, np.ndarray | None] | None = None  # rest_reference's cache
         self.deferred_start: int | None = None  # a Run pressed while the solver warms up: the run count it awaits
         self._runs_asked = 0
@@ -241,17 +316,20 @@ class Session:
         #: (design, colours) the members are drawn with at rest instead of bar grey and tension (e.g. by
         #: utilisation, the Analysis panel's): used only while that design is the session's
         self.member_colors: tuple[Structure, MemberColors] | None = None
+        self.recoloured = False  # the last frame drew the members in those colours, not by tension
         self.draw()
         self._sim_thread.start()
         self._play_thread.start()
 
     # ============================================================================ design and edits
     def edit(self, change: Callable[[Structure], Structure], what: str,
-             renumbered: np.ndarray | None = None) -> bool:
+             renumbered: np.ndarray | None = None, added: np.ndarray | None = None) -> bool:
         """Apply ``change`` to the design through the structure's validation; an invalid edit is refused
         with a notification that says why and the design stays as it was. Returns whether it applied.
         ``renumbered`` (n,): the change renumbers the nodes, old node i being new node ``renumbered[i]``; the
-        objectives and the scenario's node fields follow (:func:`renumber_nodes`), in the same undoable step."""
+        objectives and the scenario's node fields follow (:func:`renumber_nodes`), in the same undoable step.
+        ``added`` (k, 3): the change appends nodes at these points; the scenario's node fields grow by them
+        (:func:`grow_node_fields`)."""
         with self.lock:
             try:
                 new = change(self.structure)
@@ -261,6 +339,8 @@ class Session:
                 control, run = self.control, self.run_settings
                 if renumbered is not None:
                     control, run = renumber_nodes(control, run, renumbered)
+                if added is not None:
+                    run = grow_node_fields(run, added)
                 if control:  # and edits that would leave the objectives invalid (e.g. pinning a target)
                     formats.control_from_dict(control, new, source="objectives")
             except StructureError as exc:
@@ -358,10 +438,7 @@ class Session:
 
         def change(s: Structure) -> Structure:
             if kind == "string":
-                L = float(np.linalg.norm(s.N[:, b] - s.N[:, a]))
-                return s.replace(strings=np.vstack([s.strings, [[a, b]]]),
-                                 stiffness=np.append(s.stiffness, s.stiffness.mean() if s.alpha else 100.0),
-                                 damping=np.append(s.damping, 0.0), rest_length=np.append(s.rest_length, L))
+                return with_string(s, a, b)
             return s.replace(bars=np.vstack([s.bars, [[a, b]]]),
                              bar_mass=np.append(s.bar_mass, s.bar_mass.mean() if s.beta else 1.0),
                              bar_radius=np.append(s.bar_radius, s.bar_radius.mean() if s.beta else 0.0))
@@ -378,6 +455,20 @@ class Session:
             self.draw()
             self.on_change()
         return ok
+
+    def add_nodes(self, points: np.ndarray, pinned: bool, node_mass: float = 0.0,
+                  string_from: Sequence[int | None] = (), what: str | None = None) -> bool:
+        """Add nodes at ``points`` (k, 3), m, pinned or free (point mass ``node_mass``, kg), each with a string
+        from ``string_from[i]`` if given (:func:`with_new_nodes`): one undoable edit. The selection stays
+        (a click that places a node is also a click on empty space, which clears it)."""
+        P = np.asarray(points, dtype=float).reshape(-1, 3)
+        label = what or (f"add {'pinned' if pinned else 'free'} node" + ("s" if len(P) > 1 else ""))
+        return self.edit(lambda s: with_new_nodes(s, P, pinned, node_mass, string_from), label, added=P)
+
+    def add_node(self, position: np.ndarray, pinned: bool, node_mass: float = 0.0,
+                 string_from: int | None = None) -> bool:
+        """One node at ``position`` (3,), m (:meth:`add_nodes`)."""
+        return self.add_nodes(np.reshape(position, (1, 3)), pinned, node_mass, [string_from])
 
     def delete_selected(self) -> bool:
         """Delete the selected bars and strings."""
@@ -525,17 +616,44 @@ class Session:
             self._after_design_change()
         return True
 
-    def scenario(self) -> formats.Scenario:
+    def scenario(self, run: dict[str, Any] | None = None) -> formats.Scenario:
         """The tab's whole scenario, validated as a file's would be (StructureError naming the field): the
         structure, the objectives when the run is closed-loop, and every run setting (initial state,
-        gravity, loads, integrator, tolerances, output step, name, description)."""
+        gravity, loads, integrator, tolerances, output step, name, description). ``run``: these run settings
+        instead of the tab's (a change checked before it is made)."""
         with self.lock:
-            r = self.run_settings
+            r = self.run_settings if run is None else run
             control = copy.deepcopy(self.control) if self.control and r.get("closed_loop", True) else None
             fields = _scenario_part(r)
             fields["name"] = fields.get("name") or self.structure.name or "studio design"
             return formats.Scenario(structure=self.structure, duration=float(r["duration"]), dt=float(r["dt"]),
                                     control=control, source="run", **fields)
+
+    def set_run_fields(self, fields: dict[str, Any], what: str) -> bool:
+        """Set some of the scenario's fields kept in the run settings (:data:`SCENARIO_FIELDS`: gravity,
+        loads, initial state, integrator, ...; None, or the format's default, removes a field) as one
+        undoable step, checked as a file's would be (:meth:`scenario`): a refused change is notified with the
+        reason and changes nothing; one that changes nothing is no step. Returns whether the settings now
+        hold ``fields``. Node matrices and vectors are kept as read-only float copies."""
+        unknown = sorted(set(fields) - set(SCENARIO_FIELDS))
+        if unknown:
+            raise ValueError(f"set_run_fields: not scenario fields: {', '.join(unknown)}")
+        with self.lock:
+            run = {k: v for k, v in self.run_settings.items() if k not in fields}
+            try:
+                run |= {k: _kept_value(k, v) for k, v in fields.items()
+                        if v is not None and not (k in _DEFAULTS and _same_value(v, _DEFAULTS[k]))}
+                if all(_same_value(run.get(k), self.run_settings.get(k)) for k in fields):
+                    return True
+                self.scenario(run)
+            except StructureError as exc:
+                self.notify(f"{what}: refused", str(exc), True)
+                return False
+            self.history.append(self._snapshot())
+            self.future.clear()
+            self.run_settings = run
+            self._after_design_change()
+        return True
 
     def scenario_dict(self) -> dict[str, Any]:
         """The design as a tensegrity-scenario/1 object (structure inline): :meth:`scenario` written as
@@ -595,6 +713,7 @@ class Session:
 
                     ctrl = Controller(dyn, spec)
                 self.horizon = nsteps
+                self._keep_previous()
                 self.live = LiveRun(dyn, ctrl, N0, Nd0, sc.dt, horizon=self.horizon,
                                     budget=limits.MAX_STUDIO_RUN_BYTES)
             except StructureError as exc:
@@ -635,6 +754,7 @@ class Session:
             self.deferred_start = None
             self.computing = False
             self.playing = False
+            self._keep_previous()
             self.live = None
             self.play_t = 0.0
             self.sim_status = "idle"
@@ -643,6 +763,67 @@ class Session:
     def seek(self, t: float) -> None:
         self.play_t = float(min(max(t, 0.0), self.computed_t()))
         self.draw()
+
+    def step_frame(self, delta: int) -> None:
+        """Pause and show the sample ``delta`` samples after (before, when negative) the one shown, within
+        what has been computed: one frame forward or back."""
+        with self.lock:
+            live = self.live
+            if live is None or not live.t:
+                return
+            self.playing = False
+            k = min(max(self.frame_index() + int(delta), 0), len(live.t) - 1)
+            self.play_t = float(live.t[k])
+        self.draw()
+        self.on_change()
+
+    def _keep_previous(self) -> None:
+        """The run being replaced or stopped becomes the previous run (the ghost's) when it has samples of
+        the design shown; a previous run of another design is let go (a tab holds at most two runs)."""
+        live = self.live
+        if live is not None and live.t:
+            self.previous = live if live.dyn.structure is self.structure else None
+        elif self.previous is not None and self.previous.dyn.structure is not self.structure:
+            self.previous = None
+
+    def previous_frame(self) -> np.ndarray | None:
+        """(3, n) the previous run's nodes at the playback time (its last sample past its end), or None
+        when there is no previous run of this design or no run is shown."""
+        with self.lock:
+            prev, live = self.previous, self.live
+            if prev is None or live is None or prev.dyn.structure is not self.structure or not prev.t:
+                return None
+            k = int(min(len(prev.t) - 1, max(0, round(self.play_t / prev.dt))))
+            return prev.N_samples[k]
+
+    def push_stiffness(self) -> float:
+        """N/m: the push spring's default stiffness, k = m (2 pi f)^2 with m the design's total mass and f
+        :data:`PUSH_HZ`: on the whole mass it would ring at f, so the same drag accelerates a light design
+        and a heavy one alike (k / m = (2 pi f)^2, s^-2)."""
+        return max(self.structure.total_mass, 1e-9) * (2.0 * np.pi * PUSH_HZ) ** 2
+
+    def pull(self, node: int, anchor: np.ndarray, k: float) -> bool:
+        """Pull free ``node`` towards ``anchor`` (3,), m, with a spring of ``k`` N/m from the run's next step
+        on (:class:`structures.simulate.Pull`; the run records the force). Refused, with a notification,
+        for a pinned node or a bad figure; False too when no run is computing (a push needs a running run)."""
+        from structures.simulate import Pull
+
+        with self.lock:
+            live = self.live
+            if live is None or not self.computing or live.dyn.structure is not self.structure:
+                return False
+            try:
+                live.set_pull(Pull(int(node), np.asarray(anchor, dtype=float), float(k)))
+            except StructureError as exc:
+                self.notify("push: refused", str(exc), True)
+                return False
+        return True
+
+    def release(self) -> None:
+        """Let go of the pulled node (the spring acts no more from the next step on)."""
+        live = self.live
+        if live is not None:
+            live.set_pull(None)
 
     def computed_t(self) -> float:
         live = self.live
@@ -656,8 +837,9 @@ class Session:
         """The simulation thread: grows the run ahead of the playback, never blocking the interface."""
         while not self._stop.is_set():
             live = self.live
-            if live is None or not self.computing:
-                time.sleep(0.01)
+            if live is None or not self.computing or (
+                    self.push_mode and (not self.playing or self.computed_t() - self.play_t > PUSH_LEAD_S)):
+                time.sleep(SIM_POLL_S)
                 continue
             try:
                 t0 = time.perf_counter()
@@ -700,9 +882,13 @@ class Session:
             time.sleep(1.0 / FPS)
             now = time.perf_counter()
             if self.playing and self.live is not None:
-                self.play_t = min(self.play_t + self.speed * (now - last), self.computed_t())
-                if not self.computing and self.play_t >= self.computed_t():
-                    self.playing = False
+                end = self.computed_t()
+                if self.loop and not self.computing and self.play_t >= end:
+                    self.play_t = 0.0  # from the start again: the end's frame was drawn on the last tick
+                else:
+                    self.play_t = min(self.play_t + self.speed * (now - last), end)
+                    if not self.computing and self.play_t >= end and not self.loop:
+                        self.playing = False
                 self.draw()
             last = now
 
@@ -734,7 +920,8 @@ class Session:
                 vmax = tension_range(tension) if tension is not None else 1.0
                 colors = self.rest_member_colors()
             self.vmax = vmax  # the colour scale drawn is the one the legend reads: one value, set here
-            self.drawn_tensions = drawn_span(tension)
+            self.drawn_tensions = None if colors is not None else drawn_span(tension)
+            self.recoloured = colors is not None  # the tension legend does not read the members drawn
             self.view.show(s, N, tension, vmax, selected_nodes=self.selected_nodes,
                            selected_bars=self.selected_bars, selected_strings=self.selected_strings,
                            reference=ref, pickable=not self.playing, member_colors=colors)

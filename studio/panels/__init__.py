@@ -15,10 +15,12 @@ class Context:
     client: Any
     refreshers: list[Callable[[], None]] = dataclasses.field(default_factory=list)
     #: set by the panels that own them (tests and other panels read them): the Structure panel's T_kD_1
-    #: rebuild worker, the Objectives and the Analysis panels' controls
+    #: rebuild worker, the Objectives, Diagnostics and Analysis panels' controls
     tkd1_builder: Any = None
     objectives_panel: Any = None
+    diagnostics_panel: Any = None
     analysis_panel: Any = None
+    loads_panel: Any = None  # the Loads and start panel's controls (studio.panels.loads)
 
     @property
     def gui(self):

@@ -1,41 +1,40 @@
-"""Objectives panel: nodes of interest from the selection, axes, a target set by dragging a gizmo (its
-ghost drawn in the scene), trajectory and gains, the deployment target (Sec. 4.3), and the controller's
-diagnostics (Check, run off the GUI thread) with one-click fixes.
+"""Objectives panel: the design's objectives as a list, each selectable, editable and removable, and a
+form that shows the selected one's real values (kind, nodes by their labels, axes, every reference type of
+the format with its parameters, the Psi / Theta gains of Eq. 3.8, the soft mode's weight); the control
+section's settings (bounds, cost, exact or soft program, feed-forward, robust mode, actuation, with the
+motor schedule of a rest-length run). A target, or a keyframe at a chosen time, is set by dragging a gizmo
+(its ghost drawn in the scene). The controller's diagnostics (Check) are the Diagnostics panel's
+(:mod:`studio.panels.diagnostics`); a drag of the target starts one.
 
+The form's model (values <-> the control section) is :mod:`studio.panels.objective_list`; every change goes
+through ``Session.set_control`` (validated by the scenario parser, refused with its reason, undoable).
 Everything here belongs to one design: every change of the design or its objectives (edit, preset, file,
-undo, redo: ``Session.design_listeners``) removes the target gizmo unless it still belongs to the current
-objectives, empties the Check text and the suggested strings, and resets the deployment target to the new
-design's; a Check that finishes after such a change (``Session.design_version``) is discarded.
+undo, redo: ``Session.design_listeners``) shows the new objectives in the list and the form, moves the
+target gizmo to the selected objective's target or removes it, and resets the deployment target to the
+new design's.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import math
 import threading
-import time
 from typing import Any
 
 import numpy as np
 import viser
-from viser._gui_handles import GuiProgressBarHandle
 
 from structures import presets
-from structures.diagnostics import Diagnostics, diagnose
+from structures.control import ACTUATIONS, COSTS, KINDS, MODES
+from structures.formats import DEPLOYMENT_PROFILES
 from structures.model import Structure, StructureError
-from structures.trajectories import DeploymentModel
+from structures.trajectories import INTERPOLATIONS, TRAJECTORY_TYPES, DeploymentModel
 
-from ..session import arm_control
 from ..text import md_text
-from . import Context
-
-TRAJECTORIES = ["hold", "minjerk", "ramp", "half-cosine", "deployment"]
-AXES = ["x", "y", "z", "xy", "xz", "yz", "xyz"]
-KINDS = ["position", "velocity", "acceleration"]
-CHECK_CANDIDATES = 400  # node pairs a Check tries as new strings
-CHECK_LINES = 20  # lines of the diagnosis shown (warnings first)
-SUGGESTIONS_SHOWN = 8  # suggested strings offered in the dropdown
-NONE = "-"  # the dropdown's "no suggestion" entry
-CHECKING = "checking: rank, self-stresses, feasibility at t = 0, strings that would fix it"  # while it runs
+from . import Context, diagnostics
+from . import objective_list as ol
+from .plots import X_AXIS, decimate
 
 #: Sec. 4.3: the stowed arm's end node n23 goes from x = 1 m to x1 = 7 m of the 8 * ell_D = 8.06 m its four
 #: D-bars reach when flat; it covers this fraction of the reach left (0.850), which sets the default for any
@@ -72,41 +71,6 @@ def deployment_x1_of(control: dict[str, Any] | None) -> float | None:
     return None
 
 
-@dataclasses.dataclass(frozen=True)
-class ObjectiveChoice:
-    """What the panel's widgets ask for: kind, axes, trajectory type, move time T (s), gains Psi (1/s) and
-    Theta (1/s^2) of Eq. 3.8, and the deployment target x1 (m)."""
-
-    kind: str
-    axes: str
-    trajectory: str
-    duration: float
-    psi: float
-    theta: float
-    deploy_x1: float
-
-
-def objective_dict(choice: ObjectiveChoice, structure: Structure, nodes: list[int],
-                   target_offset: np.ndarray) -> dict[str, Any]:
-    """One objective of a scenario's control section: ``nodes`` (0-based) to their positions plus
-    ``target_offset`` (3,) m on the chosen axes, or, for the deployment, every free node's x along the
-    kinematic model to ``choice.deploy_x1`` (Sec. 4.3; :func:`studio.session.arm_control`)."""
-    c = choice
-    idx = ["xyz".index(a) for a in c.axes]
-    o: dict[str, Any] = {"kind": c.kind, "nodes": list(nodes), "axes": c.axes, "psi": c.psi}
-    if c.kind != "position":
-        o["target"] = np.zeros((len(nodes), len(c.axes))).tolist()
-        o["trajectory"] = {"type": "hold"}
-        return o
-    if c.trajectory == "deployment":
-        return arm_control(x1=c.deploy_x1, T=c.duration, psi=c.psi, theta=c.theta)["objectives"][0]
-    o["theta"] = c.theta
-    o["target"] = (structure.N[:, nodes] + np.asarray(target_offset, float)[:, None])[idx].T.tolist()
-    o["trajectory"] = {"type": c.trajectory} if c.trajectory == "hold" else \
-        {"type": c.trajectory, "duration": c.duration}
-    return o
-
-
 def deployment_refusal(structure: Structure) -> str | None:
     """Why a deployment objective cannot be set on ``structure`` (one line), or None."""
     if not len(structure.pinned):
@@ -116,269 +80,596 @@ def deployment_refusal(structure: Structure) -> str | None:
     return None
 
 
-def check_text(d: Diagnostics, most: int = CHECK_LINES) -> str:
-    """The diagnosis as the panel shows it (markdown): warnings first, then at most ``most`` lines in all."""
-    lines = d.lines()
-    lines = [x for x in lines if x.startswith("warning:")] + [x for x in lines if not x.startswith("warning:")]
-    shown = lines[:most] + ([f"... {len(lines) - most} more lines (tensegrity check prints all)"]
-                            if len(lines) > most else [])
-    return "  \n".join(md_text(x) for x in shown)
-
-
-def suggestion_options(d: Diagnostics, labels: tuple[str, ...]) -> dict[str, tuple[int, int]]:
-    """The suggested strings as dropdown entries by the nodes' labels ("n3-n6") -> node pair (0-based)."""
-    return {f"{labels[a]}-{labels[b]}": (a, b) for a, b in (sg.nodes for sg in d.suggestions[:SUGGESTIONS_SHOWN])}
-
-
 # ============================================================================ the panel
-@dataclasses.dataclass
-class ObjectivesPanel:
-    """The panel's handles, and what belongs to the current design (dropped on each design change)."""
+NO_OBJECTIVE = "(none: the run is a free response)"  # the list's entry when there is no objective
+GIZMO = "/objective/target"
+#: how many strings the motor schedule plots when none is selected (the first ones)
+SCHEDULE_STRINGS = 6
+#: which fields each reference type uses (besides kind, nodes, axes, gains, weight and hold)
+_TYPE_FIELDS = {
+    "target": ol.TARGETED,
+    "duration": ("ramp", "minjerk", "quarter-sine", "half-cosine", "sine", "keyframes", "deployment"),
+    "start_time": tuple(t for t, keys in TRAJECTORY_TYPES.items() if "start_time" in keys),
+    "amplitude": ("sine",), "frequency": ("sine",), "phase": ("sine",), "offset": ("sine",),
+    "interpolation": ("keyframes",), "key_t": ("keyframes",), "key_from_timeline": ("keyframes",),
+    "keyframes": ("keyframes",), "key_set": ("keyframes",), "key_remove": ("keyframes",),
+    "profile": ("deployment",), "x0": ("deployment",), "deploy_x1": ("deployment",),
+}
 
-    summary: viser.GuiMarkdownHandle
+
+@dataclasses.dataclass
+class ObjectiveFields:
+    """The form of one objective (the selected one's real values; what Add and Update read)."""
+
     kind: viser.GuiDropdownHandle
+    nodes: viser.GuiTextHandle
+    from_selection: viser.GuiButtonHandle
     axes: viser.GuiDropdownHandle
     trajectory: viser.GuiDropdownHandle
+    target: viser.GuiTextHandle
     duration: viser.GuiNumberHandle
+    start_time: viser.GuiNumberHandle
+    hold: viser.GuiNumberHandle
+    amplitude: viser.GuiTextHandle
+    frequency: viser.GuiNumberHandle
+    phase: viser.GuiTextHandle
+    offset: viser.GuiTextHandle
+    interpolation: viser.GuiDropdownHandle
+    key_t: viser.GuiNumberHandle
+    key_from_timeline: viser.GuiButtonHandle
+    keyframes: viser.GuiMarkdownHandle
+    key_set: viser.GuiButtonHandle
+    key_remove: viser.GuiButtonHandle
+    profile: viser.GuiDropdownHandle
+    x0: viser.GuiTextHandle
     deploy_x1: viser.GuiNumberHandle
-    psi: viser.GuiNumberHandle
-    theta: viser.GuiNumberHandle
+    psi: viser.GuiTextHandle
+    theta: viser.GuiTextHandle
+    weight: viser.GuiNumberHandle
+
+    def form(self, keyframes: tuple) -> ol.ObjectiveForm:
+        """The form's values (``keyframes``: the selected objective's, kept by the panel)."""
+        return ol.ObjectiveForm(
+            kind=self.kind.value, nodes=self.nodes.value, axes=self.axes.value, trajectory=self.trajectory.value,
+            target=self.target.value, duration=float(self.duration.value), start_time=float(self.start_time.value),
+            hold=float(self.hold.value), amplitude=self.amplitude.value, frequency=float(self.frequency.value),
+            phase=self.phase.value, offset=self.offset.value, keyframes=keyframes,
+            interpolation=self.interpolation.value, profile=self.profile.value, x0=self.x0.value,
+            x1=float(self.deploy_x1.value), psi=self.psi.value, theta=self.theta.value,
+            weight=float(self.weight.value))
+
+    def show(self, f: ol.ObjectiveForm) -> None:
+        """Put ``f`` in the fields (the axes list grows to hold an axes string it lacks)."""
+        for name in ("kind", "nodes", "trajectory", "target", "duration", "start_time", "hold", "amplitude",
+                     "frequency", "phase", "offset", "interpolation", "profile", "x0", "psi", "theta", "weight"):
+            getattr(self, name).value = getattr(f, name)
+        if f.axes not in self.axes.options:
+            self.axes.options = (*self.axes.options, f.axes)
+        self.axes.value = f.axes
+        self.deploy_x1.value = f.x1
+        self.keyframes.content = keyframes_markdown(f)
+        self.show_fields()
+
+    def show_fields(self) -> None:
+        """Only the fields the kind and the reference type use are visible."""
+        for name, types in _TYPE_FIELDS.items():
+            getattr(self, name).visible = self.trajectory.value in types
+        self.psi.visible = self.kind.value != "acceleration"  # E_a = 0 has no gains (Eq. 3.24)
+        self.theta.visible = self.kind.value == "position"  # Eq. 3.20 has Psi only
+
+
+@dataclasses.dataclass
+class SettingsFields:
+    """The control section's global fields, and the motor schedule of a rest-length run."""
+
+    gamma_min: viser.GuiTextHandle
+    gamma_max: viser.GuiTextHandle
+    cost: viser.GuiDropdownHandle
+    gamma_ref: viser.GuiTextHandle
+    mode: viser.GuiDropdownHandle
+    epsilon: viser.GuiNumberHandle
     feedforward: viser.GuiCheckboxHandle
     robust: viser.GuiCheckboxHandle
-    set_from_selection: viser.GuiButtonHandle
-    clear: viser.GuiButtonHandle
-    check: viser.GuiButtonHandle
-    progress: GuiProgressBarHandle
-    diag: viser.GuiMarkdownHandle
-    fixes: viser.GuiDropdownHandle
-    add_fix: viser.GuiButtonHandle
-    structure: Structure  # the design the x1 default and the nodes below belong to
-    nodes: list[int] = dataclasses.field(default_factory=list)
-    gizmo: viser.TransformControlsHandle | None = None
-    origin: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))  # gizmo's start, m
-    offset: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))  # target - origin, m
-    applied: dict[str, Any] | None = None  # the control this panel set last (the gizmo's)
-    suggestions: dict[str, tuple[int, int]] = dataclasses.field(default_factory=dict)
-    suggestions_version: int = -1  # the design_version the suggestions were made for
-    checking_since: float | None = None  # time.monotonic() of the running Check's start
-    check_version: int = -1  # the design_version the running Check works on
-    lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
+    twist_psi: viser.GuiNumberHandle
+    twist_weight: viser.GuiNumberHandle
+    axis_point: viser.GuiVector3Handle
+    axis_dir: viser.GuiVector3Handle
+    actuation: viser.GuiDropdownHandle
+    apply: viser.GuiButtonHandle
+    schedule_text: viser.GuiMarkdownHandle
+    schedule: viser.GuiUplotHandle
 
-    def choice(self) -> ObjectiveChoice:
-        return ObjectiveChoice(self.kind.value, self.axes.value, self.trajectory.value, float(self.duration.value),
-                               float(self.psi.value), float(self.theta.value), float(self.deploy_x1.value))
+    def form(self) -> ol.SettingsForm:
+        return ol.SettingsForm(
+            gamma_min=self.gamma_min.value, gamma_max=self.gamma_max.value, cost=self.cost.value,
+            gamma_ref=self.gamma_ref.value, mode=self.mode.value, epsilon=float(self.epsilon.value),
+            feedforward=bool(self.feedforward.value), robust=bool(self.robust.value),
+            twist_psi=float(self.twist_psi.value), twist_weight=float(self.twist_weight.value),
+            axis_point=tuple(self.axis_point.value), axis_dir=tuple(self.axis_dir.value),
+            actuation=self.actuation.value)
+
+    def show(self, f: ol.SettingsForm) -> None:
+        for name in ("gamma_min", "gamma_max", "cost", "gamma_ref", "mode", "epsilon", "feedforward", "robust",
+                     "twist_psi", "twist_weight", "axis_point", "axis_dir", "actuation"):
+            getattr(self, name).value = getattr(f, name)
+        self.show_fields()
+
+    def show_fields(self) -> None:
+        for h in (self.twist_psi, self.twist_weight, self.axis_point, self.axis_dir):
+            h.visible = bool(self.robust.value)
+        self.gamma_ref.visible = self.cost.value == "l2-ref"
+        self.schedule.visible = self.schedule_text.visible = self.actuation.value == "rest_length"
+
+
+@dataclasses.dataclass
+class ObjectivesPanel:
+    """The panel's handles, and what belongs to the current design (dropped on each design change):
+    the selected objective (0-based), its keyframes, the target gizmo and what it was placed for."""
+
+    summary: viser.GuiMarkdownHandle
+    objective: viser.GuiDropdownHandle
+    add: viser.GuiButtonHandle
+    update: viser.GuiButtonHandle
+    remove: viser.GuiButtonHandle
+    clear: viser.GuiButtonHandle
+    fields: ObjectiveFields
+    settings: SettingsFields
+    structure: Structure  # the design the list, the x1 default and the gizmo belong to
+    selected: int | None = None
+    pending: int | None = None  # the objective to select after this panel's own change
+    keyframes: tuple = ()  # the selected objective's (t, values) keyframes
+    loading: bool = False  # the fields are being set from the session (their callbacks are no user's)
+    gizmo: viser.TransformControlsHandle | None = None
+    gizmo_for: tuple = ()  # (structure, objective index, objective dict, keyframe time) the gizmo was placed for
+    gizmo_origin: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))  # m
+    gizmo_reference: np.ndarray | None = None  # (j, h) the reference the gizmo shows (before a drag)
+    schedule_seen: tuple = ()  # (run, samples, strings) the motor schedule last drew
+    lock: threading.RLock = dataclasses.field(default_factory=threading.RLock)
+
+    @property
+    def deploy_x1(self) -> viser.GuiNumberHandle:
+        return self.fields.deploy_x1
+
+    def selected_objective(self, session) -> dict[str, Any] | None:
+        objectives = (session.control or {}).get("objectives", [])
+        k = self.selected
+        return objectives[k] if k is not None and 0 <= k < len(objectives) else None
+
+
+def keyframes_markdown(f: ol.ObjectiveForm) -> str:
+    """The keyframes of a form as the panel lists them: one line a keyframe, its time and values."""
+    if not f.keyframes:
+        return "no keyframes yet: Add or Update the objective with this type (two are made, at 0 and at the move time)"
+    lines = [f"t = {float(t):g} s: {md_text(ol.values_text(v), 200)}" for t, v in f.keyframes]
+    return "keyframes (values: one row per axis, one value per node, m):  \n" + "  \n".join(lines)
 
 
 def build(ctx: Context) -> None:
     panel = ctx.objectives_panel = _make_controls(ctx.gui, ctx.session)
-    _attach_objectives(panel, ctx)
-    _attach_check(panel, ctx)
-    ctx.session.design_listeners.append(lambda: _forget_design(panel, ctx.session))
+    _attach_list(panel, ctx)
+    _attach_form(panel, ctx)
+    _attach_settings(panel, ctx)
+    ctx.session.design_listeners.append(lambda: _follow_design(panel, ctx))
     ctx.refreshers.append(lambda: _refresh(panel, ctx.session))
+    with ctx.session.lock:
+        _follow_design(panel, ctx)
 
 
 def _make_controls(gui, session) -> ObjectivesPanel:
     s = session.structure
-    x1 = deployment_x1_of(session.control) or deployment_default_x1(s)
     with gui.add_folder("Objectives"):
-        handles = dict(
-            summary=gui.add_markdown(md_text(_summary(session))),
-            kind=gui.add_dropdown("kind", KINDS, initial_value="position"),
-            axes=gui.add_dropdown("axes", AXES, initial_value="xy"),
-            trajectory=gui.add_dropdown("trajectory", TRAJECTORIES, initial_value="minjerk"),
-            duration=gui.add_number("move time (s)", 3.0, min=0.05, step=0.1),
-            deploy_x1=gui.add_number("deploy to x1 (m)", x1 or 0.0, min=0.0, step=0.01, disabled=x1 is None,
-                                     hint="end node's x at the end of the deployment (Sec. 4.3); default: "
-                                          "the arm's share of the design's reach"),
-            psi=gui.add_number("Psi (damping gain)", 3.0, min=1e-6, step=0.5),
-            theta=gui.add_number("Theta (stiffness gain)", 1.0, min=1e-6, step=0.5),
-            feedforward=gui.add_checkbox("feed-forward (thesis: off)", True),
-            robust=gui.add_checkbox("robust mode (twist damping, soft program)", False),
-            set_from_selection=gui.add_button("Objective on selected nodes (target: drag the gizmo)"),
-            clear=gui.add_button("Remove all objectives"),
-            check=gui.add_button("Check (diagnostics)"),
-            progress=gui.add_progress_bar(100.0, visible=False, animated=True),
-            diag=gui.add_markdown(""),
-            fixes=gui.add_dropdown("suggested strings", [NONE]),
-            add_fix=gui.add_button("Add the suggested string"),
-        )
-    return ObjectivesPanel(structure=s, **handles)
+        summary = gui.add_markdown(md_text(_summary(session)))
+        objective = gui.add_dropdown("objective", [NO_OBJECTIVE])
+        add = gui.add_button("Add objective", hint="a new objective on the selected nodes, of the form's kind, "
+                                                   "axes and reference; its target starts at the nodes")
+        update = gui.add_button("Update objective", hint="the selected objective takes the form's values")
+        remove = gui.add_button("Remove objective")
+        clear = gui.add_button("Remove all objectives")
+        fields = _make_fields(gui, s)
+        with gui.add_folder("Control settings", expand_by_default=False):
+            settings = _make_settings(gui)
+    return ObjectivesPanel(summary, objective, add, update, remove, clear, fields, settings, structure=s)
 
 
-# ---------------------------------------------------------------------------- objectives and the gizmo
-def _attach_objectives(panel: ObjectivesPanel, ctx: Context) -> None:
+def _make_fields(gui, s: Structure) -> ObjectiveFields:
+    x1 = deployment_default_x1(s)
+    return ObjectiveFields(
+        kind=gui.add_dropdown("kind", KINDS, initial_value="position"),
+        nodes=gui.add_text("nodes (labels, or free)", "", hint="n1, n2, ... as the scene labels them, or 'free' "
+                                                               "for every free node"),
+        from_selection=gui.add_button("Nodes from the selection"),
+        axes=gui.add_dropdown("axes", ol.AXES_CHOICES, initial_value="xy"),
+        trajectory=gui.add_dropdown("trajectory", ol.TRAJECTORIES, initial_value="minjerk"),
+        target=gui.add_text("target (rows per node)", "", hint="one row per node of one value per axis (m, m/s or "
+                                                               "m/s^2 by kind), rows split by ';'"),
+        duration=gui.add_number("move time (s)", 3.0, min=0.0, step=0.1,
+                                hint="ramp, minjerk, profiles, deployment; the sine's length (0: forever)"),
+        start_time=gui.add_number("start time (s)", 0.0, min=0.0, step=0.1),
+        hold=gui.add_number("hold after (s)", 0.0, min=0.0, step=0.5, hint="the reference held at its end"),
+        amplitude=gui.add_text("amplitude (m)", "0.1", hint="a number, or a list per axis / node"),
+        frequency=gui.add_number("frequency (Hz)", 0.5, min=1e-6, step=0.05),
+        phase=gui.add_text("phase (rad)", "0"),
+        offset=gui.add_text("offset (m, blank: the start)", ""),
+        interpolation=gui.add_dropdown("interpolation", INTERPOLATIONS, initial_value=INTERPOLATIONS[0]),
+        key_t=gui.add_number("keyframe at t (s)", 1.0, min=0.0, step=0.1,
+                             hint="drag the target gizmo to set the keyframe at this time"),
+        key_from_timeline=gui.add_button("Keyframe time from the timeline"),
+        keyframes=gui.add_markdown(""),
+        key_set=gui.add_button("Keyframe at t (where the reference is)"),
+        key_remove=gui.add_button("Remove keyframe at t"),
+        profile=gui.add_dropdown("deployment profile", DEPLOYMENT_PROFILES, initial_value=DEPLOYMENT_PROFILES[0]),
+        x0=gui.add_text("deploy from x0 (m, blank: stowed)", ""),
+        deploy_x1=gui.add_number("deploy to x1 (m)", x1 or 0.0, min=0.0, step=0.01, disabled=x1 is None,
+                                 hint="end node's x at the end of the deployment (Sec. 4.3); default: "
+                                      "the arm's share of the design's reach"),
+        psi=gui.add_text("Psi (damping gain)", "3", hint="1/s: a number, h values or an h x h matrix (Eq. 3.8)"),
+        theta=gui.add_text("Theta (stiffness gain)", "1", hint="1/s^2: a number, h values or an h x h matrix"),
+        weight=gui.add_number("weight (soft mode)", 1.0, min=1e-9, step=0.1),
+    )
+
+
+def _make_settings(gui) -> SettingsFields:
+    d = ol.SettingsForm()
+    return SettingsFields(
+        gamma_min=gui.add_text("gamma_min (N/m)", d.gamma_min, hint="a number, or one per string"),
+        gamma_max=gui.add_text("gamma_max (N/m, blank: none)", d.gamma_max),
+        cost=gui.add_dropdown("cost", COSTS, initial_value=d.cost),
+        gamma_ref=gui.add_text("gamma_ref (N/m)", d.gamma_ref),
+        mode=gui.add_dropdown("program", MODES, initial_value=d.mode,
+                              hint="exact: Eq. 3.28 (least squares when infeasible); soft: weighted least squares"),
+        epsilon=gui.add_number("epsilon", d.epsilon, min=1e-15, step=1e-9),
+        feedforward=gui.add_checkbox("feed-forward (thesis: off)", d.feedforward),
+        robust=gui.add_checkbox("robust mode (twist damping, soft program)", d.robust),
+        twist_psi=gui.add_number("twist Psi (1/s)", d.twist_psi, min=1e-6, step=1.0),
+        twist_weight=gui.add_number("twist weight", d.twist_weight, min=1e-9, step=0.05),
+        axis_point=gui.add_vector3("twist axis point (m)", d.axis_point, step=0.01),
+        axis_dir=gui.add_vector3("twist axis direction", d.axis_dir, step=0.01),
+        actuation=gui.add_dropdown("actuation", ACTUATIONS, initial_value=d.actuation,
+                                   hint="gamma: force densities; rest_length: motors set rest lengths (Eq. A.2)"),
+        apply=gui.add_button("Apply control settings"),
+        schedule_text=gui.add_markdown(""),
+        schedule=gui.add_uplot(data=(np.zeros(1), np.zeros(1)), series=({"label": "t (s)"}, {"label": "-"}),
+                               scales={"x": {"time": False}}, axes=(X_AXIS, {"label": "m"}),
+                               title="motor schedule: rest lengths", aspect=1.8),
+    )
+
+
+# ---------------------------------------------------------------------------- the list
+def _attach_list(panel: ObjectivesPanel, ctx: Context) -> None:
     session = ctx.session
 
-    @panel.set_from_selection.on_click
+    @panel.objective.on_update
     def _(_) -> None:
-        with session.lock:
-            nodes, s = list(session.selected_nodes), session.structure
-        deploying = panel.trajectory.value == "deployment" and panel.kind.value == "position"
-        why = deployment_refusal(s) if deploying else None
-        if why is None and not nodes and not deploying:
-            why = "select the nodes of interest first"
-        if why is not None:
-            session.notify("objective: refused", why, True)
+        if panel.loading:
             return
-        panel.nodes, panel.structure = nodes, s
-        if _apply(panel, ctx, np.zeros(3)):
-            _place_gizmo(panel, ctx)
+        with session.lock:
+            entries = ol.objective_entries(session.control, session.structure.labels)
+            if panel.objective.value in entries:
+                panel.selected = entries.index(panel.objective.value)
+                _load(panel, ctx)
+
+    @panel.add.on_click
+    def _(_) -> None:
+        _add(panel, ctx)
+
+    @panel.update.on_click
+    def _(_) -> None:
+        k = panel.selected
+        if panel.selected_objective(session) is None:
+            session.notify("update objective: refused", "no objective is selected: Add one first", True)
+            return
+        try:
+            with session.lock:
+                o = ol.objective_of(ol.filled(panel.fields.form(panel.keyframes), session.structure.labels,
+                                              _start_nodes(session), session.structure.free), session.structure.labels)
+        except StructureError as exc:
+            session.notify(f"objective {k + 1}: refused", str(exc), True)
+            return
+        _set(panel, ctx, ol.with_objective(session.control, k, o), k, f"objective {k + 1}")
+
+    @panel.remove.on_click
+    def _(_) -> None:
+        k = panel.selected
+        if panel.selected_objective(session) is not None:
+            _set(panel, ctx, ol.without_objective(session.control, k), max(k - 1, 0), f"remove objective {k + 1}")
 
     @panel.clear.on_click
     def _(_) -> None:
-        panel.applied = None
-        session.set_control(None)
+        _set(panel, ctx, None, None, "remove all objectives")
+
+
+def _start_nodes(session) -> np.ndarray:
+    """(3, n) where the run starts (the scenario's initial nodes, else the design), m."""
+    N0 = session.run_settings.get("initial_nodes")
+    return np.asarray(session.structure.N if N0 is None else N0, dtype=float)
+
+
+def _add(panel: ObjectivesPanel, ctx: Context) -> None:
+    """A new objective from the form on the selected nodes (every free node's x for a deployment)."""
+    session = ctx.session
+    with session.lock:
+        s, nodes, control = session.structure, list(session.selected_nodes), session.control
+        f = panel.fields.form(())
+        deploying = f.trajectory == "deployment"
+        why = deployment_refusal(s) if deploying and f.kind == "position" else None
+        if why is None and not nodes and not deploying:
+            why = "select the nodes of interest first (click them in the scene)"
+        if why is not None:
+            session.notify("add objective: refused", why, True)
+            return
+        f = dataclasses.replace(f, nodes=ol.FREE, axes="x") if deploying else \
+            dataclasses.replace(f, nodes=ol.nodes_text(nodes, s.labels))
+        try:
+            o = ol.new_objective(f, s.labels, _start_nodes(session), s.free)
+        except StructureError as exc:
+            session.notify("add objective: refused", str(exc), True)
+            return
+        k = len((control or {}).get("objectives", []))
+        _set(panel, ctx, ol.with_objective(control, None, o), k, f"add objective {k + 1}")
+
+
+def _set(panel: ObjectivesPanel, ctx: Context, control: dict[str, Any] | None, select: int | None,
+         what: str) -> bool:
+    """``Session.set_control`` (validated, undoable; refused with the parser's reason) with ``select`` the
+    objective the list shows afterwards."""
+    panel.pending = select
+    ok = ctx.session.set_control(control, what)
+    panel.pending = None
+    return ok
+
+
+def _follow_design(panel: ObjectivesPanel, ctx: Context) -> None:
+    """A design listener (under the session's lock, on the thread that made the change): the list shows
+    the design's objectives, the form the selected one's values, the settings the section's; the gizmo
+    follows the selected objective, and goes with a design that is gone."""
+    session = ctx.session
+    s = session.structure
+    had = panel.selected is not None
+    if s is not panel.structure:  # an edit, a preset, a file: the gizmo of the old design goes
+        panel.structure = s
         _remove_gizmo(panel)
+    n = len((session.control or {}).get("objectives", []))
+    k = panel.pending if panel.pending is not None else (panel.selected if panel.selected is not None else 0)
+    panel.selected = min(k, n - 1) if n else None
+    _load(panel, ctx, fresh_form=had and not n)
 
 
-def _apply(panel: ObjectivesPanel, ctx: Context, offset: np.ndarray) -> bool:
-    """Set the panel's objective (target = the nodes plus ``offset``, m) as the design's objectives."""
-    c = panel.choice()
-    control: dict[str, Any] = {"objectives": [objective_dict(c, ctx.session.structure, panel.nodes, offset)],
-                               "feedforward": bool(panel.feedforward.value)}
-    if panel.robust.value:
-        control["robust"] = {"twist_psi": 10.0, "twist_weight": 0.1}
-    previous, panel.applied = panel.applied, control  # before set_control: its listeners compare with it
-    if not ctx.session.set_control(control):
-        panel.applied = previous
-        return False
-    panel.offset = np.asarray(offset, float)
-    return True
+def _load(panel: ObjectivesPanel, ctx: Context, fresh_form: bool = False) -> None:
+    """Show the session's objectives in the list and the selected one (and the settings) in the form;
+    with none selected, the form keeps what a person set up for the next objective, unless
+    ``fresh_form`` (the objectives are all gone): then it shows the defaults."""
+    session = ctx.session
+    s, control = session.structure, session.control
+    entries = ol.objective_entries(control, s.labels)
+    o = panel.selected_objective(session)
+    panel.loading = True
+    try:
+        panel.objective.options = entries or [NO_OBJECTIVE]
+        panel.objective.value = entries[panel.selected] if o is not None else NO_OBJECTIVE
+        if o is not None:
+            f = ol.form_of(o, control, s.labels)
+            panel.keyframes = f.keyframes
+            panel.fields.show(f)
+        else:
+            panel.keyframes = ()
+            if fresh_form:
+                panel.fields.show(ol.ObjectiveForm(nodes=""))
+            panel.fields.keyframes.content = keyframes_markdown(ol.ObjectiveForm())
+        x1 = deployment_default_x1(s)
+        if o is None or o.get("trajectory", {}).get("type") != "deployment":
+            panel.fields.deploy_x1.value = deployment_x1_of(control) or x1 or 0.0
+        panel.fields.deploy_x1.disabled = x1 is None and deployment_x1_of(control) is None
+        panel.settings.show(ol.settings_of(control))
+    finally:
+        panel.loading = False
+    _place_gizmo(panel, ctx)
+
+
+# ---------------------------------------------------------------------------- the form, keyframes, the gizmo
+def _attach_form(panel: ObjectivesPanel, ctx: Context) -> None:
+    session, f = ctx.session, panel.fields
+
+    f.kind.on_update(lambda _: f.show_fields())
+
+    @f.trajectory.on_update
+    def _(_) -> None:
+        if not panel.loading:  # a person's choice: the move time and the hold the new type means
+            was = f.form(panel.keyframes)
+            g = ol.switched(was, f.trajectory.value)
+            if g.duration != was.duration:
+                f.duration.value = g.duration
+            if g.hold != was.hold:
+                f.hold.value = g.hold
+        f.show_fields()
+
+    @f.from_selection.on_click
+    def _(_) -> None:
+        with session.lock:
+            f.nodes.value = ol.nodes_text(list(session.selected_nodes), session.structure.labels)
+
+    @f.key_t.on_update
+    def _(_) -> None:
+        if not panel.loading:
+            _place_gizmo(panel, ctx)
+
+    @f.key_from_timeline.on_click
+    def _(_) -> None:
+        f.key_t.value = round(float(session.play_t), 3)
+
+    @f.key_set.on_click
+    def _(_) -> None:
+        _keyframe(panel, ctx, remove=False)
+
+    @f.key_remove.on_click
+    def _(_) -> None:
+        _keyframe(panel, ctx, remove=True)
+
+
+def _keyframe(panel: ObjectivesPanel, ctx: Context, remove: bool) -> None:
+    """Set a keyframe of the selected objective at the chosen time where its reference is now, or remove
+    the one there."""
+    session = ctx.session
+    with session.lock:
+        k, o = panel.selected, panel.selected_objective(session)
+        if o is None or o.get("trajectory", {}).get("type") != "keyframes":
+            session.notify("keyframe: refused", "select an objective with a keyframes reference first", True)
+            return
+        t = float(panel.fields.key_t.value)
+        if remove:
+            new = ol.remove_keyframe(o, t)
+        else:
+            Y = _reference_at(session, k, t)
+            if Y is None:
+                session.notify("keyframe: refused", "the objectives are refused by the parser; fix them first", True)
+                return
+            new = ol.set_keyframe(o, t, Y[0])
+        _set(panel, ctx, ol.with_objective(session.control, k, new), k, f"objective {k + 1}: keyframe at {t:g} s")
+
+
+def _reference_at(session, k: int, t: float) -> tuple[np.ndarray, list[int]] | None:
+    """(Y (j, h) m, nodes) of objective ``k``'s reference at ``t`` s, as the run computes it; None when
+    the objectives do not parse."""
+    try:
+        spec = session.control_spec()
+    except StructureError:
+        return None
+    o = spec.objectives[k]
+    return np.asarray(o.reference(t)[0], dtype=float), [int(i) for i in o.nodes]
+
+
+def _gizmo_plan(panel: ObjectivesPanel, session) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """(point (3,), reference (j, h), keyframe time) of the selected objective's gizmo, or None when it
+    has none (not a position objective, a sine or a deployment, objectives that do not parse)."""
+    o = panel.selected_objective(session)
+    if o is None or o.get("kind") != "position":
+        return None
+    ttype = o.get("trajectory", {}).get("type", "hold")
+    if ttype not in (*ol.TARGETED, "keyframes"):
+        return None
+    t = float(panel.fields.key_t.value) if ttype == "keyframes" else math.inf
+    ref = _reference_at(session, panel.selected, t if math.isfinite(t) else 1e9)
+    if ref is None:
+        return None
+    Y, nodes = ref
+    if ttype in ol.TARGETED:
+        Y = np.asarray(o["target"], dtype=float).T
+    return ol.gizmo_point(o, _start_nodes(session), nodes, Y), Y, t
 
 
 def _place_gizmo(panel: ObjectivesPanel, ctx: Context) -> None:
-    _remove_gizmo(panel)
-    c = panel.choice()
-    if not panel.nodes or c.kind != "position" or c.trajectory == "deployment":
-        return
-    s = ctx.session.structure
-    panel.origin = s.N[:, panel.nodes].mean(axis=1)
-    h = ctx.client.scene.add_transform_controls("/objective/target", scale=0.5, disable_rotations=True,
-                                                position=tuple(panel.origin))
-    panel.gizmo = h
+    """The target gizmo at the selected objective's target (or keyframe at the chosen time): moved if it
+    is there already, made if not, removed when the objective has none."""
+    session = ctx.session
+    with session.lock:
+        plan = _gizmo_plan(panel, session)
+        if plan is None:
+            _remove_gizmo(panel)
+            return
+        point, Y, t = plan
+        panel.gizmo_for = (session.structure, panel.selected, copy.deepcopy(panel.selected_objective(session)), t)
+        panel.gizmo_origin, panel.gizmo_reference = point, Y
+        if panel.gizmo is not None:
+            panel.gizmo.position = tuple(point)
+            return
+        h = ctx.client.scene.add_transform_controls(GIZMO, scale=0.5, disable_rotations=True, position=tuple(point))
+        panel.gizmo = h
+    h.on_update(lambda event: _dragged(panel, ctx, h, event))
 
-    @h.on_update
-    def _(event) -> None:  # at the drag's end the target follows the gizmo; the ghost shows it
-        if event.phase != "end":
+
+def _dragged(panel: ObjectivesPanel, ctx: Context, h: viser.TransformControlsHandle, event) -> None:
+    """At the drag's end the target (or the keyframe at the chosen time) follows the gizmo; a gizmo of
+    an objective or design that is gone sets nothing."""
+    if event.phase != "end":
+        return
+    session = ctx.session
+    with session.lock:
+        s, k, o, t = panel.gizmo_for if panel.gizmo_for else (None, None, None, 0.0)
+        if panel.gizmo is not h or s is not session.structure or o != panel.selected_objective(session):
+            if panel.gizmo is not h:
+                _remove_gizmo(panel, h)
+            else:
+                _place_gizmo(panel, ctx)
             return
-        if panel.gizmo is not h or panel.structure is not ctx.session.structure:
-            _remove_gizmo(panel, h)  # a stale gizmo never sets an objective on an old design's node
-            return
-        offset = np.asarray(event.target.position, dtype=float) - panel.origin
-        if _apply(panel, ctx, offset):
-            _start_check(panel, ctx)
-        else:  # refused: the gizmo goes back to the target in force
-            h.position = tuple(panel.origin + panel.offset)
+        delta = np.asarray(event.target.position, dtype=float) - panel.gizmo_origin
+        new = ol.dragged(o, delta, panel.gizmo_reference, t)
+        what = f"objective {k + 1}: " + (f"keyframe at {t:g} s" if o["trajectory"]["type"] == "keyframes" else "target")
+        ok = _set(panel, ctx, ol.with_objective(session.control, k, new), k, what)
+        if not ok:  # refused: the gizmo goes back to the target in force
+            h.position = tuple(panel.gizmo_origin)
+    if ok:
+        diagnostics.start_check(ctx)
 
 
 def _remove_gizmo(panel: ObjectivesPanel, handle: viser.TransformControlsHandle | None = None) -> None:
     h = handle or panel.gizmo
     if h is panel.gizmo:
-        panel.gizmo = None
+        panel.gizmo, panel.gizmo_for = None, ()
     if h is not None:
         h.remove()
 
 
-def _forget_design(panel: ObjectivesPanel, session) -> None:
-    """A design listener: drop what belonged to the old design or objectives (runs under the session's
-    lock, on the thread that made the change)."""
-    s = session.structure
-    if panel.gizmo is not None and (s is not panel.structure or not _same(session.control, panel.applied)):
-        _remove_gizmo(panel)
-    if s is not panel.structure:
-        panel.structure, panel.nodes = s, []
-        x1 = deployment_x1_of(session.control) or deployment_default_x1(s)
-        panel.deploy_x1.value = x1 or 0.0
-        panel.deploy_x1.disabled = x1 is None
-    with panel.lock:
-        panel.diag.content = ""
-        panel.suggestions = {}
-        panel.fixes.options = [NONE]
-        panel.fixes.value = NONE
+# ---------------------------------------------------------------------------- the section's settings
+def _attach_settings(panel: ObjectivesPanel, ctx: Context) -> None:
+    session, st = ctx.session, panel.settings
+    for h in (st.robust, st.cost, st.actuation):
+        h.on_update(lambda _: st.show_fields())
 
-
-def _same(a: Any, b: Any) -> bool:
-    """Whether two control sections are equal (one holding arrays is not what the panel set)."""
-    try:
-        return bool(a == b)
-    except ValueError:
-        return False
-
-
-# ---------------------------------------------------------------------------- Check and the fixes
-def _attach_check(panel: ObjectivesPanel, ctx: Context) -> None:
-    session = ctx.session
-
-    @panel.check.on_click
+    @st.apply.on_click
     def _(_) -> None:
-        _start_check(panel, ctx)
-
-    @panel.add_fix.on_click
-    def _(_) -> None:
-        pair = panel.suggestions.get(panel.fixes.value)
-        if pair is None:
+        try:
+            with session.lock:
+                control = ol.with_settings(session.control, st.form())
+        except StructureError as exc:
+            session.notify("control settings: refused", str(exc), True)
             return
-        with session.lock:
-            if panel.suggestions_version != session.design_version:
-                return  # made for an older design (the listener clears them; a click may race it)
-            session.selected_nodes = list(pair)
-        if session.add_member("string"):
-            _start_check(panel, ctx)
+        _set(panel, ctx, control, panel.selected, "control settings")
 
 
-def _start_check(panel: ObjectivesPanel, ctx: Context) -> None:
-    """Run a Check on its own thread; a Check already running makes this a no-op (the button is disabled
-    meanwhile and the progress bar runs)."""
-    with panel.lock:
-        if panel.checking_since is not None:
-            return
-        panel.checking_since = time.monotonic()
-        panel.check_version = ctx.session.design_version
-    panel.check.disabled = True
-    panel.progress.visible = True
-    panel.diag.content = f"{CHECKING} ..."
-    threading.Thread(target=_check_work, args=(panel, ctx.session), name="tensegrity-check", daemon=True).start()
+def schedule_strings(session, most: int = SCHEDULE_STRINGS) -> list[int]:
+    """The strings the motor schedule plots: the selected ones, else the first ``most``."""
+    alpha = session.structure.alpha
+    chosen = [j for j in session.selected_strings if j < alpha]
+    return chosen or list(range(min(alpha, most)))
 
 
-def _check_work(panel: ObjectivesPanel, session) -> None:
-    """The Check thread: diagnose the design as it was when the Check began; show the result only if the
-    design is still that one (else it is dropped, and the listener has emptied the text)."""
-    with session.lock:
-        version, s = session.design_version, session.structure
-    text, options = "no objectives", {}
-    try:
-        with session.lock:
-            spec = session.control_spec()
-            sc = session.scenario() if spec is not None else None
-        if spec is not None:
-            d = diagnose(s, spec, initial_nodes=sc.initial_nodes, initial_velocities=sc.initial_velocities,
-                         W=sc.external_forces, gravity=sc.gravity, suggest=True, max_candidates=CHECK_CANDIDATES)
-            text, options = check_text(d), suggestion_options(d, tuple(s.labels))
-    except StructureError as exc:
-        text, options = f"refused: {md_text(exc)}", {}
-    except Exception as exc:  # noqa: BLE001 - a failed Check must leave the panel usable
-        text, options = f"check failed: {md_text(str(exc) or type(exc).__name__)}", {}
-    finally:
-        with session.lock, panel.lock:
-            panel.checking_since = None
-            if session.design_version == version and session.structure is s:
-                panel.diag.content = text
-                panel.suggestions, panel.suggestions_version = options, version
-                panel.fixes.options = [NONE, *options]
-                panel.fixes.value = NONE
-            elif panel.diag.content.startswith(CHECKING):
-                panel.diag.content = ""
-            panel.progress.visible = False
-            panel.check.disabled = False
+def schedule_markdown(t: np.ndarray, rho: np.ndarray, strings: list[int]) -> str:
+    """The motor schedule in words: each string's commanded rest length (m) at the start and the end and
+    its range, from ``rho`` (T, len(strings)) at times ``t`` (T,) s."""
+    if not len(t):
+        return ("motor schedule: run the scenario with rest-length actuation to see each string's commanded "
+                "rest length (Eq. A.2 solved for rho)")
+    lines = [f"s{j + 1}: {rho[0, c]:.5f} m at 0 s -> {rho[-1, c]:.5f} m at {t[-1]:.2f} s (range "
+             f"{rho[:, c].min():.5f} .. {rho[:, c].max():.5f} m)" for c, j in enumerate(strings)]
+    return "motor schedule (commanded rest lengths; select strings to choose them):  \n" + "  \n".join(lines)
+
+
+def _refresh_schedule(panel: ObjectivesPanel, session) -> None:
+    """The motor schedule of the run (``LiveRun.rest_length_command``), redrawn when the run grows."""
+    st = panel.settings
+    if not st.schedule.visible:
+        return
+    live = session.live
+    by_rest = live is not None and getattr(live, "by_rest", False) and live.dyn.structure is session.structure
+    strings = schedule_strings(session)
+    T = len(live.rest_length_command) if by_rest else 0
+    key = (id(live) if by_rest else 0, T, tuple(strings))
+    if key == panel.schedule_seen:
+        return
+    panel.schedule_seen = key
+    idx = decimate(T)
+    t = np.asarray(live.t, dtype=float)[idx] if T else np.zeros(0)
+    rho = np.array([live.rest_length_command[i][strings] for i in idx]).reshape(len(idx), len(strings))
+    st.schedule_text.content = schedule_markdown(t, rho, strings)
+    if T:
+        st.schedule.series = ({"label": "t (s)"}, *({"label": f"s{j + 1} (m)"} for j in strings))
+        st.schedule.data = (t, *(rho[:, c] for c in range(len(strings))))
 
 
 def _refresh(panel: ObjectivesPanel, session) -> None:
-    """Read-outs: the objectives' summary, and how long the running Check has taken."""
+    """Read-outs: the objectives' summary and the motor schedule."""
     panel.summary.content = md_text(_summary(session))
     with panel.lock:
-        since = panel.checking_since
-        if since is not None and panel.check_version == session.design_version:
-            panel.diag.content = f"{CHECKING} ... {time.monotonic() - since:.1f} s"
+        _refresh_schedule(panel, session)
 
 
 def _summary(session) -> str:

@@ -1,11 +1,13 @@
 """Plots panel (viser's uPlot, x axis in seconds): a chosen node coordinate against its reference, the
-force densities, the tracking error and the controller residual on a log scale; updated live.
+force densities, the tracking error and the controller residual on a log scale, a chosen string's tension
+and the energy (kinetic, potential, total: ``Dynamics.energy``); updated live. Each plot's data, as it is
+plotted (the same samples, the same units), downloads as CSV.
 
 Ticks people can read: uPlot's own labels round to three decimals (a tracking error of 2e-4 m reads "0"),
 and viser cannot send it a tick function, so linear plots are scaled by an SI prefix chosen from the data
 and carry the unit in their labels ("|error| (mm)"), and the log plot gets its decades as static ticks
-("1e-9", "1e-6"). The node is chosen by its label (n1 .. nn, the thesis's numbering), and the choice goes
-back to the design's default whenever the design changes.
+("1e-9", "1e-6"). The node is chosen by its label (n1 .. nn, the thesis's numbering), the string by its
+label (s1 .. s_alpha), and both choices go back to the design's default whenever the design changes.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from structures import strings
+
 from . import Context
 
 MAX_POINTS = 600
@@ -26,7 +30,8 @@ X_AXIS = {"label": "t (s)"}
 ROUND_OFF = 1e-12  # magnitudes below this are taken for zero when choosing a unit prefix
 
 
-def _decimate(k: int) -> np.ndarray:
+def decimate(k: int) -> np.ndarray:
+    """Indices (at most MAX_POINTS, first and last kept) of k samples to plot: a plot never ships a whole run."""
     return np.unique(np.linspace(0, k - 1, min(k, MAX_POINTS)).astype(int)) if k else np.zeros(0, int)
 
 
@@ -55,6 +60,21 @@ def decade_ticks(values: np.ndarray) -> tuple[tuple[float, float], list[float], 
     step = max(1, math.ceil((hi - lo + 1) / MAX_DECADE_TICKS))
     exps = list(range(hi, lo - 1, -step))[::-1]
     return (10.0 ** lo, 10.0 ** hi), [10.0 ** e for e in exps], [f"1e{e}" for e in exps]
+
+
+def string_labels(structure) -> list[str]:
+    """The tension plot's choices: s1 .. s_alpha (1-based), or a placeholder for a design without strings."""
+    return [f"s{j + 1}" for j in range(structure.alpha)] or ["(no string)"]
+
+
+def plot_csv(labels: tuple[str, ...], data: tuple[np.ndarray, ...]) -> str:
+    """A plot's data as CSV text: one header row of the series' labels (units included, "t (s)" first),
+    then one row per sample, each number written exactly (the shortest text that reads back as the same
+    float; "nan" where a series has no value)."""
+    rows = [",".join('"' + lab.replace('"', '""') + '"' for lab in labels)]
+    cols = [np.asarray(c, dtype=float) for c in data]
+    rows += [",".join(repr(float(c[i])) for c in cols) for i in range(len(cols[0]) if cols else 0)]
+    return "\n".join(rows) + "\n"
 
 
 def node_labels(structure) -> list[str]:
@@ -89,23 +109,34 @@ class Plots:
     gamma: Any
     err: Any
     res: Any
+    string: Any = None  # dropdown s1 ..
+    tension: Any = None
+    energy: Any = None
     structure: Any = None
     seen: tuple = ()
     sent: dict[int, Any] = dataclasses.field(default_factory=dict)  # id(handle) -> the axes it was sent
     lock: threading.RLock = dataclasses.field(default_factory=threading.RLock)
     x_range: tuple[float, float] = (0.0, 1.0)  # s: the run's whole duration (uPlot would keep an old range)
     run: int = 0  # id of the run the x range belongs to
+    #: plot title -> (series labels with units, data) as last sent: what its CSV download holds
+    shown: dict[str, tuple[tuple[str, ...], tuple[np.ndarray, ...]]] = dataclasses.field(default_factory=dict)
 
     @property
     def handles(self) -> tuple:
-        return self.coord, self.gamma, self.err, self.res
+        return self.coord, self.gamma, self.err, self.res, self.tension, self.energy
+
+    @property
+    def linear(self) -> tuple:
+        """The plots with a linear time axis (all but the residual's log plot)."""
+        return self.coord, self.gamma, self.err, self.tension, self.energy
 
     def clear(self) -> None:
         """Empty every plot (a new design: the old run's curves and units are gone)."""
         self.sent.clear()
+        self.shown.clear()
         self.seen = ()
         self.run = 0
-        for h, labels, unit in zip(self.handles, _BLANK_SERIES, ("m", "N/m", "m", "m/s^2")):
+        for h, labels, unit in zip(self.handles, _BLANK_SERIES, ("m", "N/m", "m", "m/s^2", "N", "J")):
             h.series = labels
             h.axes = (X_AXIS, {"label": unit})
             h.data = (np.zeros(1),) * len(labels)
@@ -119,22 +150,40 @@ _BLANK_SERIES = (
      {"label": "min (N/m)", "stroke": "#7f7f7f"}),
     ({"label": "t (s)"}, {"label": "|error| (m)", "stroke": "#d62728"}),
     ({"label": "t (s)"}, {"label": "residual (m/s^2)", "stroke": "#9467bd"}),
+    ({"label": "t (s)"}, {"label": "tension (N)", "stroke": "#8c564b"}),
+    ({"label": "t (s)"}, {"label": "kinetic (J)", "stroke": "#e377c2"}, {"label": "potential (J)", "stroke": "#bcbd22"},
+     {"label": "total (J)", "stroke": "#1f1f1f"}),
 )
+#: the plots' titles, in the order of :attr:`Plots.handles` (the CSV download's choices)
+TITLES = ("node coordinate", "force densities over the strings", "tracking error", "residual (log)",
+          "string tension", "energy")
 
 
 def _make_plots(gui) -> dict[str, Any]:
     x_scale = {"x": {"time": False}}
     kw = dict(aspect=1.8)
-    c, g, e, r = _BLANK_SERIES
+    c, g, e, r, te, en = _BLANK_SERIES
     return dict(
         coord=gui.add_uplot(data=(np.zeros(1),) * 3, series=c, scales=x_scale, axes=(X_AXIS, {"label": "m"}),
-                            title="node coordinate", **kw),
+                            title=TITLES[0], **kw),
         gamma=gui.add_uplot(data=(np.zeros(1),) * 4, series=g, scales=x_scale, axes=(X_AXIS, {"label": "N/m"}),
-                            title="force densities over the strings", **kw),
+                            title=TITLES[1], **kw),
         err=gui.add_uplot(data=(np.zeros(1),) * 2, series=e, scales=x_scale, axes=(X_AXIS, {"label": "m"}),
-                          title="tracking error", **kw),
+                          title=TITLES[2], **kw),
         res=gui.add_uplot(data=(np.zeros(1),) * 2, series=r, scales={"x": {"time": False}, "y": {"distr": 3}},
-                          title="residual (log)", **kw),
+                          title=TITLES[3], **kw),
+    )
+
+
+def _make_run_plots(gui) -> dict[str, Any]:
+    """The string tension and energy plots (every run has them, closed loop or free response)."""
+    x_scale = {"x": {"time": False}}
+    te, en = _BLANK_SERIES[4:]
+    return dict(
+        tension=gui.add_uplot(data=(np.zeros(1),) * 2, series=te, scales=x_scale, axes=(X_AXIS, {"label": "N"}),
+                              title=TITLES[4], aspect=1.8),
+        energy=gui.add_uplot(data=(np.zeros(1),) * 4, series=en, scales=x_scale, axes=(X_AXIS, {"label": "J"}),
+                             title=TITLES[5], aspect=1.8),
     )
 
 
@@ -144,7 +193,11 @@ def build(ctx: Context) -> None:
         labels = node_labels(session.structure)
         node = gui.add_dropdown("node", labels, initial_value=labels[default_node(session)])
         axis = gui.add_dropdown("axis", ["x", "y", "z"], initial_value="x")
-        p = Plots(node, axis, structure=session.structure, **_make_plots(gui))
+        plots = _make_plots(gui)
+        names = string_labels(session.structure)
+        string = gui.add_dropdown("string", names, initial_value=names[0])
+        p = Plots(node, axis, string=string, structure=session.structure, **plots, **_make_run_plots(gui))
+        _csv_download(gui, p, session)
 
     def follow_design() -> None:  # a design listener: the choices are the new design's nodes, from its default
         with p.lock:
@@ -154,10 +207,38 @@ def build(ctx: Context) -> None:
             labels = node_labels(session.structure)
             p.node.options = labels
             p.node.value = labels[default_node(session)]
+            names = string_labels(session.structure)
+            p.string.options = names
+            p.string.value = names[0]
             p.clear()
 
     session.design_listeners.append(follow_design)
     ctx.refreshers.append(lambda: _refresh(p, session))
+
+
+def _csv_download(gui, p: Plots, session) -> None:
+    """A choice of plot and a button that downloads its data as CSV (:func:`plot_csv`)."""
+    which = gui.add_dropdown("CSV of", list(TITLES), initial_value=TITLES[0])
+    button = gui.add_button("Download plot CSV")
+
+    @button.on_click
+    def _(event) -> None:
+        with p.lock:
+            shown = p.shown.get(str(which.value))
+        if shown is None:
+            session.notify("plot CSV", f"the {which.value} plot shows no run yet: press Run first", True)
+            return
+        name = str(which.value).split(" (")[0].replace(" ", "_")
+        event.client.send_file_download(f"{name}.csv", plot_csv(*shown).encode(), save_immediately=True)
+
+
+def _record(p: Plots, handle, data: tuple) -> None:
+    """Send ``data`` to ``handle`` and keep it (with the series' labels) for the plot's CSV download."""
+    data = tuple(np.asarray(y, dtype=np.float64) for y in data)
+    handle.data = data
+    with p.lock:
+        p.shown[TITLES[[id(h) for h in p.handles].index(id(handle))]] = (
+            tuple(str(s.get("label", "")) for s in handle.series), data)
 
 
 def _scaled(p: Plots, handle, data: tuple, unit: str, labels: tuple[str, ...]) -> None:
@@ -171,7 +252,7 @@ def _scaled(p: Plots, handle, data: tuple, unit: str, labels: tuple[str, ...]) -
         p.sent[id(handle)] = series
         handle.series = series
         handle.axes = (X_AXIS, {"label": u})
-    handle.data = (data[0],) + tuple(np.asarray(y, dtype=float) * factor for y in data[1:])
+    _record(p, handle, (data[0],) + tuple(np.asarray(y, dtype=float) * factor for y in data[1:]))
 
 
 def _log_ticks(p: Plots, handle, t: np.ndarray, y: np.ndarray) -> None:
@@ -182,7 +263,7 @@ def _log_ticks(p: Plots, handle, t: np.ndarray, y: np.ndarray) -> None:
         p.sent[id(handle)] = (axes, p.x_range)
         handle.scales = {"x": {"time": False, "range": list(p.x_range)}, "y": {"distr": 3, "range": list(rng)}}
         handle.axes = axes
-    handle.data = (t, y)
+    _record(p, handle, (t, y))
 
 
 def _refresh(p: Plots, session) -> None:
@@ -195,16 +276,18 @@ def _refresh(p: Plots, session) -> None:
             return
         labels = node_labels(s)
         j = labels.index(p.node.value) if p.node.value in labels else default_node(session)
-        key = (id(live), len(live.t), j, p.axis.value)
+        names = string_labels(s)
+        js = names.index(p.string.value) if p.string.value in names and s.alpha else 0
+        key = (id(live), len(live.t), j, p.axis.value, js)
         if key == p.seen:
             return
         p.seen = key
         if p.run != id(live):  # a new run: every plot's time axis spans its whole duration
             p.run = id(live)
             p.x_range = (0.0, max(float(session.horizon) * live.dt, live.dt))
-            for h in p.handles[:3]:
+            for h in p.linear:
                 h.scales = {"x": {"time": False, "range": list(p.x_range)}}
-    idx = _decimate(key[1])
+    idx = decimate(key[1])
     t = np.array(live.t)[idx]
     d = "xyz".index(p.axis.value)
     y = np.array([live.N_samples[i][d, j] for i in idx])
@@ -213,6 +296,7 @@ def _refresh(p: Plots, session) -> None:
     G = np.array([live.gamma[i] for i in idx]).reshape(len(idx), -1)
     if G.shape[1]:
         _scaled(p, p.gamma, (t, G.max(axis=1), G.mean(axis=1), G.min(axis=1)), "N/m", ("max", "mean", "min"))
+    _run_plots(p, live, idx, t, G, js)
     if live.reference:
         e = []
         for i in idx:
@@ -221,3 +305,16 @@ def _refresh(p: Plots, session) -> None:
             e.append(float(np.abs(live.N_samples[i][m] - R[m]).max()) if m.any() else 0.0)
         _scaled(p, p.err, (t, np.array(e)), "m", ("|error|",))
         _log_ticks(p, p.res, t, np.maximum(np.array(live.residual)[idx], 1e-18))
+
+
+def _run_plots(p: Plots, live, idx: np.ndarray, t: np.ndarray, G: np.ndarray, js: int) -> None:
+    """The chosen string's tension (N, the string law at each sample's gamma: ``strings.tensions``) and the
+    energy: kinetic 1/2 tr(N' M N'^T), potential (strings and the scenario's loads) and their sum, J
+    (``Dynamics.energy``, the one the trajectory's ``energy`` column comes from)."""
+    s = live.dyn.structure
+    N = np.array([live.N_samples[i] for i in idx]).reshape(len(idx), 3, s.n)
+    Nd = np.array([live.Nd_samples[i] for i in idx]).reshape(len(idx), 3, s.n)
+    if s.alpha:
+        _scaled(p, p.tension, (t, strings.tensions(s, N, G)[:, js]), "N", (f"s{js + 1}",))
+    kinetic, potential = live.dyn.energy(N, Nd)
+    _scaled(p, p.energy, (t, kinetic, potential, kinetic + potential), "J", ("kinetic", "potential", "total"))

@@ -111,10 +111,11 @@ def outside(box: tuple[np.ndarray, np.ndarray], framed: tuple[np.ndarray, np.nda
 def _keep_in_view(ctx: Context, state: ViewState) -> None:
     """During playback: when the design as drawn leaves the box framed last (a pendulum swinging wide, an
     arm deploying past its targets), frame the union of the two boxes — zooming out, never in — along the
-    camera's own direction, so the user's orbit is kept."""
+    camera's own direction, so the user's orbit is kept. Not while the push tool is on: a camera moving
+    under a gizmo being dragged makes the gizmo jump."""
     session = ctx.session
     N = session.view.N
-    if not session.playing or state.framed is None or N is None or not np.all(np.isfinite(N)):
+    if not session.playing or session.push_mode or state.framed is None or N is None or not np.all(np.isfinite(N)):
         return
     box = framing.bounding_box(N)
     if not outside(box, state.framed):

@@ -205,8 +205,10 @@ def test_objective_gizmo_drag_moves_the_target_and_diagnostics_update(open_tab):
     tab = open_tab()
     session, page = tab.session, tab.page
     node = 25
+    tab.button("Remove all objectives").click()  # the arm's deployment: the form starts afresh (xy minjerk)
+    wait_until(lambda: session.control is None, what="no objectives")
     tab.click_node(node)
-    page.get_by_role("button", name="Objective on selected nodes (target: drag the gizmo)").click()
+    tab.button("Add objective").click()
     wait_until(lambda: session.control and session.control["objectives"][0]["nodes"] == [node],
                what="the objective")
     o = session.control["objectives"][0]
