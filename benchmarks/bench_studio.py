@@ -88,6 +88,32 @@ def main() -> None:
                   f"p90 {times[179]:.3f} ms, max {times[-1]:.3f} ms  (target <= 2 ms)")
             time.sleep(0.5)
 
+            # -- 1b. the same with the viewer's aids on: a load on every free node (arrows that follow each
+            # frame) and the previous run's ghost (the second of two runs shown over the first)
+            free = [i for i in range(s.n) if i not in s.pinned]
+            W = np.zeros((3, s.n))
+            W[2, free] = -1.0
+            session.set_run_fields({"external_forces": W}, "a load on every free node")
+            for _ in range(2):
+                session.start()
+                session.pause()
+                wait_until(lambda: not session.computing, 120, "a 5 s run")
+            page.get_by_label("ghost of the previous run", exact=True).check()
+            wait_until(lambda: page.evaluate("() => !!window.__viserMutable.nodeRefFromName['/previous_run/members']"),
+                       30, "the ghost")
+            times = []
+            for i in range(200):
+                session.play_t = (i * 3 % n_frames) * session.live.dt
+                t0 = time.perf_counter()
+                session.draw()
+                times.append((time.perf_counter() - t0) * 1e3)
+            times.sort()
+            print(f"server: the same with {len(free)} load arrows and the previous run's ghost: median "
+                  f"{statistics.median(times):.3f} ms, p90 {times[179]:.3f} ms, max {times[-1]:.3f} ms")
+            page.get_by_label("ghost of the previous run", exact=True).uncheck()
+            session.set_run_fields({"external_forces": None}, "no loads")
+            time.sleep(0.5)
+
             # -- 2. and 3. a 60 s closed-loop run played at 1x ----------------------------------------
             session.run_settings.update(duration=60.0)
             page.evaluate(POLL_JS)
