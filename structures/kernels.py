@@ -1,5 +1,6 @@
 """Every compiled kernel of the package, in this one module: the string law (App. A), the accelerations
-(Eqs. 2.37-2.41, merged nodes), the constraint projection and the RK4 loop.
+(Eqs. 2.37-2.41, merged nodes), the constraint projection, the RK4 loop and member clearance (segment
+distance and the sort-and-sweep of ``structures.collisions``; not part of a run, so not warmed up).
 
 Why one module: with ``cache=True`` numba keeps each kernel's machine code on disk and discards it only when
 the source file of THAT kernel changes; a kernel that calls a kernel of another module keeps the callee's old
@@ -499,3 +500,160 @@ def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
                 return step + 1, written, 1
             written += 1
     return nsteps, written, 0
+
+
+# ---------------------------------------------------------------------------------------------- clearance
+#: m^2: a segment whose squared length is at most this is a point (structures.collisions)
+_POINT_SQ = 1e-30
+
+
+@nb.njit(**_JIT)
+def _clamp01(x):
+    return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+
+
+@nb.njit(**_JIT)
+def _segment_params(px, py, pz, ux, uy, uz, qx, qy, qz, vx, vy, vz):
+    """(s, t, squared distance, m^2) of the closest points P0 + s u and Q0 + t v (s, t in [0, 1]) of the
+    segments from P0 = (px, py, pz) along u and from Q0 along v (m): Ericson, *Real-Time Collision
+    Detection* (2005), Sec. 5.1.9, ClosestPtSegmentSegment, with its two products written as cross products,
+    a e - b^2 = |u x v|^2 and b f - c e = (u x v).(v x r), which keep their precision for nearly parallel
+    segments (the differences cancel). Parallel (u x v = 0): s = 0 and Ericson's clamping picks a closest
+    pair; zero-length segments (<= _POINT_SQ) are points."""
+    rx, ry, rz = px - qx, py - qy, pz - qz
+    a = ux * ux + uy * uy + uz * uz
+    e = vx * vx + vy * vy + vz * vz
+    f = vx * rx + vy * ry + vz * rz
+    s = 0.0
+    t = 0.0
+    if a <= _POINT_SQ:
+        if e > _POINT_SQ:
+            t = _clamp01(f / e)
+    else:
+        c = ux * rx + uy * ry + uz * rz
+        if e <= _POINT_SQ:
+            s = _clamp01(-c / a)
+        else:
+            b = ux * vx + uy * vy + uz * vz
+            nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx  # u x v
+            denom = nx * nx + ny * ny + nz * nz
+            if denom > 0.0:
+                wx, wy, wz = vy * rz - vz * ry, vz * rx - vx * rz, vx * ry - vy * rx  # v x r
+                s = _clamp01((nx * wx + ny * wy + nz * wz) / denom)
+            t = (b * s + f) / e
+            if t < 0.0:
+                t = 0.0
+                s = _clamp01(-c / a)
+            elif t > 1.0:
+                t = 1.0
+                s = _clamp01((b - c) / a)
+    dx = rx + s * ux - t * vx
+    dy = ry + s * uy - t * vy
+    dz = rz + s * uz - t * vz
+    return s, t, dx * dx + dy * dy + dz * dz
+
+
+@nb.njit(**_JIT)
+def segment_distances(P0, P1, Q0, Q1, out):
+    """Closest points of k segment pairs P0P1, Q0Q1 ((k, 3) arrays, m): out (k, 3) gets s, t (the closest
+    points P0 + s (P1 - P0), Q0 + t (Q1 - Q0)) and the distance, m (:func:`_segment_params`)."""
+    for i in range(P0.shape[0]):
+        s, t, dsq = _segment_params(P0[i, 0], P0[i, 1], P0[i, 2], P1[i, 0] - P0[i, 0], P1[i, 1] - P0[i, 1],
+                                    P1[i, 2] - P0[i, 2], Q0[i, 0], Q0[i, 1], Q0[i, 2], Q1[i, 0] - Q0[i, 0],
+                                    Q1[i, 1] - Q0[i, 1], Q1[i, 2] - Q0[i, 2])
+        out[i, 0] = s
+        out[i, 1] = t
+        out[i, 2] = np.sqrt(dsq)
+
+
+@nb.njit(**_JIT)
+def _member_pair_clearance(N, ends, radius, i, j):
+    """(s, t, clearance, m) of members i, j of ``ends`` as capsules of ``radius``: centre-line distance minus
+    both radii (negative: they overlap)."""
+    a, b, c, d = ends[i, 0], ends[i, 1], ends[j, 0], ends[j, 1]
+    s, t, dsq = _segment_params(N[0, a], N[1, a], N[2, a], N[0, b] - N[0, a], N[1, b] - N[1, a],
+                                N[2, b] - N[2, a], N[0, c], N[1, c], N[2, c], N[0, d] - N[0, c],
+                                N[1, d] - N[1, c], N[2, d] - N[2, c])
+    return s, t, np.sqrt(dsq) - radius[i] - radius[j]
+
+
+@nb.njit(**_JIT)
+def _line_gap(N, ends, i, j):
+    """Distance between the lines through members i and j, m: |r.(u x v)| / |u x v|, a lower bound of the
+    distance of the segments (0 for parallel lines, which it cannot bound)."""
+    a, b, c, d = ends[i, 0], ends[i, 1], ends[j, 0], ends[j, 1]
+    ux, uy, uz = N[0, b] - N[0, a], N[1, b] - N[1, a], N[2, b] - N[2, a]
+    vx, vy, vz = N[0, d] - N[0, c], N[1, d] - N[1, c], N[2, d] - N[2, c]
+    nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    nn = nx * nx + ny * ny + nz * nz
+    if not nn > 0.0:
+        return 0.0
+    g = abs((N[0, a] - N[0, c]) * nx + (N[1, a] - N[1, c]) * ny + (N[2, a] - N[2, c]) * nz) / np.sqrt(nn)
+    return g * (1.0 - 1e-12)  # rounding: never above the segments' distance
+
+
+@nb.njit(**_JIT)
+def member_clearance(N, ends, radius, threshold, best_pair, best_val, hit_pair, hit_val):
+    """Clearance of every pair of members that share no node, by sort-and-sweep on their axis-aligned boxes
+    (each inflated by its radius) along x: a pair is measured exactly only when its boxes are closer than
+    max(threshold, the least clearance found so far) on all three axes (the box gap is a lower bound of the
+    clearance), so the cost grows about linearly with the member count for a spread-out structure.
+
+    N (3, n) m; ends (m, 2) int64 node indices; radius (m,) m; threshold m. Writes the least clearance's
+    pair (i < j) into best_pair (2,) (-1, -1 when no pair exists) and (s, t, clearance) into best_val (3,);
+    every pair with clearance < threshold into hit_pair (cap, 2), hit_val (cap, 3) as far as they hold.
+    Returns how many pairs are below the threshold (more than cap: call again with room for them)."""
+    m = ends.shape[0]
+    lo = np.empty((m, 3))
+    hi = np.empty((m, 3))
+    for i in range(m):
+        for d in range(3):
+            x0 = N[d, ends[i, 0]]
+            x1 = N[d, ends[i, 1]]
+            lo[i, d] = min(x0, x1) - radius[i]
+            hi[i, d] = max(x0, x1) + radius[i]
+    order = np.argsort(lo[:, 0])
+    best = np.inf
+    best_pair[0] = -1
+    best_pair[1] = -1
+    best_val[0] = 0.0
+    best_val[1] = 0.0
+    best_val[2] = np.inf
+    count = 0
+    cap = hit_pair.shape[0]
+    for oi in range(m):
+        i = order[oi]
+        for oj in range(oi + 1, m):
+            j = order[oj]
+            reach = max(threshold, best)
+            if lo[j, 0] - hi[i, 0] >= reach:
+                break  # sorted by lo x: every later box is at least as far along x
+            if (ends[i, 0] == ends[j, 0] or ends[i, 0] == ends[j, 1] or ends[i, 1] == ends[j, 0]
+                    or ends[i, 1] == ends[j, 1]):
+                continue  # members sharing a node touch by construction
+            if (lo[j, 1] - hi[i, 1] >= reach or lo[i, 1] - hi[j, 1] >= reach or lo[j, 2] - hi[i, 2] >= reach
+                    or lo[i, 2] - hi[j, 2] >= reach):
+                continue
+            if _line_gap(N, ends, i, j) - radius[i] - radius[j] >= reach:
+                continue  # the lines that carry them are that far apart already
+            s, t, c = _member_pair_clearance(N, ends, radius, i, j)
+            if i > j:
+                i2, j2, s, t = j, i, t, s
+            else:
+                i2, j2 = i, j
+            if c < threshold:
+                if count < cap:
+                    hit_pair[count, 0] = i2
+                    hit_pair[count, 1] = j2
+                    hit_val[count, 0] = s
+                    hit_val[count, 1] = t
+                    hit_val[count, 2] = c
+                count += 1
+            if c < best:
+                best = c
+                best_pair[0] = i2
+                best_pair[1] = j2
+                best_val[0] = s
+                best_val[1] = t
+                best_val[2] = c
+    return count

@@ -155,7 +155,14 @@ def test_a_cold_cli_run_compiles_each_kernel_once_and_says_so_in_one_line(tmp_pa
     assert cold.stderr.index("compiling the solver") < cold.stderr.index("%|"), "the line comes before the bar"
     report = json.loads(cold.stdout.strip().splitlines()[-1])
     assert report["cold_after"] is False
-    assert {n: c for n, c in report["signatures"].items() if c != 1} == {}, report["signatures"]
+    # none compiled twice; the solver's entry points once each (the clearance kernels, not on a run's path,
+    # not at all)
+    sig = report["signatures"]
+    assert {n: c for n, c in sig.items() if c > 1} == {}, sig
+    from structures.warmup import ENTRY_POINTS
+
+    assert {n: sig[n] for n in ENTRY_POINTS if sig[n] != 1} == {}, sig
+    assert sig["member_clearance"] == 0 and sig["segment_distances"] == 0, sig
     warm = _python(SIGNATURES, *argv, cache=cache)
     assert "compiling" not in warm.stderr, warm.stderr
     assert json.loads(warm.stdout.strip().splitlines()[-1])["cold_after"] is False
