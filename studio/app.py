@@ -104,7 +104,9 @@ class Studio:
 
         session.notify = notify
         client.gui.add_markdown("**Tensegrity Studio** — Class-k dynamics and force-density shape control")
-        for panel in (structure, edit, nodes, compose, objectives, diagnostics, loads, analysis, simulate, plots,
+        # a newcomer's order: the design, its run and playback (Run within the first screen), what the run
+        # does (objectives, loads), why it may fail (diagnostics), then editing, composing, analysing
+        for panel in (structure, simulate, plots, objectives, loads, diagnostics, edit, nodes, compose, analysis,
                       export, view):
             panel.build(ctx)
         if self.restorable:

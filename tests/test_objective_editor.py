@@ -5,6 +5,7 @@ nodes named by their labels; text it cannot read refused in one line naming the 
 from __future__ import annotations
 
 import copy
+import html
 import math
 
 import numpy as np
@@ -190,6 +191,40 @@ def test_a_new_objective_starts_at_its_nodes():
                                 "interpolation": "minjerk"} and "target" not in kf
     v = ol.new_objective(ol.dataclasses.replace(f, kind="velocity"), s.labels, s.N, s.free)
     assert v["target"] == [[0.0, 0.0]] and "theta" not in v  # Eq. 3.20 has Psi only
+
+
+def test_a_form_switched_to_a_sine_adds_one_the_parser_takes():
+    """The arm's deployment form (hold 2 s) switched to a sine: an endless sine holds nothing after it (the
+    format refuses a hold there), so the form's defaults add an objective the scenario parser accepts."""
+    s = presets.build("t2d1-arm")
+    deploy = ol.form_of(arm_control()["objectives"][0], arm_control(), s.labels)
+    assert deploy.hold == 2.0
+    f = ol.dataclasses.replace(ol.switched(deploy, "sine"), nodes="n26")
+    assert (f.duration, f.hold) == (0.0, 0.0)
+    o = ol.new_objective(f, s.labels, s.N, s.free)
+    spec = formats.control_from_dict({"objectives": [o]}, s)  # would raise "...hold: needs a finite duration"
+    assert o["trajectory"]["type"] == "sine" and len(spec.objectives) == 1
+
+
+def test_a_new_objective_goes_on_the_selection_else_on_the_typed_nodes():
+    from studio.panels.objectives import new_objective_nodes
+    labels = presets.build("t2d1-arm").labels
+    assert new_objective_nodes([25], "n3", labels) == "n26"  # the selection first
+    assert new_objective_nodes([], "n3 n26", labels) == "n3, n26"
+    assert new_objective_nodes([], "free", labels) == "free"
+    with pytest.raises(StructureError, match="select the nodes of interest first .* or type their labels"):
+        new_objective_nodes([], "  ", labels)
+    with pytest.raises(StructureError, match=r"^nodes \(labels, or free\): no node is labelled 'n99'"):
+        new_objective_nodes([], "n99", labels)
+
+
+def test_dragged_keyframes_are_listed_readably():
+    from studio.panels.objectives import keyframes_markdown
+    f = ol.ObjectiveForm(kind="position", nodes="n1", axes="x", trajectory="keyframes",
+                         keyframes=((0.0, [[0.75]]), (1.0, [[1.7164445739142962]]), (2.0, [[0.46644134338641696]])))
+    text = html.unescape(keyframes_markdown(f))  # md_text escapes brackets and dots as entities
+    assert "t = 1 s: [[1.71644]]" in text and "t = 2 s: [[0.466441]]" in text and "0.75]]" in text, text
+    assert "1.7164445" not in text
 
 
 def test_keyframes_set_in_time_order_and_removed():

@@ -289,10 +289,11 @@ def new_objective(f: ObjectiveForm, labels: Sequence[str], N: np.ndarray, free: 
 def switched(f: ObjectiveForm, trajectory: str) -> ObjectiveForm:
     """The form after its reference type is changed to ``trajectory`` by a person: the move time and the
     hold go to what the new type means by default where the old values mean nothing for it (a sine runs
-    for ever: 0; a move needs a time: 3 s; a deployment holds 2 s, Sec. 4.3)."""
+    for ever: 0, and holds nothing after it — the format refuses a hold after an endless sine —; a move
+    needs a time: 3 s; a deployment holds 2 s, Sec. 4.3)."""
     duration, hold = f.duration, f.hold
     if trajectory == "sine":
-        duration = 0.0
+        duration, hold = 0.0, 0.0
     elif duration <= 0:
         duration = DEPLOY_DEFAULTS["duration"]
     if trajectory == "deployment" and hold <= 0:

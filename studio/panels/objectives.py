@@ -34,7 +34,7 @@ from structures.trajectories import INTERPOLATIONS, TRAJECTORY_TYPES, Deployment
 from ..text import md_text
 from . import Context, diagnostics
 from . import objective_list as ol
-from .plots import X_AXIS, decimate
+from .plots import X_AXIS, coloured_series, decimate
 
 #: Sec. 4.3: the stowed arm's end node n23 goes from x = 1 m to x1 = 7 m of the 8 * ell_D = 8.06 m its four
 #: D-bars reach when flat; it covers this fraction of the reach left (0.850), which sets the default for any
@@ -236,11 +236,17 @@ class ObjectivesPanel:
         return objectives[k] if k is not None and 0 <= k < len(objectives) else None
 
 
+def _short(value: Any) -> Any:
+    """A (nested) list of numbers at 6 significant digits, for reading (a dragged keyframe's 1.7164445739142962
+    m reads 1.71644); the objective keeps the exact values."""
+    return [_short(v) for v in value] if isinstance(value, list) else float(f"{float(value):.6g}")
+
+
 def keyframes_markdown(f: ol.ObjectiveForm) -> str:
     """The keyframes of a form as the panel lists them: one line a keyframe, its time and values."""
     if not f.keyframes:
         return "no keyframes yet: Add or Update the objective with this type (two are made, at 0 and at the move time)"
-    lines = [f"t = {float(t):g} s: {md_text(ol.values_text(v), 200)}" for t, v in f.keyframes]
+    lines = [f"t = {float(t):g} s: {md_text(ol.values_text(_short(v)), 200)}" for t, v in f.keyframes]
     return "keyframes (values: one row per axis, one value per node, m):  \n" + "  \n".join(lines)
 
 
@@ -384,22 +390,32 @@ def _start_nodes(session) -> np.ndarray:
     return np.asarray(session.structure.N if N0 is None else N0, dtype=float)
 
 
+def new_objective_nodes(selected: list[int], typed: str, labels: list[str]) -> str:
+    """The nodes field of a new objective: the selected nodes (0-based) by label, else the nodes typed in
+    the form's field (labels or "free"). StructureError when neither names a node (one line: what to do)."""
+    if selected:
+        return ol.nodes_text(selected, labels)
+    if not str(typed).strip():
+        raise StructureError("select the nodes of interest first (click them in the scene) or type their "
+                             "labels in 'nodes (labels, or free)'")
+    return ol.nodes_text(ol.parse_nodes(typed, labels, "nodes (labels, or free)"), labels)
+
+
 def _add(panel: ObjectivesPanel, ctx: Context) -> None:
-    """A new objective from the form on the selected nodes (every free node's x for a deployment)."""
+    """A new objective from the form on the selected nodes, else on those typed in its nodes field (every
+    free node's x for a deployment)."""
     session = ctx.session
     with session.lock:
         s, nodes, control = session.structure, list(session.selected_nodes), session.control
         f = panel.fields.form(())
         deploying = f.trajectory == "deployment"
         why = deployment_refusal(s) if deploying and f.kind == "position" else None
-        if why is None and not nodes and not deploying:
-            why = "select the nodes of interest first (click them in the scene)"
         if why is not None:
             session.notify("add objective: refused", why, True)
             return
-        f = dataclasses.replace(f, nodes=ol.FREE, axes="x") if deploying else \
-            dataclasses.replace(f, nodes=ol.nodes_text(nodes, s.labels))
         try:
+            f = dataclasses.replace(f, nodes=ol.FREE, axes="x") if deploying else \
+                dataclasses.replace(f, nodes=new_objective_nodes(nodes, f.nodes, list(s.labels)))
             o = ol.new_objective(f, s.labels, _start_nodes(session), s.free)
         except StructureError as exc:
             session.notify("add objective: refused", str(exc), True)
@@ -661,7 +677,7 @@ def _refresh_schedule(panel: ObjectivesPanel, session) -> None:
     rho = np.array([live.rest_length_command[i][strings] for i in idx]).reshape(len(idx), len(strings))
     st.schedule_text.content = schedule_markdown(t, rho, strings)
     if T:
-        st.schedule.series = ({"label": "t (s)"}, *({"label": f"s{j + 1} (m)"} for j in strings))
+        st.schedule.series = coloured_series([f"s{j + 1} (m)" for j in strings])
         st.schedule.data = (t, *(rho[:, c] for c in range(len(strings))))
 
 

@@ -28,6 +28,16 @@ MAX_DECADE_TICKS = 7  # at most this many labelled decades on the log axis (ever
 SI_PREFIXES = {-12: "p", -9: "n", -6: "µ", -3: "m", 0: "", 3: "k", 6: "M", 9: "G"}
 X_AXIS = {"label": "t (s)"}
 ROUND_OFF = 1e-12  # magnitudes below this are taken for zero when choosing a unit prefix
+#: line colours of plots with one series per string (matplotlib's tab10), cycled beyond ten
+SERIES_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+                 "#bcbd22", "#17becf")
+
+
+def coloured_series(labels: tuple[str, ...] | list[str]) -> tuple[dict[str, Any], ...]:
+    """uPlot series for x = t (s) and one line per label, each with a colour of :data:`SERIES_COLORS`
+    (uPlot draws a series without a ``stroke`` invisible: only its legend shows)."""
+    return ({"label": "t (s)"}, *({"label": str(name), "stroke": SERIES_COLORS[i % len(SERIES_COLORS)]}
+                                  for i, name in enumerate(labels)))
 
 
 def decimate(k: int) -> np.ndarray:

@@ -22,6 +22,19 @@ GIZMO = "/objective/target"
 TBAR = "T-bar 2D (Sec. 2.8)"
 
 
+_CHART_JS = """(title) => {
+    const reg = (window.__viserTestpoints || {}).uplots || {};
+    for (const k of Object.keys(reg)) {
+        const c = reg[k].chart;
+        const el = c.root.querySelector('.u-title');
+        if (el && el.textContent === title)
+            return {n: c.data[0].length, strokes: c.series.slice(1).map(s => s.show && typeof s.stroke === 'function'
+                                                                     ? String(s.stroke(c, 1) || '') : '')};
+    }
+    return null;
+}"""
+
+
 def _field(tab, label: str):
     """The input in the row of ``label`` (viser 1.1 ties a text input to no label: found by its row)."""
     return tab.page.locator(f'xpath=//label[normalize-space(.)="{label}"]'
@@ -171,6 +184,26 @@ def test_a_sine_set_from_the_gui_is_the_hand_written_section_and_the_run_follows
     assert np.allclose(ref[:, 0, 0], x0 + 0.05 * np.sin(2 * math.pi * 0.5 * t + 0.3), rtol=0, atol=1e-12)
 
 
+def test_a_sine_added_on_typed_nodes_from_the_arms_form(open_tab):
+    """A newcomer on the arm: nothing selected, "n26" typed in the nodes field, the deployment's form (hold
+    2 s) switched to a sine, Add objective: a second objective on n26 (the typed nodes, not a refusal
+    asking for a selection), a sine without a hold (the format refuses a hold after an endless sine)."""
+    tab = open_tab()
+    session = tab.session
+    wait_until(lambda: _text(tab, "trajectory") == "deployment" and _text(tab, "hold after (s)") == "2",
+               what="the arm's deployment in the form")
+    assert not session.selected_nodes
+    _fill(tab, "nodes (labels, or free)", "n26")
+    _typed(tab, "nodes", "n26")
+    tab.choose("trajectory", "sine")
+    _typed(tab, "hold", 0.0)
+    tab.button("Add objective").click()
+    wait_until(lambda: len(session.control["objectives"]) == 2, what="the sine objective")
+    o = session.control["objectives"][1]
+    assert o["nodes"] == [25] and o["trajectory"]["type"] == "sine" and "hold" not in o["trajectory"]
+    tab.page.get_by_text("2: position x of n26 (sine)").first.wait_for(state="attached", timeout=HANG_MS)
+
+
 def _drag_x(tab, pixels: float = 120.0) -> None:
     """Drag the target gizmo's x arrow by ``pixels`` along its screen direction."""
     page = tab.page
@@ -280,6 +313,12 @@ def test_control_settings_and_the_motor_schedule_of_a_rest_length_run(open_tab):
     assert len(data) == 1 + 4 and np.array_equal(t_all[idx], data[0]) and data[0][-1] == t_all[-1]
     for j in range(4):
         assert np.array_equal(data[1 + j], rho[idx, j])
+    # ... and the page draws it: every string a line of its own colour (a series without a stroke is
+    # invisible: only its legend shows), over the run's samples
+    wait_until(lambda: (c := tab.page.evaluate(_CHART_JS, "motor schedule: rest lengths")) is not None
+               and c["n"] == len(data[0]), what="the motor schedule on the page")
+    strokes = tab.page.evaluate(_CHART_JS, "motor schedule: rest lengths")["strokes"]
+    assert len(strokes) == 4 and all(strokes) and len(set(strokes)) == 4, strokes
 
 
 def test_refusals_name_the_field_and_lose_nothing(open_tab):

@@ -300,3 +300,20 @@ def test_the_screenshot_is_a_png_of_the_canvas_size(open_tab, tmp_path):
     assert img.shape[:2] == (h, w)
     drawn = img[:, :, 3] > 0 if img.shape[2] == 4 else np.ones(img.shape[:2], bool)
     assert drawn.any()  # the design is in it
+
+
+def test_a_newcomer_sees_run_and_the_objectives_first(open_tab):
+    """The panel's order on a fresh tab: the Structure, then the Simulation with Run on the first screen
+    (no scrolling: the page shows the button at its centre), the Objectives before the editing tools."""
+    tab = open_tab()
+    run = tab.button("Run (restart)")
+    run.wait_for(timeout=HANG_MS)
+    box = run.bounding_box()
+    on_top = tab.page.evaluate("([x, y]) => { const e = document.elementFromPoint(x, y); "
+                               "return !!e && !!e.closest('button') && e.closest('button').textContent; }",
+                               [box["x"] + box["width"] / 2, box["y"] + box["height"] / 2])
+    assert on_top == "Run (restart)", (box, on_top)
+    y = {name: tab.page.get_by_text(name, exact=True).first.bounding_box()["y"]
+         for name in ("Structure", "Simulation", "Objectives", "Loads and start", "Diagnostics", "Edit", "Compose")}
+    assert sorted(y, key=y.get) == ["Structure", "Simulation", "Objectives", "Loads and start", "Diagnostics",
+                                    "Edit", "Compose"], y
