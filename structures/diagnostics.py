@@ -73,7 +73,8 @@ class Diagnostics:
                f"({'ok' if self.count_ok else 'MORE ROWS THAN STRINGS: no solution is guaranteed'})",
                f"rank of Gamma at t = 0: {self.rank} of {self.rows} rows"]
         if self.redundant:
-            out.append(f"redundant rows: {len(self.redundant)} combinations of the rows' accelerations that no "
+            k = len(self.redundant)
+            out.append(f"redundant rows: {k} combination{'s' if k != 1 else ''} of the rows' accelerations that no "
                        "gamma can change:")
             out += [f"  {r}" for r in self.redundant[:12]]
             if len(self.redundant) > 12:
