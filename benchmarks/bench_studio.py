@@ -55,6 +55,17 @@ def wait_until(cond, timeout: float, what: str):
     return v
 
 
+def _frame_times(session, n_frames: int, count: int = 200) -> list[float]:
+    """Sorted wall times (ms) of ``count`` Session.draw() calls, each on a different frame of the run."""
+    times = []
+    for i in range(count):
+        session.play_t = (i * 3 % n_frames) * session.live.dt
+        t0 = time.perf_counter()
+        session.draw()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return sorted(times)
+
+
 def main() -> None:
     from playwright.sync_api import sync_playwright
 
@@ -77,13 +88,7 @@ def main() -> None:
             wait_until(lambda: not session.computing, 120, "the 5 s run")
             time.sleep(0.3)
             n_frames = len(session.live.t)
-            times = []
-            for i in range(200):
-                session.play_t = (i * 3 % n_frames) * session.live.dt  # a different frame each time
-                t0 = time.perf_counter()
-                session.draw()
-                times.append((time.perf_counter() - t0) * 1e3)
-            times.sort()
+            times = _frame_times(session, n_frames)
             print(f"server: Session.draw() with a client connected, 200 frames: median {statistics.median(times):.3f} ms, "
                   f"p90 {times[179]:.3f} ms, max {times[-1]:.3f} ms  (target <= 2 ms)")
             time.sleep(0.5)
@@ -101,13 +106,7 @@ def main() -> None:
             page.get_by_label("ghost of the previous run", exact=True).check()
             wait_until(lambda: page.evaluate("() => !!window.__viserMutable.nodeRefFromName['/previous_run/members']"),
                        30, "the ghost")
-            times = []
-            for i in range(200):
-                session.play_t = (i * 3 % n_frames) * session.live.dt
-                t0 = time.perf_counter()
-                session.draw()
-                times.append((time.perf_counter() - t0) * 1e3)
-            times.sort()
+            times = _frame_times(session, n_frames)
             print(f"server: the same with {len(free)} load arrows and the previous run's ghost: median "
                   f"{statistics.median(times):.3f} ms, p90 {times[179]:.3f} ms, max {times[-1]:.3f} ms")
             page.get_by_label("ghost of the previous run", exact=True).uncheck()
