@@ -933,6 +933,18 @@ class Session:
             self.member_colors = None if colors is None else (self.structure, colors)
             self.draw()
 
+    def shows_member_colors(self, colors: MemberColors | None) -> bool:
+        """Whether the members are drawn in ``colors`` (one panel's, set by :meth:`set_member_colors`)."""
+        mc = self.member_colors
+        return colors is not None and mc is not None and mc[1] is colors
+
+    def release_member_colors(self, colors: MemberColors | None) -> None:
+        """Give back the default colours if the members are drawn in ``colors``: a panel lets go of its own
+        colours only, never of another panel's."""
+        with self.lock:
+            if self.shows_member_colors(colors):
+                self.set_member_colors(None)
+
     def rest_member_colors(self) -> MemberColors | None:
         """The member colours set for the current design (:meth:`set_member_colors`), else None."""
         mc = self.member_colors

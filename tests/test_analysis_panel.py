@@ -103,7 +103,7 @@ def test_hostile_sizing_options_are_one_line_refusals_and_keep_the_modes(options
 
     s = presets.build("tbar", {"dim": 2})
     session = SimpleNamespace(lock=threading.RLock(), design_version=3, structure=s,
-                              set_member_colors=lambda colors: None, member_colors=None)
+                              set_member_colors=lambda colors: None, release_member_colors=lambda colors: None)
     p = _panel()
     p.running = True
     panel._analysis_work(p, session, 3, s, None, options)

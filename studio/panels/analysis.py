@@ -364,20 +364,14 @@ def _show_utilisation(panel: AnalysisPanel, session) -> None:
         if on:
             panel.colors = utilisation_member_colors(a.strength)
             session.set_member_colors(panel.colors)
-        elif _mine(panel, session):  # another panel's colours (a self-stress mode) are left alone
-            session.set_member_colors(None)
-
-
-def _mine(panel: AnalysisPanel, session) -> bool:
-    """Whether the members are drawn in this panel's colours."""
-    mc = session.member_colors
-    return mc is not None and panel.colors is not None and mc[1] is panel.colors
+        else:  # another panel's colours (a self-stress mode) are left alone
+            session.release_member_colors(panel.colors)
 
 
 def _refresh_colour_box(panel: AnalysisPanel, session) -> None:
     """A refresher: another panel took over the member colours (e.g. a self-stress mode): untick."""
     with session.lock:
-        taken = panel.colour.value and panel.colors is not None and not _mine(panel, session)
+        taken = panel.colour.value and panel.colors is not None and not session.shows_member_colors(panel.colors)
     if taken:
         panel.colour.value = False
 

@@ -313,10 +313,8 @@ def _show_mode(panel: DiagnosticsPanel, session) -> None:
         k = options.index(panel.mode.value) - 1 if panel.mode.value in options else -1
         if r is None or k < 0:
             panel.mode_text.content = ""
-            mine = session.member_colors is not None and session.member_colors[1] is panel.colors
+            session.release_member_colors(panel.colors)
             panel.colors = None
-            if mine:
-                session.set_member_colors(None)
             return
         v = r.diagnostics.self_stresses[k]
         panel.colors = stress_member_colors(r.structure, v)
