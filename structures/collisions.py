@@ -29,12 +29,20 @@ from . import kernels
 from .model import MAX_DENSE_BYTES, Structure, StructureError
 
 __all__ = ["GROUND", "SegmentDistance", "segment_distance", "MemberPairs", "member_pairs", "Clearance",
-           "clearance", "RunClearance", "run_clearance", "member_label"]
+           "clearance", "RunClearance", "run_clearance", "member_label", "ClearanceSettings", "DESIGN_CROSSINGS"]
 
 #: the index that stands for the ground plane in a pair (a member's clearance to z = z0)
 GROUND = -1
 #: least room for pairs below the threshold a first call makes (a second call makes room for all of them)
 _HIT_ROOM = 64
+#: what to do with pairs that already touch or cross in the design's reference shape (``structure.N``):
+#: "exempt" (default) leaves them out — planar T-bars and D-bars cross members by design (the thesis's bars
+#: cross at a T-bar's joint, a D-bar's strings cross each other) and are built in layers, so those pairs
+#: never meet; "count" measures them like any other pair
+DESIGN_CROSSINGS = ("exempt", "count")
+#: a pair is a design crossing when its clearance in the reference shape is at most this fraction of the
+#: structure's size (round-off of an exact crossing)
+_CROSSING_RTOL = 1e-9
 
 
 def _f64(a: Any, shape_tail: tuple[int, ...], field: str) -> np.ndarray:
@@ -116,12 +124,15 @@ class MemberPairs:
         radius: (m,) capsule radii, m (bars: ``bar_radius``; strings: ``string_radius``).
         n_bars: how many of the members are bars.
         n_nodes: the structure's node count (a shape N must have as many columns).
+        exempt: (e,) int64 sorted keys i * m + j (i < j) of the pairs left unmeasured: the design's own
+            crossings (see :data:`DESIGN_CROSSINGS`); empty when none.
     """
 
     ends: np.ndarray
     radius: np.ndarray
     n_bars: int
     n_nodes: int
+    exempt: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def count(self) -> int:
@@ -141,17 +152,72 @@ class MemberPairs:
         i, j = np.triu_indices(m, 1)
         a, b = self.ends[i], self.ends[j]
         apart = ((a[:, 0] != b[:, 0]) & (a[:, 0] != b[:, 1]) & (a[:, 1] != b[:, 0]) & (a[:, 1] != b[:, 1]))
+        apart &= ~np.isin(i * m + j, self.exempt)
         return np.stack([i[apart], j[apart]], axis=1).astype(np.int64)
 
+    def exempt_pairs(self) -> np.ndarray:
+        """(e, 2) the exempt pairs (i < j): the design's own crossings."""
+        return np.stack([self.exempt // self.count, self.exempt % self.count], axis=1).astype(np.int64)
 
-def member_pairs(structure: Structure, string_radius: float = 0.0) -> MemberPairs:
+
+def member_pairs(structure: Structure, string_radius: float = 0.0,
+                 design_crossings: str = "exempt") -> MemberPairs:
     """The members of ``structure`` as capsules (bars of ``structure.bar_radius``, strings of
-    ``string_radius``, m, default 0) for :func:`clearance` and :func:`run_clearance`."""
+    ``string_radius``, m, default 0) for :func:`clearance` and :func:`run_clearance`. ``design_crossings``:
+    "exempt" leaves out the pairs that touch or cross in the reference shape ``structure.N`` (members a
+    planar design crosses on purpose, built in layers), "count" measures every pair."""
     r = _finite(string_radius, "string_radius", minimum=0.0)
+    if design_crossings not in DESIGN_CROSSINGS:
+        raise StructureError(f"design_crossings: unknown {design_crossings!r} (expected one of "
+                             f"{', '.join(DESIGN_CROSSINGS)})")
     ends = np.ascontiguousarray(np.concatenate([structure.bars, structure.strings]).reshape(-1, 2), np.int64)
     radius = np.concatenate([np.asarray(structure.bar_radius, float), np.full(len(structure.strings), r)])
-    return MemberPairs(ends=ends, radius=np.ascontiguousarray(radius), n_bars=len(structure.bars),
-                       n_nodes=structure.n)
+    model = MemberPairs(ends=ends, radius=np.ascontiguousarray(radius), n_bars=len(structure.bars),
+                        n_nodes=structure.n)
+    if design_crossings == "count" or model.count < 2:
+        return model
+    N = _shape(structure.N, model, "structure.N")
+    size = float(np.ptp(N, axis=1).max(initial=0.0)) if N.size else 0.0
+    lines = dataclasses.replace(model, radius=np.zeros(model.count))  # crossing centre lines, not capsules
+    _, _, hp, _ = _measure(N, lines, _CROSSING_RTOL * max(size, 1e-300))
+    keys = np.unique(hp[:, 0] * model.count + hp[:, 1]).astype(np.int64)
+    return dataclasses.replace(model, exempt=np.ascontiguousarray(keys))
+
+
+@dataclasses.dataclass(frozen=True)
+class ClearanceSettings:
+    """How a run's clearance is measured: a scenario's ``"clearance"`` section.
+
+    Attributes:
+        string_radius: the strings' capsule radius, m (bars use their own ``radius``); default 0, a line.
+        margin: pairs closer than this are "close": recorded per frame, drawn red, listed, m (default 0:
+            the pairs in contact).
+        ground: the height z0 of a ground plane the members must clear too, m; None (default): no ground.
+        design_crossings: one of :data:`DESIGN_CROSSINGS` (default "exempt").
+    """
+
+    string_radius: float = 0.0
+    margin: float = 0.0
+    ground: float | None = None
+    design_crossings: str = "exempt"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "string_radius", _finite(self.string_radius, "clearance.string_radius", 0.0))
+        object.__setattr__(self, "margin", _finite(self.margin, "clearance.margin", 0.0))
+        if self.ground is not None:
+            object.__setattr__(self, "ground", _finite(self.ground, "clearance.ground"))
+        if self.design_crossings not in DESIGN_CROSSINGS:
+            raise StructureError(f"clearance.design_crossings: unknown {self.design_crossings!r} (expected one "
+                                 f"of {', '.join(DESIGN_CROSSINGS)})")
+
+    def pairs(self, structure: Structure) -> MemberPairs:
+        """``structure``'s :func:`member_pairs` under these settings (build once per structure)."""
+        return member_pairs(structure, self.string_radius, self.design_crossings)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The settings as a scenario's ``"clearance"`` section."""
+        return {"string_radius": self.string_radius, "margin": self.margin, "ground": self.ground,
+                "design_crossings": self.design_crossings}
 
 
 # ---------------------------------------------------------------------------------------------- one shape
@@ -253,8 +319,8 @@ def _measure(N: np.ndarray, model: MemberPairs, threshold: float,
     best_val = np.empty(3)
     hit_pair = np.empty((room, 2), np.int64)
     hit_val = np.empty((room, 3))
-    count = kernels.member_clearance(N, model.ends, model.radius, threshold, best_pair, best_val, hit_pair,
-                                     hit_val)
+    count = kernels.member_clearance(N, model.ends, model.radius, model.exempt, threshold, best_pair, best_val,
+                                     hit_pair, hit_val)
     if count > room:
         return _measure(N, model, threshold, room=count)
     return best_pair, best_val, hit_pair[:count], hit_val[:count]

@@ -31,6 +31,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy import sparse
 
+from .avoidance import Avoidance
 from .dynamics import Dynamics
 from .model import Structure, StructureError, node_ref, out_of_range
 from .strings import rest_lengths as string_rest_lengths
@@ -200,6 +201,8 @@ class ControlSpec:
     epsilon: the soft program's (and the fallback's) regularisation, (N/m)^-2 scaled.
     actuation: "gamma" (the strings deliver the commanded force densities) or "rest_length" (the commanded
         gamma is converted to rest lengths by inverting Eq. A.2 and the strings follow their elastic law).
+    avoidance: keep the members apart (:class:`~structures.avoidance.Avoidance`: barrier rows on the
+        clearance of pairs within a margin, Sec. 5.2.2), or None. Clearance wins over the objectives.
     """
 
     objectives: tuple[Objective, ...]
@@ -211,6 +214,7 @@ class ControlSpec:
     mode: str = "exact"
     epsilon: float = 1e-9
     actuation: str = "gamma"
+    avoidance: "Avoidance | None" = None
 
     def __post_init__(self) -> None:
         if not self.objectives:

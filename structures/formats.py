@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import limits
+from .collisions import ClearanceSettings
 from .fileio import atomic_write_text
 from .model import (
     DEFAULT_BAR_MASS,
@@ -48,7 +49,7 @@ __all__ = [
     "STRUCTURE_FORMAT", "SCENARIO_FORMAT", "INTEGRATORS", "Scenario",
     "structure_to_dict", "structure_from_dict", "structure_to_json", "save_structure", "load_structure",
     "scenario_to_dict", "scenario_from_dict", "save_scenario", "load_scenario", "load_any",
-    "build_preset", "atomic_write_text", "control_from_dict",
+    "build_preset", "atomic_write_text", "control_from_dict", "clearance_from_dict",
 ]
 
 STRUCTURE_FORMAT = "tensegrity-structure/1"
@@ -76,10 +77,12 @@ NODE_MASS_FIELDS = ("node", "mass")
 PRESET_FIELDS = ("preset", "params")
 SCENARIO_FIELDS = (
     "format", "name", "description", "structure", "initial_nodes", "initial_velocities", "gravity",
-    "external_forces", "duration", "dt", "integrator", "rtol", "atol", "output_dt", "control",
+    "external_forces", "duration", "dt", "integrator", "rtol", "atol", "output_dt", "control", "clearance",
 )
 CONTROL_FIELDS = ("objectives", "gains", "bounds", "cost", "gamma_ref", "feedforward", "mode", "epsilon",
-                  "actuation", "robust")
+                  "actuation", "robust", "avoidance")
+CLEARANCE_FIELDS = ("string_radius", "margin", "ground", "design_crossings")
+AVOIDANCE_FIELDS = ("d_min", "margin", "rate")
 ROBUST_FIELDS = ("twist_psi", "twist_weight", "axis_point", "axis_dir")
 OBJECTIVE_FIELDS = ("kind", "nodes", "axes", "target", "trajectory", "psi", "theta", "weight")
 GAIN_FIELDS = ("psi", "theta")
@@ -647,7 +650,35 @@ def _objective(e: Any, where: str, s: Structure, N0: np.ndarray, Nd0: np.ndarray
                                   weight=weight, field=where)
 
 
-def _parse_control(d: Any, s: Structure, N0: np.ndarray, Nd0: np.ndarray) -> "ControlSpec":
+def clearance_from_dict(d: Any, where: str = "clearance") -> ClearanceSettings:
+    """A scenario's ``"clearance"`` section (None: the defaults) as :class:`ClearanceSettings`:
+    ``string_radius`` m, ``margin`` m, ``ground`` (z0 m or null), ``design_crossings`` ("exempt"/"count")."""
+    if d is None:
+        return ClearanceSettings()
+    c = _object(d, where, CLEARANCE_FIELDS)
+    fields: dict[str, Any] = {}
+    for key in ("string_radius", "margin"):
+        if _opt(c, key) is not None:
+            fields[key] = _number(c[key], _sub(where, key))
+    if _opt(c, "ground") is not None:
+        fields["ground"] = _number(c["ground"], _sub(where, "ground"))
+    if _opt(c, "design_crossings") is not None:
+        fields["design_crossings"] = _string(c["design_crossings"], _sub(where, "design_crossings"))
+    return ClearanceSettings(**fields)
+
+
+def _avoidance(d: Any, clearance: ClearanceSettings) -> "Avoidance":
+    """``control.avoidance`` (an object of d_min, margin, rate; absent fields take the defaults)."""
+    from .avoidance import AVOIDANCE_DEFAULTS, Avoidance
+
+    a = _object(d, "control.avoidance", AVOIDANCE_FIELDS)
+    values = {key: _number(_opt(a, key, default), _sub("control.avoidance", key))
+              for key, default in AVOIDANCE_DEFAULTS.items()}
+    return Avoidance(clearance=clearance, **values)
+
+
+def _parse_control(d: Any, s: Structure, N0: np.ndarray, Nd0: np.ndarray,
+                   clearance: ClearanceSettings | None = None) -> "ControlSpec":
     from . import control
 
     c = _object(d, "control", CONTROL_FIELDS, 'an object like {"objectives": [...]}')
@@ -693,6 +724,8 @@ def _parse_control(d: Any, s: Structure, N0: np.ndarray, Nd0: np.ndarray) -> "Co
         if len(bad):
             _fail("control.actuation", f"strings[{bad[0]}] has no stiffness, so it cannot be driven through its "
                                        "rest length")
+    if _opt(c, "avoidance") is not None:
+        fields["avoidance"] = _avoidance(c["avoidance"], clearance or ClearanceSettings())
     spec = control.ControlSpec(objectives, gamma_min=lo, gamma_max=hi, gamma_ref=gamma_ref,
                                feedforward=feedforward, epsilon=epsilon, **fields)
     if c.get("robust") is not None:
@@ -710,19 +743,22 @@ def _parse_control(d: Any, s: Structure, N0: np.ndarray, Nd0: np.ndarray) -> "Co
 
 
 def control_from_dict(d: Any, structure: Structure, initial_nodes: np.ndarray | None = None,
-                      source: str = "<scenario>", initial_velocities: np.ndarray | None = None) -> "ControlSpec":
+                      source: str = "<scenario>", initial_velocities: np.ndarray | None = None,
+                      clearance: ClearanceSettings | None = None) -> "ControlSpec":
     """A scenario's ``"control"`` section as a :class:`~structures.control.ControlSpec`.
 
     ``initial_nodes`` (3, n) (default ``structure.N``) and ``initial_velocities`` (default at rest) are where
     the run starts: references that move (ramp, minjerk, profiles) start from the objective's coordinates
     there (``L N0 R`` for position objectives, ``L N0' R`` for velocity ones, 0 for acceleration ones).
     ``target`` lists one row per node of its selected axes, so Ybar = target^T is (j, h). ``"nodes": "free"``
-    means every free node. Raises StructureError ``"<source>: control.<field>: <message>"``.
+    means every free node. ``clearance``: the scenario's member capsules and ground, which
+    ``control.avoidance`` keeps clear (default :class:`ClearanceSettings`). Raises StructureError
+    ``"<source>: control.<field>: <message>"``.
     """
     N0 = np.asarray(structure.N if initial_nodes is None else initial_nodes, dtype=float)
     Nd0 = np.zeros_like(N0) if initial_velocities is None else np.asarray(initial_velocities, dtype=float)
     try:
-        return _parse_control(d, structure, N0, Nd0)
+        return _parse_control(d, structure, N0, Nd0, clearance)
     except StructureError as exc:
         raise _prefixed(source, exc) from None
 
@@ -759,6 +795,8 @@ class Scenario:
         name, description: free text.
         source: the file it came from (used in messages), or ``"<scenario>"``.
         structure_ref: where the structure came from: a path as written, ``"inline"`` or ``"preset NAME"``.
+        clearance: how the run's member clearance is measured (and what ``control.avoidance`` keeps clear):
+            the ``clearance`` section, :class:`~structures.collisions.ClearanceSettings`.
     """
 
     structure: Structure
@@ -778,6 +816,7 @@ class Scenario:
     description: str = ""
     source: str = "<scenario>"
     structure_ref: str = "inline"
+    clearance: ClearanceSettings = ClearanceSettings()
 
     def __post_init__(self) -> None:
         for f in ("initial_nodes", "initial_velocities", "gravity", "external_forces"):
@@ -794,7 +833,8 @@ class Scenario:
                 object.__setattr__(self, f, float(getattr(self, f)))
         if self.control is not None and self.control_spec is None:
             object.__setattr__(self, "control_spec", control_from_dict(
-                self.control, self.structure, self.start_nodes, self.source, self.initial_velocities))
+                self.control, self.structure, self.start_nodes, self.source, self.initial_velocities,
+                self.clearance))
 
     @property
     def output_step(self) -> float:
@@ -810,7 +850,7 @@ class Scenario:
         """A copy with some fields replaced, validated again. The control section is parsed again when the
         structure, the initial state or ``control`` change (unless ``control_spec`` is given too)."""
         if "control_spec" not in changes and (self.control is not None or changes.get("control") is not None) \
-                and changes.keys() & {"structure", "initial_nodes", "initial_velocities", "control"}:
+                and changes.keys() & {"structure", "initial_nodes", "initial_velocities", "control", "clearance"}:
             changes["control_spec"] = None
         return dataclasses.replace(self, **changes)
 
@@ -865,6 +905,8 @@ def _check_run(sc: Scenario) -> None:
             _fail("gravity", f"must be finite numbers, got {sc.gravity.tolist()}")
     _check_initial_state(sc)
     _raw(sc.control, "control")
+    if not isinstance(sc.clearance, ClearanceSettings):
+        _fail("clearance", f"expected ClearanceSettings, got {type(sc.clearance).__name__}")
     _string(sc.name, "name")
     _string(sc.description, "description")
 
@@ -968,6 +1010,7 @@ def scenario_from_dict(d: Any, base_dir: str | os.PathLike = ".", source: str = 
         integrator = obj.get("integrator")
         fields["integrator"] = DEFAULT_INTEGRATOR if integrator is None else _string(integrator, "integrator")
         fields["control"] = _raw(obj.get("control"), "control")
+        fields["clearance"] = clearance_from_dict(obj.get("clearance"))
         for key in ("name", "description"):
             fields[key] = "" if obj.get(key) is None else _string(obj[key], key)
     except StructureError as exc:
@@ -992,6 +1035,8 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
         d["output_dt"] = float(sc.output_dt)
     if sc.control is not None:
         d["control"] = _raw(sc.control, "control")
+    if sc.clearance != ClearanceSettings():
+        d["clearance"] = sc.clearance.to_dict()
     return d
 
 

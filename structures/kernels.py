@@ -593,13 +593,14 @@ def _line_gap(N, ends, i, j):
 
 
 @nb.njit(**_JIT)
-def member_clearance(N, ends, radius, threshold, best_pair, best_val, hit_pair, hit_val):
+def member_clearance(N, ends, radius, exempt, threshold, best_pair, best_val, hit_pair, hit_val):
     """Clearance of every pair of members that share no node, by sort-and-sweep on their axis-aligned boxes
     (each inflated by its radius) along x: a pair is measured exactly only when its boxes are closer than
     max(threshold, the least clearance found so far) on all three axes (the box gap is a lower bound of the
     clearance), so the cost grows about linearly with the member count for a spread-out structure.
 
-    N (3, n) m; ends (m, 2) int64 node indices; radius (m,) m; threshold m. Writes the least clearance's
+    N (3, n) m; ends (m, 2) int64 node indices; radius (m,) m; exempt (e,) int64 sorted keys i * m + j (i < j)
+    of pairs not to measure (the design's own crossings); threshold m. Writes the least clearance's
     pair (i < j) into best_pair (2,) (-1, -1 when no pair exists) and (s, t, clearance) into best_val (3,);
     every pair with clearance < threshold into hit_pair (cap, 2), hit_val (cap, 3) as far as they hold.
     Returns how many pairs are below the threshold (more than cap: call again with room for them)."""
@@ -636,11 +637,15 @@ def member_clearance(N, ends, radius, threshold, best_pair, best_val, hit_pair, 
                 continue
             if _line_gap(N, ends, i, j) - radius[i] - radius[j] >= reach:
                 continue  # the lines that carry them are that far apart already
+            i2, j2 = (j, i) if i > j else (i, j)
+            if len(exempt):
+                key = i2 * m + j2
+                k = np.searchsorted(exempt, key)
+                if k < len(exempt) and exempt[k] == key:
+                    continue
             s, t, c = _member_pair_clearance(N, ends, radius, i, j)
             if i > j:
-                i2, j2, s, t = j, i, t, s
-            else:
-                i2, j2 = i, j
+                s, t = t, s
             if c < threshold:
                 if count < cap:
                     hit_pair[count, 0] = i2

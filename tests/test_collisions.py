@@ -174,14 +174,38 @@ def test_the_least_clearance_of_members_far_apart():
     assert abs(r.pair[1] - r.pair[0]) == 1 and len(r.close_pairs) == 0
 
 
+def crossing_strings(x: float) -> tuple[Structure, np.ndarray]:
+    """Two strings in the plane z = 0, s1 (0,0)-(2,2) and s2 from (2,0) to (x,2), each tied to pinned nodes,
+    and a bar far away; with x = 0 they cross at (1, 1, 0). Returns the structure built at x = 3 (apart)
+    and the shape with s2's end at x."""
+    def nodes(x2: float) -> np.ndarray:
+        return np.array([[0, 0, 0], [2, 2, 0], [2, 0, 0], [x2, 2, 0], [5, 0, 0], [5, 2, 0]], float).T
+    return Structure.build(nodes(3.0), [[4, 5]], [[0, 1], [2, 3]], pinned=[0, 1, 2, 3]), nodes(x)
+
+
 def test_a_planar_crossing_is_contact():
-    # two strings crossing in the plane z = 0, each tied to its own bar far away: clearance 0 at (1, 1, 0)
-    s = Structure.build([[0, 0, 0], [2, 2, 0], [2, 0, 0], [0, 2, 0], [5, 0, 0], [5, 2, 0]], [[4, 5]],
-                        [[0, 1], [2, 3]], pinned=[0, 1, 2, 3])
-    r = clearance(s, s.N)
+    # built apart, then s2 swung across s1 in the plane: a crossing of centre lines is clearance 0
+    s, N = crossing_strings(0.0)
+    r = clearance(s, N)
     assert r.minimum == pytest.approx(0.0, abs=1e-15)
-    assert r.labels == ("s1", "s2")
+    assert r.labels == ("s1", "s2") and len(r.close_pairs) == 0  # 0 is not below the threshold 0
+    assert len(clearance(s, N, threshold=1e-9).close_pairs) == 1
     np.testing.assert_allclose(r.points, [[1, 1, 0], [1, 1, 0]], atol=1e-15)
+
+
+def test_the_designs_own_crossings_are_exempt_unless_counted():
+    """A pair that crosses in the reference shape (a planar design's layers) is left out by default and
+    measured with design_crossings="count"; pairs that do not cross there are always measured."""
+    _, N = crossing_strings(0.0)
+    crossed = Structure.build(N, [[4, 5]], [[0, 1], [2, 3]], pinned=[0, 1, 2, 3])  # built crossing
+    model = member_pairs(crossed)
+    assert model.exempt_pairs().tolist() == [[1, 2]]  # s1-s2 (members b1, s1, s2)
+    assert (1, 2) not in {tuple(p) for p in model.pair_array()}
+    assert clearance(crossed, N).labels != ("s1", "s2")  # exempt: the least is b1 to a string
+    counted = clearance(crossed, N, pairs=member_pairs(crossed, design_crossings="count"))
+    assert counted.minimum == 0.0 and counted.labels == ("s1", "s2")
+    with pytest.raises(StructureError, match="design_crossings: unknown 'layers'"):
+        member_pairs(crossed, design_crossings="layers")
 
 
 # ---------------------------------------------------------------------------------------------- a run

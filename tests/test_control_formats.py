@@ -268,7 +268,7 @@ ERRORS = [
      'control: expected an object like {"objectives": [...]}, got a list'),
     ("unknown control key", "tbar", ctl(gain=1),
      "unknown field 'gain' in control (known: objectives, gains, bounds, cost, gamma_ref, feedforward, mode, "
-     'epsilon, actuation, robust)'),
+     'epsilon, actuation, robust, avoidance)'),
     ("missing objectives", "tbar", {"cost": "l2"},
      "missing field 'objectives' in control"),
     ("empty objectives", "tbar", {"objectives": []},
