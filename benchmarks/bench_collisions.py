@@ -61,7 +61,8 @@ def row(name: str, s: Structure) -> None:
 
     def kernel():
         for N in frames:
-            collisions.kernels.member_clearance(N, model.ends, model.radius, THRESHOLD, bp, bv, hp, hv)
+            collisions.kernels.member_clearance(N, model.ends, model.radius, model.exempt, THRESHOLD, bp, bv, hp,
+                                                  hv)
 
     def public():
         for N in frames:

@@ -403,8 +403,8 @@ def run_clearance(structure: Structure, N_samples: Any, t: Any = None, threshold
         bp, bv, hp, hv = _measure(Ns[f], model, th)
         minimum[f], pair[f] = bv[2], bp
         frames.append(np.full(len(hp), f, np.int64))
-        close_pairs.append(hp)
-        close_c.append(hv[:, 2])
+        close_pairs.append(hp.copy())  # copies: views would keep each frame's whole hit buffer alive
+        close_c.append(hv[:, 2].copy())
     if ground is not None:
         gc, _ = _ground(Ns, model, _finite(ground, "ground"))  # (T, m)
         if gc.shape[1]:

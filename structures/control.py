@@ -27,11 +27,12 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import clarabel
+import daqp
 import numpy as np
 import scipy.linalg as sla
 from scipy import sparse
 
-from .avoidance import Avoidance
+from .avoidance import Avoidance, Barrier, barrier, near
 from .dynamics import Dynamics
 from .model import Structure, StructureError, node_ref, out_of_range
 from .strings import rest_lengths as string_rest_lengths
@@ -230,6 +231,9 @@ class ControlSpec:
             raise StructureError("control.gamma_ref: required by cost 'l2-ref'")
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
             raise StructureError(f"control.epsilon: must be positive, got {self.epsilon}")
+        if self.avoidance is not None and self.cost != "l2":
+            raise StructureError(f"control.avoidance: needs cost 'l2' (the barrier rows join Eq. 3.28's program), "
+                                 f"got cost '{self.cost}'")
 
     def bounds(self, alpha: int) -> tuple[np.ndarray, np.ndarray | None]:
         """(gamma_min (alpha,), gamma_max (alpha,) or None), validated."""
@@ -351,7 +355,8 @@ class ControlStep:
 
     gamma (alpha,) N/m; residual ||Gamma gamma - mu||_2 (m/s^2); status "solved", "fallback" (the
     constraints had no solution within the bounds: nearest achievable gamma) or "soft"; solver_status as
-    the solver reported it; assemble_ms, solve_ms wall times.
+    the solver reported it; assemble_ms, solve_ms wall times (solve_ms includes the barrier rows);
+    avoidance: what the clearance barrier did (None without avoidance or with no pair within the margin).
     """
 
     gamma: np.ndarray
@@ -362,6 +367,22 @@ class ControlStep:
     solve_ms: float
     Gamma: np.ndarray
     mu: np.ndarray
+    avoidance: "AvoidanceStep | None" = None
+
+
+@dataclasses.dataclass(frozen=True)
+class AvoidanceStep:
+    """What the clearance barrier did at one step (:class:`~structures.avoidance.Barrier` rows).
+
+    barrier: the rows; binding: (k,) bool, the rows the answer holds at equality (they shaped gamma);
+    yielded: the objectives were given up (in part) so that the clearance holds — "clearance wins";
+    lost: not even the clearance could be kept within the tension bounds (the answer ignores the rows).
+    """
+
+    barrier: Barrier
+    binding: np.ndarray
+    yielded: bool = False
+    lost: bool = False
 
 
 def _dense_csc(rows: int, cols: int, extra: Sequence[tuple[int, int, float]] = ()) -> sparse.csc_matrix:
@@ -566,6 +587,10 @@ class Controller:
         self._ref_times: np.ndarray | None = None  # references evaluated on the run's grid (precompute)
         self._ref_cache: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._y = np.zeros(0)  # the dual multiplier of the last solved step (warm start)
+        #: the members as capsules (built once) when the spec keeps them apart
+        self.member_pairs = None if spec.avoidance is None else spec.avoidance.clearance.pairs(s)
+        self._yielding = False  # the last step kept clear by giving up objectives (clearance won)
+        self._barrier_x = np.zeros(0)  # the barrier program's last answer (warm start)
         self._soft_x = np.zeros(0)  # the soft program's last answer (warm start)
         if spec.actuation == "rest_length":
             bad = np.flatnonzero(s.stiffness <= 0)
@@ -580,9 +605,11 @@ class Controller:
             return affine_map(self.ops, N, Nd, self.nodes, self._dims)
         return affine_map(self.ops, N, Nd, np.asarray(nodes))
 
-    def assemble(self, t: float, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Gamma (m, alpha) and mu (m,) of Eq. 3.27 at time t; rows node by node, axes within (Eq. 3.17)."""
-        am = self.affine(N, Nd)
+    def assemble(self, t: float, N: np.ndarray, Nd: np.ndarray,
+                 am: AffineMap | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Gamma (m, alpha) and mu (m,) of Eq. 3.27 at time t; rows node by node, axes within (Eq. 3.17).
+        ``am``: the affine map at (N, N') on the objectives' nodes when already made."""
+        am = self.affine(N, Nd) if am is None else am
         cols = self.columns(np.concatenate([am.a0[None], am.A]), N)  # a0 and every a_j in one gather
         return cols[:, 1:], self.desired(t, N, Nd) - cols[:, 0]
 
@@ -646,13 +673,36 @@ class Controller:
         return [lab for o in self.spec.objectives for lab in o.row_labels(self.structure.labels)]
 
     def step(self, t: float, N: np.ndarray, Nd: np.ndarray) -> ControlStep:
+        """The answer at time t and state (N, N'). With avoidance and pairs near, one affine map on the
+        objectives' and the pairs' nodes (all three axes) serves Gamma, mu and the barrier rows; the
+        barrier's time counts in assemble_ms, its programs in solve_ms."""
         t0 = time.perf_counter()
-        Gamma, mu = self.assemble(t, N, Nd)
-        t1 = time.perf_counter()
-        gamma, status, solver_status = self.solve(Gamma, mu)
+        close = None if self.member_pairs is None else near(self.member_pairs, self.spec.avoidance, N, Nd)
+        if close is None or not len(close.nodes):
+            self._yielding = False
+            Gamma, mu = self.assemble(t, N, Nd)
+            t1 = time.perf_counter()
+            gamma, status, solver_status = self.solve(Gamma, mu)
+            avoid = None
+        else:
+            union = np.union1d(self.nodes, close.nodes)
+            am = affine_map(self.ops, N, Nd, union)
+            obj, rows = np.searchsorted(union, self.nodes), np.searchsorted(union, close.nodes)
+            Gamma, mu = self.assemble(t, N, Nd, AffineMap(self.nodes, am.a0[:, obj], am.A[:, :, obj], am.lam0))
+            bar = barrier(self.member_pairs, self.spec.avoidance, N, Nd,
+                          lambda nodes: (am.a0[:, rows], am.A[:, :, rows]), close)
+            t1 = time.perf_counter()
+            gamma, status, solver_status, avoid = self._keep_clear(Gamma, mu, bar)
         t2 = time.perf_counter()
         res = float(np.linalg.norm(Gamma @ gamma - mu))
-        return ControlStep(gamma, res, status, solver_status, (t1 - t0) * 1e3, (t2 - t1) * 1e3, Gamma, mu)
+        return ControlStep(gamma, res, status, solver_status, (t1 - t0) * 1e3, (t2 - t1) * 1e3, Gamma, mu, avoid)
+
+    def barrier(self, N: np.ndarray, Nd: np.ndarray) -> Barrier:
+        """The clearance barrier rows at (N, N') (:func:`structures.avoidance.barrier`)."""
+        def accelerations(nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            am = affine_map(self.ops, N, Nd, nodes)
+            return am.a0, am.A
+        return barrier(self.member_pairs, self.spec.avoidance, N, Nd, accelerations)
 
     # -- the programs ----------------------------------------------------------------------------------
     def solve(self, Gamma: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, str, str]:
@@ -683,6 +733,102 @@ class Controller:
             return self._clip(g), "solved", st
         g, st2 = self._soft_solve(Gamma, mu)
         return g, "fallback", f"{st}; fallback {st2}"
+
+    # -- the clearance barrier (Sec. 5.2.2) ----------------------------------------------------------------
+    def _keep_clear(self, Gamma: np.ndarray, mu: np.ndarray,
+                    bar: Barrier) -> tuple[np.ndarray, str, str, AvoidanceStep]:
+        """The answer with the barrier rows G gamma >= g. Exact mode: Eq. 3.28 (semismooth Newton), kept
+        when it keeps the rows; else Eq. 3.28 with the rows (an active set over them); when objectives and
+        clearance cannot both hold — and in soft mode — the soft program with the rows as constraints:
+        clearance wins. While it wins (rows binding), the next steps go to the soft program at once (the
+        exact program failing first would cost a Newton solve that does not converge)."""
+        tol = self._barrier_tol(bar)
+        none = np.zeros(bar.rows, bool)
+        if self.spec.mode == "exact" and not self._yielding:
+            if len(self._y) != len(mu):
+                self._y = np.linalg.lstsq(Gamma @ Gamma.T, mu, rcond=1e-12)[0]
+            g, y, ok = projection_l2(Gamma, mu, self.lo, self.hi, self._y)
+            if ok:
+                self._y = y
+                g = self._clip(g)
+                if np.all(bar.slack(g) >= -tol):
+                    return g, "solved", "newton", AvoidanceStep(bar, none)
+                kept = self._exact_with_barrier(Gamma, mu, bar, g, tol)
+                if kept is not None:
+                    x, binding = kept
+                    return x, "solved", f"newton; barrier {int(binding.sum())} rows", AvoidanceStep(bar, binding)
+        elif self.spec.mode == "soft" and not self._yielding:
+            g, st = self._soft_solve(Gamma, mu)
+            if np.all(bar.slack(g) >= -tol):
+                return g, "soft", st, AvoidanceStep(bar, none)
+        kind = "soft" if self.spec.mode == "soft" else "fallback"
+        x, st = self._soft_with_barrier(Gamma, mu, bar)
+        if x is None:  # the rows conflict with the tension bounds: the clearance cannot be kept
+            self._yielding = False
+            g, status, st2 = self.solve(Gamma, mu)
+            return g, status, f"{st2}; barrier infeasible ({st})", AvoidanceStep(bar, none, lost=True)
+        binding = bar.slack(x) <= tol
+        self._yielding = bool(binding.any())
+        return x, kind, f"barrier {st}", AvoidanceStep(bar, binding, yielded=self._yielding)
+
+    def _barrier_tol(self, bar: Barrier) -> float:
+        """m/s^2: how far a row may fall short and still count as kept (round-off of G gamma)."""
+        return 1e-9 * max(1.0, float(np.abs(bar.g).max(initial=0.0)))
+
+    def _exact_with_barrier(self, Gamma: np.ndarray, mu: np.ndarray, bar: Barrier, plain: np.ndarray,
+                            tol: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """min ||gamma|| s.t. Gamma gamma = mu, G gamma >= g, bounds (Eq. 3.28 with the barrier rows), by an
+        active set over the rows: the rows held at equality join Gamma in the semismooth Newton solve
+        (:func:`projection_l2`), whose multipliers of the held rows must be >= 0 (x = clip(Gamma^T y +
+        G_A^T z), z >= 0), while the rows left out must hold. Returns (gamma, binding rows) or None when the
+        equalities and the rows have no common solution within the bounds (or the set does not settle)."""
+        m = len(mu)
+        held = bar.slack(plain) < -tol  # start from the rows the plain answer breaks
+        y = np.concatenate([self._y, np.zeros(int(held.sum()))]) if len(self._y) == m else None
+        for _ in range(2 * bar.rows + 4):
+            C = np.vstack([Gamma, bar.G[held]])
+            d = np.concatenate([mu, bar.g[held]])
+            if y is None or len(y) != len(d):
+                y = np.linalg.lstsq(C @ C.T, d, rcond=1e-12)[0]
+            x, y, ok = projection_l2(C, d, self.lo, self.hi, y)
+            if not ok:
+                return None
+            z = y[m:]
+            slack = bar.slack(x)
+            idx = np.flatnonzero(held)
+            if len(z) and z.min() < -tol:  # a held row pulls the wrong way: let it go
+                held[idx[int(np.argmin(z))]] = False
+                y = np.delete(y, m + int(np.argmin(z)))
+                continue
+            short = np.flatnonzero(~held & (slack < -tol))
+            if len(short):
+                k = short[int(np.argmin(slack[short]))]
+                held[k] = True
+                pos = m + int(np.searchsorted(idx, k))
+                y = np.insert(y, pos, 0.0)
+                continue
+            return self._clip(x), held
+        return None
+
+    def _soft_with_barrier(self, Gamma: np.ndarray, mu: np.ndarray,
+                           bar: Barrier) -> tuple[np.ndarray | None, str]:
+        """min sum w (Gamma gamma - mu)^2 + eps ||gamma||^2 s.t. G gamma >= g and the bounds: the objectives
+        as well as the clearance allows, by DAQP (a dual active-set method for small dense strictly convex
+        programs). None when the program has no solution (the rows conflict with the bounds)."""
+        eps = self.spec.epsilon * max(1.0, float(np.abs(Gamma).max()) ** 2)
+        w = self.weights[:, None]
+        H = 2.0 * (Gamma.T @ (w * Gamma) + eps * np.eye(Gamma.shape[1]))
+        f = -2.0 * Gamma.T @ (self.weights * mu)
+        hi = np.full(len(self.lo), 1e30) if self.hi is None else self.hi
+        upper = np.concatenate([hi, np.full(bar.rows, 1e30)])  # bounds first (DAQP's simple bounds), then rows
+        lower = np.concatenate([self.lo, bar.g])
+        warm = {"primal_start": self._barrier_x} if len(self._barrier_x) == len(self.lo) else {}
+        x, _, flag, _ = daqp.solve(H, f, np.ascontiguousarray(bar.G), upper, lower,
+                                   primal_tol=self._barrier_tol(bar) * 1e-2, **warm)
+        if flag != 1 or not np.all(np.isfinite(x)):
+            return None, f"daqp exit {flag}"
+        self._barrier_x = np.asarray(x, dtype=float)  # the next step's warm start (its active set)
+        return self._clip(self._barrier_x), "daqp"
 
     def _clip(self, g: np.ndarray) -> np.ndarray:
         g = np.maximum(g, self.lo)

@@ -861,7 +861,7 @@ class Scenario:
             "duration": self.duration, "dt": self.dt, "initial_nodes": self.initial_nodes,
             "initial_velocities": self.initial_velocities, "gravity": self.gravity, "W": self.external_forces,
             "integrator": self.integrator, "rtol": self.rtol, "atol": self.atol, "output_dt": self.output_step,
-            "control": self.control_spec,
+            "control": self.control_spec, "clearance": self.clearance,
         }
 
 

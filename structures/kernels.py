@@ -662,3 +662,74 @@ def member_clearance(N, ends, radius, exempt, threshold, best_pair, best_val, hi
                 best_val[1] = t
                 best_val[2] = c
     return count
+
+
+@nb.njit(**_JIT)
+def pair_motion(N, Nd, ends, pairs, st, out):
+    """How the clearance of member pairs moves (``structures.avoidance``): for pair k (members pairs[k]
+    of ``ends``, closest points at parameters st[k] = (s, t)), with w = P(s) - Q(t), D = |w|, n = w / D,
+    writes out[k] = (D, n_x, n_y, n_z, d' = n . w', c) where c is the part of d'' that does not depend on
+    the accelerations: (|w'|^2 - (n . w')^2) / D less the closest points' own motion f_tauF^T (f_FF)^-1
+    f_Ftau over the parameters strictly inside (0, 1) (the module doc of ``structures.avoidance``).
+    D = 0 (crossing centre lines) writes n = 0, d' = 0, c = 0."""
+    for k in range(pairs.shape[0]):
+        a0, a1 = ends[pairs[k, 0], 0], ends[pairs[k, 0], 1]
+        b0, b1 = ends[pairs[k, 1], 0], ends[pairs[k, 1], 1]
+        s, t = st[k, 0], st[k, 1]
+        u = np.empty(3)
+        v = np.empty(3)
+        ud = np.empty(3)
+        vd = np.empty(3)
+        w = np.empty(3)
+        wd = np.empty(3)
+        for d in range(3):
+            u[d] = N[d, a1] - N[d, a0]
+            v[d] = N[d, b1] - N[d, b0]
+            ud[d] = Nd[d, a1] - Nd[d, a0]
+            vd[d] = Nd[d, b1] - Nd[d, b0]
+            w[d] = N[d, a0] + s * u[d] - N[d, b0] - t * v[d]
+            wd[d] = Nd[d, a0] + s * ud[d] - Nd[d, b0] - t * vd[d]
+        D = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+        out[k, 0] = D
+        if not D > 0.0:
+            for c in range(1, 6):
+                out[k, c] = 0.0
+            continue
+        nu = nv = nw = uu = vv = uv = uw = vw = ww = nud = nvd = 0.0
+        for d in range(3):
+            n = w[d] / D
+            out[k, 1 + d] = n
+            nu += n * u[d]
+            nv += n * v[d]
+            nw += n * wd[d]
+            nud += n * ud[d]
+            nvd += n * vd[d]
+            uu += u[d] * u[d]
+            vv += v[d] * v[d]
+            uv += u[d] * v[d]
+            uw += u[d] * wd[d]
+            vw += v[d] * wd[d]
+            ww += wd[d] * wd[d]
+        out[k, 4] = nw
+        Hss = (uu - nu * nu) / D
+        Htt = (vv - nv * nv) / D
+        Hst = (-uv + nu * nv) / D
+        fs = nud + (uw - nu * nw) / D
+        ft = -nvd - (vw - nv * nw) / D
+        free_s = s > 1e-9 and s < 1.0 - 1e-9 and uu > 0.0
+        free_t = t > 1e-9 and t < 1.0 - 1e-9 and vv > 0.0
+        corr = 0.0
+        if free_s and free_t:
+            det = Hss * Htt - Hst * Hst
+            if det > 1e-10 * max(Hss * Htt, 1e-300):
+                corr = (Htt * fs * fs - 2.0 * Hst * fs * ft + Hss * ft * ft) / det
+            else:  # parallel: the pseudo-inverse of the (rank <= 1) 2 x 2 system
+                tr = Hss + Htt
+                if tr > 0.0:
+                    proj = (Hss * fs + Hst * ft) * fs + (Hst * fs + Htt * ft) * ft  # f^T H f
+                    corr = proj / (tr * tr)  # H = tr e e^T: f^T H^+ f = (e.f)^2 / tr = f^T H f / tr^2
+        elif free_s and Hss > 0.0:
+            corr = fs * fs / Hss
+        elif free_t and Htt > 0.0:
+            corr = ft * ft / Htt
+        out[k, 5] = (ww - nw * nw) / D - corr

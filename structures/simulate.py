@@ -22,6 +22,7 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from . import limits, strings
+from .collisions import ClearanceSettings, RunClearance, member_label, run_clearance
 from .dynamics import Dynamics
 from .fileio import atomic_write, json_default
 from .formats import INTEGRATORS  # one list of the integrators, the scenario format's
@@ -29,7 +30,7 @@ from .integrate import StepResult, dop853, project_state, rk4
 from .model import Structure, StructureError, node_ref
 
 if TYPE_CHECKING:
-    from .control import ControlSpec, Controller
+    from .control import ControlSpec, ControlStep, Controller
 
 __all__ = ["Trajectory", "simulate", "INTEGRATORS", "LiveRun", "Pull"]
 
@@ -48,6 +49,8 @@ class Trajectory:
         bar_error (T,) largest | |b_i| - l_i |, m; energy (T,) kinetic + potential, J;
         kinetic (T,) J; momentum (T, 3) kg m/s; angular_momentum (T, 3) kg m^2/s (about the origin).
     status: "ok" or "diverged: <why>" (the arrays then stop at the last good sample).
+    extra: further arrays by name: a closed loop's (``residual`` ...), a push's, the members' clearance
+        (:meth:`record_clearance`) and the controller's barrier record (see :data:`_EVENT_ARRAYS`).
     """
 
     structure: Structure
@@ -71,6 +74,8 @@ class Trajectory:
     warnings: list[str] = dataclasses.field(default_factory=list)
     extra: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
     gravity: np.ndarray | None = None  # (3,) m/s^2 the run had, None for none (summary.json: gravity_m_s2)
+    #: how the clearance arrays of ``extra`` were measured (:meth:`record_clearance`); None: not measured
+    clearance: ClearanceSettings | None = None
 
     @property
     def ok(self) -> bool:
@@ -87,6 +92,31 @@ class Trajectory:
         if not p or len(self.t) == 0:
             return 0.0
         return float(np.linalg.norm(self.N[:, :, p] - self.structure.N[None, :, p], axis=1).max())
+
+    def record_clearance(self, settings: ClearanceSettings | None = None) -> None:
+        """Measure the member clearance of every stored sample (:func:`structures.collisions.run_clearance`
+        with ``settings``, a scenario's ``clearance`` section; None: the defaults): the pairs closer than
+        ``settings.margin`` are recorded, and the arrays (``clearance_min`` m, ``clearance_pair``,
+        ``clearance_close_frame``, ``clearance_close_pair``, ``clearance_close`` m) go into :attr:`extra`.
+        One implementation for :func:`simulate` and :meth:`LiveRun.trajectory` (the studio's runs)."""
+        settings = ClearanceSettings() if settings is None else settings
+        rc = run_clearance(self.structure, self.N, self.t, threshold=settings.margin, ground=settings.ground,
+                           pairs=settings.pairs(self.structure))
+        self.extra.update(rc.arrays())
+        self.clearance = settings
+
+    def run_clearance(self) -> RunClearance:
+        """The run's clearance per sample: the recorded arrays (:meth:`record_clearance`), or, for a run
+        that has none (a run folder from before they were recorded), measured now with the default settings
+        (not stored)."""
+        if "clearance_min" not in self.extra:
+            return run_clearance(self.structure, self.N, self.t, pairs=ClearanceSettings().pairs(self.structure))
+        e = self.extra
+        return RunClearance(t=self.t, minimum=e["clearance_min"], pair=e["clearance_pair"],
+                            close_frame=e["clearance_close_frame"], close_pair=e["clearance_close_pair"],
+                            close_clearance=e["clearance_close"],
+                            threshold=self.clearance.margin if self.clearance is not None else 0.0,
+                            n_bars=self.structure.beta)
 
     def summary(self) -> dict[str, Any]:
         """Counts, status and quality figures (what summary.json holds), sealed with the SHA-256 of the
@@ -121,6 +151,7 @@ class Trajectory:
             "wall_time_s": self.wall_time_s,
             "realtime_factor": simulated / self.wall_time_s if self.wall_time_s > 0 else None,
             "warnings": list(self.warnings),
+            **_clearance_summary(self),
             "structure_sha256": structure_sha256(s),
             "arrays_sha256": arrays_sha256(self.arrays()),
         }
@@ -164,7 +195,7 @@ class Trajectory:
         node data must be finite and t increasing, and the arrays and structure.json must be the ones the
         summary's seal records. Every failure is a one-line StructureError naming the file and the fault.
         """
-        from .formats import structure_from_dict
+        from .formats import clearance_from_dict, structure_from_dict
 
         d = Path(directory)
         for name in ("trajectory.npz", "structure.json", "summary.json"):
@@ -191,6 +222,11 @@ class Trajectory:
         traj.steps, traj.evaluations = summary["steps"], summary["evaluations"]
         traj.warnings = list(summary["warnings"])
         traj.gravity = summary.get("gravity_m_s2")  # checked by _read_run_summary; absent in older runs
+        if "clearance" in summary and "clearance_min" in traj.extra:  # both absent in older runs
+            try:
+                traj.clearance = clearance_from_dict(summary["clearance"]["settings"], "clearance.settings")
+            except StructureError as exc:
+                raise StructureError(f"{d / 'summary.json'}: {exc}") from None
         return traj
 
 
@@ -212,6 +248,58 @@ def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
+#: at most this many pairs are listed by name in summary.json's clearance and avoidance objects (the counts
+#: are whole)
+_MAX_LISTED_PAIRS = 20
+
+
+def _pair_text(i: int, j: int, n_bars: int) -> str:
+    """A member pair as a person reads it: "b3-s7", "s2-ground"."""
+    return f"{member_label(int(i), n_bars)}-{member_label(int(j), n_bars)}"
+
+
+def _clearance_summary(traj: Trajectory) -> dict[str, Any]:
+    """summary.json's "clearance" object (the run's :meth:`RunClearance.summary`, the settings, the design
+    crossings left unmeasured) and, when the controller kept pairs apart, its "avoidance" object; {} for a
+    run whose clearance was not recorded."""
+    if traj.clearance is None or "clearance_min" not in traj.extra:
+        return {}
+    s, settings = traj.structure, traj.clearance
+    exempt = settings.pairs(s).exempt_pairs()
+    out: dict[str, Any] = {"clearance": {
+        **traj.run_clearance().summary(), "settings": settings.to_dict(),
+        "design_crossings_exempt": int(len(exempt)),
+        "exempt_pairs": [_pair_text(i, j, s.beta) for i, j in exempt[:_MAX_LISTED_PAIRS]]}}
+    if "avoidance_rows" in traj.extra:
+        out["avoidance"] = _avoidance_summary(traj.extra, traj.t, s.beta)
+    return out
+
+
+def _avoidance_summary(e: dict[str, np.ndarray], t: np.ndarray, n_bars: int) -> dict[str, Any]:
+    """What the controller's barrier rows did (structures.avoidance's arrays, per stored sample): samples
+    with a row, with a binding row, with the objectives given up so that clearance holds ("clearance
+    wins"), where not even clearance could be kept within the tension bounds ("lost"), the least barrier
+    value h = clearance - d_min (m), and per constrained pair (most samples first, :data:`_MAX_LISTED_PAIRS`
+    of them) the first and last time it had a row, s, and in how many samples it had one and was binding."""
+    frame, pair, bound = e["avoidance_frame"], e["avoidance_pair"], e["avoidance_bound"].astype(bool)
+    keys, inverse = np.unique(pair, axis=0, return_inverse=True)
+    inverse = np.reshape(inverse, -1)
+    pairs = []
+    for k, (i, j) in enumerate(keys):
+        rows = inverse == k
+        pairs.append({"pair": _pair_text(i, j, n_bars), "first_t": float(t[frame[rows].min()]),
+                      "last_t": float(t[frame[rows].max()]), "samples": int(len(np.unique(frame[rows]))),
+                      "binding": int(len(np.unique(frame[rows & bound])))})
+    pairs.sort(key=lambda p: (-p["samples"], p["first_t"]))
+    h = e["avoidance_h"]
+    return {"samples_with_rows": int((e["avoidance_rows"] > 0).sum()),
+            "samples_binding": int((e["avoidance_binding"] > 0).sum()),
+            "samples_yielded": int(np.count_nonzero(e["avoidance_yielded"])),
+            "samples_lost": int(np.count_nonzero(e["avoidance_lost"])),
+            "least_h_m": float(h.min()) if len(h) else None, "pairs_total": int(len(keys)),
+            "pairs": pairs[:_MAX_LISTED_PAIRS]}
+
+
 #: The arrays of trajectory.npz: name -> (shape over T samples, n nodes and alpha strings; what the values
 #: may be: "finite", "nan" (finite or NaN: no target), "status" (control_status codes 0, 1, 2)).
 _CORE_ARRAYS: dict[str, tuple[tuple[str | int, ...], str]] = {
@@ -227,6 +315,67 @@ _CLOSED_LOOP_ARRAYS: dict[str, tuple[tuple[str | int, ...], str]] = {
 }
 #: a run pushed in the studio (LiveRun.set_pull) also holds the push held from each sample on, N
 _PUSH_ARRAYS: dict[str, tuple[tuple[str | int, ...], str]] = {"push_force": (("T", 3, "n"), "finite")}
+#: Groups of arrays a run holds all or none of, with per-event rows ("h": as many as the group's events):
+#: the members' clearance per sample (Trajectory.record_clearance; structures.collisions.RunClearance) and
+#: the controller's barrier rows (structures.avoidance). Values: "clearance" (m: finite, or +inf when no
+#: pair can touch), "member" (whole numbers from -1, the ground or none, to m - 1: members numbered bars
+#: first, then strings), "sample" (a sample index, 0 to T - 1), "count" (whole number >= 0), "flag" (bool),
+#: "finite" (m).
+_EVENT_ARRAYS: dict[str, dict[str, tuple[tuple[str | int, ...], str]]] = {
+    "clearance": {"clearance_min": (("T",), "clearance"), "clearance_pair": (("T", 2), "member"),
+                  "clearance_close_frame": (("h",), "sample"), "clearance_close_pair": (("h", 2), "member"),
+                  "clearance_close": (("h",), "finite")},
+    "avoidance": {"avoidance_rows": (("T",), "count"), "avoidance_binding": (("T",), "count"),
+                  "avoidance_yielded": (("T",), "flag"), "avoidance_lost": (("T",), "flag"),
+                  "avoidance_frame": (("h",), "sample"),
+                  "avoidance_pair": (("h", 2), "member"), "avoidance_h": (("h",), "finite"),
+                  "avoidance_bound": (("h",), "flag")},
+}
+#: every array a run may hold
+_RUN_ARRAYS = [*_CORE_ARRAYS, *_CLOSED_LOOP_ARRAYS, *_PUSH_ARRAYS, *(k for g in _EVENT_ARRAYS.values() for k in g)]
+
+
+def _check_event_arrays(arrays: dict[str, np.ndarray], s: Structure, T: int, label: str) -> None:
+    """Each group of :data:`_EVENT_ARRAYS` in ``arrays`` whole, of shapes fitting T samples and the
+    members of ``s``, with values of their kind; a one-line StructureError naming the array otherwise."""
+    m = s.beta + s.alpha
+    for group, spec in _EVENT_ARRAYS.items():
+        present = [k for k in spec if k in arrays]
+        if not present:
+            continue
+        if len(present) != len(spec):
+            absent = [k for k in spec if k not in arrays]
+            raise StructureError(f"{label}: {group} arrays incomplete (no {', '.join(absent)})")
+        events = [arrays[k] for k, (dims, _) in spec.items() if dims[0] == "h"]
+        h = len(events[0]) if events[0].ndim else -1
+        for name, (dims, values) in spec.items():
+            a = arrays[name]
+            shape = tuple({"T": T, "h": h}.get(x, x) for x in dims)
+            if a.shape != shape:
+                raise StructureError(f"{label}: {name}: shape {a.shape} does not fit {T} samples and {h} "
+                                     f"{group} records: expected {shape}")
+            why = _event_values(a, values, T, m)
+            if why:
+                raise StructureError(f"{label}: {name}: {why}")
+
+
+def _event_values(a: np.ndarray, kind: str, T: int, m: int) -> str | None:
+    """Why the values of ``a`` are not of ``kind`` (see :data:`_EVENT_ARRAYS`), or None when they are."""
+    if kind == "flag":
+        return None if a.dtype == bool else f"expected true/false flags, got {a.dtype}"
+    if kind in ("clearance", "finite"):
+        if a.dtype.kind != "f":
+            return f"expected floating-point numbers (m), got {a.dtype}"
+        bad = np.isnan(a) | (a == -np.inf) | ((a == np.inf) if kind == "finite" else False)
+        return "holds NaN or infinite values; expected finite numbers (m)" if bad.any() else None
+    if a.dtype.kind not in "iu":
+        return f"expected whole numbers, got {a.dtype}"
+    lo, hi = {"member": (-1, m - 1), "sample": (0, T - 1), "count": (0, 2**62)}[kind]
+    if a.size and (a.min() < lo or a.max() > hi):
+        what = {"member": f"member indices -1 (ground or none) to {m - 1}", "sample": f"sample indices 0 to {T - 1}",
+                "count": "counts >= 0"}[kind]
+        return f"holds {int(a.min()) if a.min() < lo else int(a.max())}; expected {what}"
+    return None
 
 
 def _check_run_arrays(arrays: dict[str, np.ndarray], s: Structure, label: str) -> int:
@@ -236,10 +385,9 @@ def _check_run_arrays(arrays: dict[str, np.ndarray], s: Structure, label: str) -
     missing = [k for k in _CORE_ARRAYS if k not in arrays]
     if missing:
         raise StructureError(f"{label}: missing arrays {', '.join(missing)}")
-    unknown = [k for k in arrays if k not in {**_CORE_ARRAYS, **_CLOSED_LOOP_ARRAYS, **_PUSH_ARRAYS}]
+    unknown = [k for k in arrays if k not in _RUN_ARRAYS]
     if unknown:
-        raise StructureError(f"{label}: unexpected array {unknown[0]!r} (a run holds "
-                             f"{', '.join([*_CORE_ARRAYS, *_CLOSED_LOOP_ARRAYS, *_PUSH_ARRAYS])})")
+        raise StructureError(f"{label}: unexpected array {unknown[0]!r} (a run holds {', '.join(_RUN_ARRAYS)})")
     loop = [k for k in _CLOSED_LOOP_ARRAYS if k in arrays]
     if loop and len(loop) != len(_CLOSED_LOOP_ARRAYS):
         absent = [k for k in _CLOSED_LOOP_ARRAYS if k not in arrays]
@@ -275,6 +423,7 @@ def _check_run_arrays(arrays: dict[str, np.ndarray], s: Structure, label: str) -
     if (step <= 0).any():
         k = int(np.argmax(step <= 0)) + 1
         raise StructureError(f"{label}: t[{k}] = {t[k]:.17g} s does not come after t[{k - 1}] = {t[k - 1]:.17g} s")
+    _check_event_arrays(arrays, s, T, label)
     return T
 
 
@@ -292,6 +441,49 @@ _SUMMARY_FIELDS = {
 #: figures summary.json may hold that load does not use, type-checked all the same
 _SUMMARY_FIGURES = ("simulated_s", "max_bar_length_error_m", "max_pin_error_m",
                     "energy_initial_J", "energy_drift_J", "energy_drift_relative", "energy_change_J")
+
+
+#: summary.json's "clearance" and "avoidance" objects (Trajectory.summary; optional: older runs have none):
+#: field -> kind as :data:`_SUMMARY_FIELDS`, a kind ending in "?" may be null; "pair" is two labels,
+#: "object" and "objects" are checked where they are read
+_SUMMARY_SECTIONS: dict[str, dict[str, str]] = {
+    "clearance": {"threshold_m": "seconds", "min_clearance_m": "number?", "min_clearance_t": "number?",
+                  "min_clearance_pair": "pair?", "first_contact_t": "number?", "first_contact_pair": "pair?",
+                  "deepest_penetration_m": "seconds", "deepest_penetration_t": "number?",
+                  "deepest_penetration_pair": "pair?", "contact_frames": "count", "settings": "object",
+                  "design_crossings_exempt": "count", "exempt_pairs": "texts"},
+    "avoidance": {"samples_with_rows": "count", "samples_binding": "count", "samples_yielded": "count",
+                  "samples_lost": "count", "least_h_m": "number?", "pairs_total": "count", "pairs": "objects"},
+}
+_AVOIDANCE_PAIR_FIELDS = {"pair": "text", "first_t": "number", "last_t": "number", "samples": "count",
+                          "binding": "count"}
+
+
+def _check_section(section: dict[str, Any], fields: dict[str, str], where: str) -> None:
+    """Every field of ``fields`` in ``section`` (when the section is not empty) of its kind; a one-line
+    StructureError naming ``where`` and the field otherwise."""
+    if not section:
+        return
+    if not isinstance(section, dict):
+        raise StructureError(f"{where}: expected an object, got {_short(section)}")
+    for key, kind in fields.items():
+        if key not in section:
+            raise StructureError(f"{where}.{key}: missing")
+        value = section[key]
+        if kind.endswith("?") and value is None:
+            continue
+        kind = kind.rstrip("?")
+        if kind == "pair":
+            ok = isinstance(value, list) and len(value) == 2 and all(isinstance(v, str) for v in value)
+            why = None if ok else "expected two member labels"
+        elif kind in ("object", "objects"):
+            ok = isinstance(value, dict) if kind == "object" else (
+                isinstance(value, list) and all(isinstance(v, dict) for v in value))
+            why = None if ok else f"expected {'an object' if kind == 'object' else 'a list of objects'}"
+        else:
+            why = _summary_value(value, kind)
+        if why:
+            raise StructureError(f"{where}.{key}: {why}, got {_short(value)}")
 
 
 def _summary_value(value: Any, kind: str) -> str | None:
@@ -333,9 +525,13 @@ def _read_run_summary(path: Path) -> dict[str, Any]:
         why = _summary_value(summary[key], "number") if key in summary else None
         if why:
             raise StructureError(f"{label}: {key}: {why}, got {_short(summary[key])}")
-    for key in ("structure", "control"):
+    for key in ("structure", "control", "clearance", "avoidance"):
         if key in summary and not isinstance(summary[key], dict):
             raise StructureError(f"{label}: {key}: expected an object, got {_short(summary[key])}")
+    for key, fields in _SUMMARY_SECTIONS.items():
+        _check_section(summary.get(key, {}), fields, f"{label}: {key}")
+    for k, p in enumerate(summary.get("avoidance", {}).get("pairs", [])):
+        _check_section(p, _AVOIDANCE_PAIR_FIELDS, f"{label}: avoidance.pairs[{k}]")
     g = summary.get("gravity_m_s2")
     if g is not None:
         if not (isinstance(g, list) and len(g) == 3 and all(_summary_value(v, "number") is None for v in g)):
@@ -403,7 +599,7 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
              gravity: np.ndarray | None = None, W: np.ndarray | None = None, integrator: str = "rk4",
              rtol: float = 1e-10, atol: float = 1e-12, output_dt: float | None = None,
              progress: Callable[[float, float], None] | None = None,
-             control: "ControlSpec | None" = None) -> Trajectory:
+             control: "ControlSpec | None" = None, clearance: ClearanceSettings | None = None) -> Trajectory:
     """Free response of ``structure`` (strings follow their elastic law, Eq. A.2), or with ``control`` the
     closed loop: every dt the controller solves Eq. 3.28 at the current state and its gamma is held over
     the RK4 step (zero-order hold), or converted to rest lengths (actuation "rest_length").
@@ -421,6 +617,8 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
             ``solve_ms``, ``assemble_ms``, ``control_status`` (0 solved, 1 fallback: infeasible, nearest
             achievable gamma; 2 soft), ``gamma_command``, ``rest_length_command`` (m) and ``reference``
             (T, 3, n): the position objectives' targets Ybar(t), NaN for coordinates no objective sets.
+        clearance: how the members' clearance is measured at every stored sample (a scenario's
+            ``clearance`` section; None: the defaults): see :meth:`Trajectory.record_clearance`.
     """
     s = structure
     if not (np.isfinite(duration) and duration > 0):
@@ -475,6 +673,7 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     traj.status, traj.integrator, traj.dt, traj.duration = res.status, integrator, dt, float(duration)
     traj.steps, traj.evaluations, traj.wall_time_s, traj.warnings = res.steps, res.evaluations, wall, warnings
     traj = _cut_at_overflow(traj)
+    traj.record_clearance(clearance)
     if progress is not None:
         progress(1.0, float(traj.t[-1]))
     return traj
@@ -506,10 +705,23 @@ def _cut_at_overflow(traj: Trajectory) -> Trajectory:
                              f"{float(np.abs(traj.N[0]).max()):.3g} m)")
     for f in ("t", "N", "Nd", "gamma", "tension", "bar_error", "energy", "kinetic", "momentum", "angular_momentum"):
         setattr(traj, f, getattr(traj, f)[:k])
-    traj.extra = {name: v[:k] for name, v in traj.extra.items()}
+    traj.extra = _cut_extra(traj.extra, k)
     if traj.status == "ok":
         traj.status = f"diverged: the energy overflowed at t = {t_cut:.6g} s"
     return traj
+
+
+def _cut_extra(extra: dict[str, np.ndarray], k: int) -> dict[str, np.ndarray]:
+    """``extra`` up to sample k (excluded): per-sample arrays cut at k, the per-event rows of a group of
+    :data:`_EVENT_ARRAYS` kept where their sample index is below k."""
+    out = {name: v[:k] for name, v in extra.items()}
+    for spec in _EVENT_ARRAYS.values():
+        flat = [name for name, (dims, _) in spec.items() if dims[0] == "h" and name in extra]
+        frame = next((extra[name] for name in flat if spec[name][1] == "sample"), None)
+        if frame is not None:
+            keep = frame < k
+            out.update({name: extra[name][keep] for name in flat})
+    return out
 
 
 def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.ndarray, dt: float,
@@ -605,6 +817,13 @@ class LiveRun:
         self.assemble_ms: list[float] = []
         self.control_status: list[int] = []
         self.reference: list[np.ndarray] = []
+        #: with avoidance, per sample: barrier rows, binding rows, yielded, lost, and (pairs, h, binding) rows
+        self.avoids = ctrl is not None and ctrl.member_pairs is not None
+        self.avoidance_rows: list[int] = []
+        self.avoidance_binding: list[int] = []
+        self.avoidance_yielded: list[bool] = []
+        self.avoidance_lost: list[bool] = []
+        self.avoidance_events: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._unrecorded: dict[str, Any] | None = None
         with _single_threaded_blas():
             self._pending = self._sample()  # the controller's answer for the current state
@@ -634,6 +853,8 @@ class LiveRun:
             "gamma": self.dyn.string_force_densities(N, Nd, rest_length=rho) if self.by_rest else cs.gamma,
             "reference": ctrl.reference_nodes(t), "residual": cs.residual, "solve_ms": cs.solve_ms,
             "assemble_ms": cs.assemble_ms, "control_status": self.CODES[cs.status]}
+        if self.avoids:
+            self._unrecorded.update(_avoidance_record(cs))
         if self.steps % self.keep_every == 0:
             self._record(t)
         return (None, rho) if self.by_rest else (cs.gamma, None)
@@ -754,18 +975,48 @@ class LiveRun:
                             zip(self.rest_length_command[:T], self.N_samples[:T], self.Nd_samples[:T],
                                 self.gamma_command[:T])]).reshape(T, s.alpha),
                        reference=np.array(self.reference[:T]).reshape(-1, 3, s.n))
+        if self.avoids:
+            out.update(self._avoidance_arrays(T))
         if self.push_steps:
             out["push_force"] = self._push_samples(T)
         return out
 
-    def trajectory(self) -> Trajectory:
-        """The run so far as a :class:`Trajectory` (derived figures included)."""
+    def _avoidance_arrays(self, T: int) -> dict[str, np.ndarray]:
+        """The avoidance record of the first T samples: per sample avoidance_rows, avoidance_binding (int32),
+        avoidance_yielded, avoidance_lost (bool); per barrier row avoidance_frame (h,), avoidance_pair
+        (h, 2) (members, bars first; GROUND for the ground), avoidance_h (h,) m, avoidance_bound (h,) bool."""
+        events = self.avoidance_events[:T]
+        frame = np.concatenate([np.full(len(e[1]), f, np.int64) for f, e in enumerate(events)] + [np.zeros(0, np.int64)])
+        cat = lambda i, empty: np.concatenate([e[i] for e in events] + [empty])
+        return {"avoidance_rows": np.array(self.avoidance_rows[:T], dtype=np.int32),
+                "avoidance_binding": np.array(self.avoidance_binding[:T], dtype=np.int32),
+                "avoidance_yielded": np.array(self.avoidance_yielded[:T], dtype=bool),
+                "avoidance_lost": np.array(self.avoidance_lost[:T], dtype=bool),
+                "avoidance_frame": frame, "avoidance_pair": cat(0, np.zeros((0, 2), np.int64)).reshape(-1, 2),
+                "avoidance_h": cat(1, np.zeros(0)), "avoidance_bound": cat(2, np.zeros(0, bool)).astype(bool)}
+
+    def trajectory(self, clearance: ClearanceSettings | None = None) -> Trajectory:
+        """The run so far as a :class:`Trajectory` (derived figures included; the members' clearance
+        measured with ``clearance``, a scenario's section, None: the defaults, as :func:`simulate` does)."""
         arr = self.arrays()
         traj = _trajectory(self.dyn, arr["t"], arr["N"], arr["Nd"], arr["gamma"])
         traj.extra = {k: v for k, v in arr.items() if k not in ("t", "N", "Nd", "gamma")}
         traj.status, traj.dt, traj.steps, traj.evaluations = self.status, self.dt, self.steps, 4 * self.steps
         traj.duration = self.steps * self.dt
+        traj.record_clearance(clearance)
         return traj
+
+
+def _avoidance_record(cs: "ControlStep") -> dict[str, Any]:
+    """One sample's avoidance entries (LiveRun's lists of the same names) from the controller's step."""
+    av = cs.avoidance
+    if av is None:
+        empty = (np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0, bool))
+        return {"avoidance_rows": 0, "avoidance_binding": 0, "avoidance_yielded": False, "avoidance_lost": False,
+                "avoidance_events": empty}
+    b = av.barrier
+    return {"avoidance_rows": b.rows, "avoidance_binding": int(av.binding.sum()), "avoidance_yielded": av.yielded,
+            "avoidance_lost": av.lost, "avoidance_events": (b.pairs, b.h, av.binding)}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -6,8 +6,8 @@ and keeps the machine code on disk (``cache=True``; in ``__pycache__`` or ``$NUM
 clone, or after ``kernels.py`` changed, the first run therefore compiles: about 6 s on two cores, against
 a fraction of a second to load. Every caller hands the kernels the same types (float64 and int64 arrays,
 C-contiguous and writable; ``strings.string_arrays``, ``Dynamics``), so each kernel compiles exactly once;
-:func:`warm_up` calls the four that Python calls — the RK4 loop, the projection, the accelerations and
-the string law — through the package's own paths on a tiny structure, so they compile for exactly those
+:func:`warm_up` calls the five that Python calls — the RK4 loop, the projection, the accelerations, the
+string law and the member clearance every run records — through the package's own paths on a tiny structure, so they compile for exactly those
 types and a later run finds them ready.
 
 Faces: ``tensegrity simulate`` says so in one line when :func:`cache_is_cold` (and warms up before its
@@ -25,7 +25,7 @@ from collections.abc import Sequence
 __all__ = ["ENTRY_POINTS", "COLD_COMPILE_S", "cache_is_cold", "warm_up", "Warmup", "start", "current"]
 
 #: the kernels Python calls (their callees compile with them)
-ENTRY_POINTS = ("_rk4_steps", "_project", "_accel", "string_gammas")
+ENTRY_POINTS = ("_rk4_steps", "_project", "_accel", "string_gammas", "member_clearance")
 #: s: what a cold compile of :data:`ENTRY_POINTS` takes on the project's machine (2 cores), for messages
 #: (benchmarks/bench_coldstart.py measures it)
 COLD_COMPILE_S = 6
@@ -67,10 +67,10 @@ def _ready(dispatcher) -> bool:
 def warm_up() -> float:
     """Compile or load every kernel of :data:`ENTRY_POINTS` for the types the package passes them, by one
     step of each path on a tiny structure (the T-bar): the projection, the accelerations and string law,
-    and the RK4 loop. Returns the wall time it took, s."""
+    the RK4 loop and the clearance. Returns the wall time it took, s."""
     import numpy as np
 
-    from . import presets
+    from . import collisions, presets
     from .dynamics import Dynamics
     from .integrate import project_state, rk4
 
@@ -80,6 +80,7 @@ def warm_up() -> float:
     N, Nd, _ = project_state(dyn, s.N, np.zeros((3, s.n)))  # _project
     dyn.accelerations(N, Nd)  # string_gammas, _accel
     rk4(dyn, N, Nd, 1e-3, 1)  # _rk4_steps (its elastic-law and held-gamma paths are one specialisation)
+    collisions.clearance(s, N)  # member_clearance (every run records its clearance)
     return time.perf_counter() - t0
 
 

@@ -509,11 +509,46 @@ def _run_summary(scenario: Scenario, summary: dict[str, Any], files: Sequence[Pa
         lines.append("  " + ", ".join(figures))
     if closed_loop:
         lines += _control_lines(g("control"), scenario.structure.labels)
+    if isinstance(g("clearance"), dict):
+        lines.append("  " + clearance_line(g("clearance")))
+    if isinstance(g("avoidance"), dict):
+        lines.append("  " + _avoidance_line(g("avoidance")))
     if isinstance(g("wall_time_s"), (int, float)):
         rt = g("realtime_factor")
         lines.append(f"  wall time {g('wall_time_s'):.3g} s" + (f" ({rt:.3g}x real time)" if rt else ""))
     lines.append("  wrote " + ", ".join(str(f) for f in files))
     return "\n".join(lines)
+
+
+def _mm(x: float) -> str:
+    """A length in m, 3 significant figures: in millimetres below a metre ("12.3 mm"), else in metres."""
+    return f"{1e3 * x:.3g} mm" if abs(x) < 1.0 else f"{x:.3g} m"
+
+
+def clearance_line(c: dict[str, Any]) -> str:
+    """One line on a run's member clearance (summary.json's "clearance" object): the least clearance and
+    its pair, or the first contact, the deepest penetration and the frames in contact (labels b1.., s1..)."""
+    if c.get("first_contact_t") is not None:
+        deep = (f", deepest {_mm(c['deepest_penetration_m'])} at {c['deepest_penetration_t']:.2f} s"
+                if c.get("deepest_penetration_t") is not None else "")
+        return (f"contact: {'-'.join(c['first_contact_pair'])} first at t = {c['first_contact_t']:.2f} s{deep}, "
+                f"{c['contact_frames']} frame{'s' if c['contact_frames'] != 1 else ''}")
+    if c.get("min_clearance_m") is None:
+        return "clearance: no two members can touch (every pair shares a node or is a design crossing)"
+    return (f"clearance: least {_mm(c['min_clearance_m'])} ({'-'.join(c['min_clearance_pair'])} at "
+            f"t = {c['min_clearance_t']:.2f} s); no contact")
+
+
+def _avoidance_line(a: dict[str, Any]) -> str:
+    """One line on what the controller's barrier rows did (summary.json's "avoidance" object)."""
+    line = (f"avoidance: barrier rows in {a['samples_with_rows']} samples, binding in {a['samples_binding']}, "
+            f"objectives yielded to clearance in {a['samples_yielded']}")
+    if a.get("samples_lost"):
+        line += f", clearance lost (barrier infeasible within the bounds) in {a['samples_lost']}"
+    if a.get("pairs"):
+        p = a["pairs"][0]
+        line += f"; most constrained {p['pair']} (t = {p['first_t']:.2f}-{p['last_t']:.2f} s)"
+    return line
 
 
 def _figure(x: Any, unit: str = "") -> str:
@@ -577,11 +612,87 @@ def _cmd_check(args: argparse.Namespace) -> int:
                              gravity=scenario.gravity, suggest=not args.no_suggest)
     except StructureError as exc:
         raise StructureError(f"{scenario.source}: {exc}") from None
+    try:
+        report = clearance_check(scenario)
+    except StructureError as exc:
+        raise StructureError(f"{scenario.source}: {exc}") from None
     if args.json:
-        print(json.dumps(diagnosis.as_dict(), indent=2, allow_nan=False, default=json_default))
+        print(json.dumps(diagnosis.as_dict() | {"clearance": report}, indent=2, allow_nan=False,
+                         default=json_default))
     else:
-        print("\n".join(diagnosis.lines()))
+        print("\n".join([*diagnosis.lines(), *_clearance_check_lines(report)]))
     return 0 if _feasible(diagnosis) else 1
+
+
+#: ``check`` measures the reference trajectory at every output step, at most this many times
+CHECK_SAMPLES = 500
+
+
+def reference_shapes(scenario: Scenario, times: np.ndarray) -> np.ndarray:
+    """(k, 3, n) the shapes the control objectives ask for at ``times`` (k,), s: the position objectives'
+    targets Ybar(t) (``Controller.reference_nodes``) put over the initial nodes for the coordinates they
+    set; every other coordinate held at its start (the targets need not keep the bar lengths), m."""
+    from structures.control import Controller
+    from structures.dynamics import Dynamics
+
+    dyn = Dynamics(scenario.structure, W=scenario.external_forces, gravity=scenario.gravity)
+    ctrl = Controller(dyn, scenario.control_spec)
+    N0 = np.asarray(scenario.start_nodes, dtype=float)
+    out = np.repeat(N0[None], len(times), axis=0)
+    for k, t in enumerate(times):
+        ref = ctrl.reference_nodes(float(t))
+        out[k] = np.where(np.isnan(ref), N0, ref)
+    return out
+
+
+def clearance_check(scenario: Scenario) -> dict[str, Any]:
+    """``check``'s clearance report (JSON-ready) under the scenario's ``clearance`` section: the initial
+    shape's least clearance and the pairs within the margin, the reference trajectory's
+    (:func:`reference_shapes` at every output step, at most :data:`CHECK_SAMPLES` times; the figures of
+    :meth:`~structures.collisions.RunClearance.summary`) and the design crossings left unmeasured."""
+    from structures.collisions import clearance, run_clearance
+
+    s, cs = scenario.structure, scenario.clearance
+    pairs = cs.pairs(s)
+    c0 = clearance(s, scenario.start_nodes, pairs=pairs, threshold=cs.margin, ground=cs.ground)
+    k = int(min(CHECK_SAMPLES, math.floor(scenario.duration / scenario.output_step + 1e-9) + 1))
+    times = np.linspace(0.0, scenario.duration, max(k, 2))
+    rc = run_clearance(s, reference_shapes(scenario, times), times, threshold=cs.margin, ground=cs.ground,
+                       pairs=pairs)
+    finite = math.isfinite(c0.minimum)
+    close = sorted(zip(c0.close_clearance.tolist(), c0.close_labels(s.beta)))
+    return {"settings": cs.to_dict(),
+            "initial": {"min_clearance_m": c0.minimum if finite else None,
+                        "min_clearance_pair": list(c0.labels) if finite else None,
+                        "close_pairs": [{"pair": "-".join(p), "clearance_m": v} for v, p in close]},
+            "reference": {"samples": len(times), "duration_s": scenario.duration, **rc.summary()},
+            "exempt_pairs": ["-".join(pairs.label(int(i)) for i in p) for p in pairs.exempt_pairs()]}
+
+
+def _clearance_check_lines(r: dict[str, Any]) -> list[str]:
+    """:func:`clearance_check`'s report in words (members as b1.., s1..)."""
+    i, ref = r["initial"], r["reference"]
+    margin = r["settings"]["margin"]
+    if i["min_clearance_m"] is None:
+        lines = ["clearance of the initial shape: no two members can touch"]
+    else:
+        lines = [f"clearance of the initial shape: least {_mm(i['min_clearance_m'])} "
+                 f"({i['min_clearance_pair'][0]}-{i['min_clearance_pair'][1]})"
+                 + ("; CONTACT" if i["min_clearance_m"] <= 0 else "")]
+    if i["close_pairs"]:
+        shown = ", ".join(f"{p['pair']} {_mm(p['clearance_m'])}" for p in i["close_pairs"][:8])
+        more = f" and {len(i['close_pairs']) - 8} more" if len(i["close_pairs"]) > 8 else ""
+        lines.append(f"  pairs closer than the margin ({_mm(margin)}): {shown}{more}")
+    lines.append(f"clearance of the reference trajectory ({ref['samples']} shapes over {ref['duration_s']:g} s: "
+                 "the position targets over the initial nodes; coordinates no objective sets are held at their "
+                 "start, and bar lengths are not kept):")
+    lines.append("  " + clearance_line(ref).replace(" frames", " shapes").replace(" frame", " shape"))
+    ex = r["exempt_pairs"]
+    if ex:
+        more = f" and {len(ex) - 12} more" if len(ex) > 12 else ""
+        lines.append(f"design crossings left unmeasured (they cross in the design's own shape, built in layers; "
+                     f"clearance.design_crossings \"count\" measures them): {', '.join(ex[:12])}{more}")
+    return lines
 
 
 def _feasible(diagnosis: Any) -> bool:

@@ -415,7 +415,8 @@ def test_check_prints_the_diagnosis_and_exits_by_feasibility(capsys, monkeypatch
     calls = _fake_diagnostics(monkeypatch, feasible=True)
     code, out, err = run(capsys, "check", ASSETS / "dbar_control.json")
     assert code == 0, err
-    assert out.splitlines() == ["objectives: 4 rows, 4 strings", "feasible"]
+    assert out.splitlines()[:3] == ["objectives: 4 rows, 4 strings", "feasible",
+                                    "clearance of the initial shape: least 1 m (s2-s3)"]
     (call,) = calls
     assert call["suggest"] is True and call["spec"].objectives[0].nodes == (2,)
     assert call["structure"].pinned == (0, 4, 5)
@@ -424,7 +425,9 @@ def test_check_prints_the_diagnosis_and_exits_by_feasibility(capsys, monkeypatch
     calls = _fake_diagnostics(monkeypatch, feasible=False)
     code, out, err = run(capsys, "check", ASSETS / "dbar_control.json", "--json", "--no-suggest")
     assert code == 1, err
-    assert json.loads(out) == {"feasible": False, "rows": 4}
+    report = json.loads(out)
+    assert report.pop("clearance")["initial"]["min_clearance_pair"] == ["s2", "s3"]
+    assert report == {"feasible": False, "rows": 4}
     assert calls[0]["suggest"] is False
 
 

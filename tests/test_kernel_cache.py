@@ -29,7 +29,8 @@ from structures import presets
 PACKAGE = Path(structures.__file__).parent
 ASSETS = PACKAGE.parent / "assets"
 
-#: a short RK4 run of the T-bar set moving (strings taut), printing whether the cache was cold before it
+#: a short RK4 run of the T-bar set moving (strings taut) and its clearance, printing whether the cache was
+#: cold before it
 #: (structures.warmup.cache_is_cold) and the final node matrix, as JSON
 RUN = """
 import json, sys
@@ -43,7 +44,10 @@ from structures.integrate import project_state, rk4
 s = presets.build("tbar")
 dyn = Dynamics(s)
 N, Nd, _ = project_state(dyn, s.N, np.random.default_rng(0).normal(size=(3, s.n)))
-print(json.dumps(rk4(dyn, N, Nd, 1e-3, 50, out_every=50).N.tolist()))
+r = rk4(dyn, N, Nd, 1e-3, 50, out_every=50)
+from structures import collisions
+collisions.clearance(s, r.N)  # as every run records its clearance
+print(json.dumps(r.N.tolist()))
 """
 
 LAW = "return L - rho, k * (1.0 - rho / L) + z * sd / ss"
@@ -155,14 +159,14 @@ def test_a_cold_cli_run_compiles_each_kernel_once_and_says_so_in_one_line(tmp_pa
     assert cold.stderr.index("compiling the solver") < cold.stderr.index("%|"), "the line comes before the bar"
     report = json.loads(cold.stdout.strip().splitlines()[-1])
     assert report["cold_after"] is False
-    # none compiled twice; the solver's entry points once each (the clearance kernels, not on a run's path,
-    # not at all)
+    # none compiled twice; the solver's entry points once each (the member clearance every run records
+    # among them); the segment distance and the avoidance's pair motion, not on a plain run's path, not at all
     sig = report["signatures"]
     assert {n: c for n, c in sig.items() if c > 1} == {}, sig
     from structures.warmup import ENTRY_POINTS
 
     assert {n: sig[n] for n in ENTRY_POINTS if sig[n] != 1} == {}, sig
-    assert sig["member_clearance"] == 0 and sig["segment_distances"] == 0, sig
+    assert sig["segment_distances"] == 0 and sig["pair_motion"] == 0, sig
     warm = _python(SIGNATURES, *argv, cache=cache)
     assert "compiling" not in warm.stderr, warm.stderr
     assert json.loads(warm.stdout.strip().splitlines()[-1])["cold_after"] is False

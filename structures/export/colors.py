@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["BAR", "NODE", "PINNED", "SLACK", "REFERENCE", "BACKGROUND", "tension_colors", "tension_range",
+__all__ = ["BAR", "NODE", "PINNED", "SLACK", "REFERENCE", "BACKGROUND", "CONTACT", "tension_colors", "tension_range",
            "drawn_span", "colormap", "viser_rgb", "UTILISATION_BANDS", "utilisation_colors"]
 
 BAR = np.array([70, 70, 78], dtype=np.uint8)  # bars: dark grey (the thesis draws them grey/black)
@@ -17,6 +17,8 @@ PINNED = np.array([200, 40, 40], dtype=np.uint8)  # pinned nodes: red
 SLACK = np.array([175, 175, 175], dtype=np.uint8)  # a slack string: neutral grey
 REFERENCE = np.array([230, 120, 20], dtype=np.uint8)  # targets of position objectives: orange
 BACKGROUND = np.array([250, 250, 250], dtype=np.uint8)
+#: members in contact or within the clearance margin: pure red, as the studio draws them (studio.scene)
+CONTACT = np.array([255, 0, 0], dtype=np.uint8)
 
 # viridis sampled at 9 points (public-domain colormap by van der Walt and Smith), RGB 0-255
 _VIRIDIS = np.array([[68, 1, 84], [71, 44, 122], [59, 81, 139], [44, 113, 142], [33, 144, 141],

@@ -6,6 +6,10 @@ The page holds viser's client and a zstd-compressed recording of scene messages:
 node coloured by tension with :mod:`structures.export.colors`), then every frame updates those three nodes
 and inserts a sleep of one frame interval. Only arrays that change are re-sent, so a frame costs about
 (7 beta + 3 n + 9 alpha) x 4 bytes before compression.
+
+Members in a close pair (below the run's clearance margin, or in contact; :mod:`structures.export.contacts`)
+are drawn in :data:`structures.export.colors.CONTACT` red in the frames where they are, and the page lists
+the pairs with their times (:func:`contacts_html`).
 """
 
 from __future__ import annotations
@@ -23,13 +27,14 @@ import numpy as np
 from ..fileio import atomic_write_text
 from ..model import StructureError
 from . import colors
+from .contacts import Contacts, run_contacts, sample_windows, with_contacts
 
 if TYPE_CHECKING:
     from ..simulate import Trajectory
 
-__all__ = ["SCENE_NODES", "STRING_WIDTH_PX", "BAR_MIN_PX", "LEGEND_ID", "LABELS_ID", "bar_poses",
+__all__ = ["SCENE_NODES", "STRING_WIDTH_PX", "BAR_MIN_PX", "LEGEND_ID", "LABELS_ID", "CONTACTS_ID", "bar_poses",
            "framing_distance", "labels_script", "legend_html", "min_bar_radius", "page_title", "replay_html",
-           "resample", "write_replay_html"]
+           "resample", "write_replay_html", "contacts_html"]
 
 #: Scene-tree names of the page's nodes.
 SCENE_NODES = {"bars": "/structure/bars", "strings": "/structure/strings", "nodes": "/structure/nodes"}
@@ -38,6 +43,8 @@ BAR_MIN_PX = 8.0  # px: the smallest on-screen diameter of a bar at the page's f
 REFERENCE_HEIGHT_PX = 700  # px: the canvas height BAR_MIN_PX refers to (a laptop browser window)
 LEGEND_ID = "tensegrity-legend"  # id of the page's tension legend (an HTML overlay: viser records no GUI)
 LABELS_ID = "tensegrity-labels"  # id of the legend's "labels" checkbox; the labels are in LABELS_ID + "-layer"
+CONTACTS_ID = "tensegrity-contacts"  # id of the page's list of close pairs; its data in CONTACTS_ID + "-data"
+MAX_LISTED = 30  # close pairs listed by name on the page (the data holds them all)
 
 # The labels overlay: every animation frame, while the box is ticked, each n/b/s label is placed at its node,
 # bar centre or string midpoint as the page's three.js camera projects them (positions read from the
@@ -304,6 +311,9 @@ def replay_html(traj: Trajectory, *, fps: float = 30.0, speed: float = 1.0,
         radius = np.maximum(s.bar_radius, rmin) if s.beta else np.zeros(0)
         node_r = 1.6 * (float(radius.max()) if s.beta else rmin)
 
+        contacts = run_contacts(traj)
+        first, last = sample_windows(traj.t, tf)  # each frame marks the contacts since the previous one
+        close = contacts.mask(int(first[0]), int(last[0]))
         handles = {}
         if s.beta:
             verts, faces = _cylinder()
@@ -311,11 +321,11 @@ def replay_html(traj: Trajectory, *, fps: float = 30.0, speed: float = 1.0,
             scales = np.stack([radius, radius, s.bar_lengths], axis=1)
             handles["bars"] = sc.add_batched_meshes_simple(
                 SCENE_NODES["bars"], verts, faces, batched_wxyzs=q, batched_positions=c,
-                batched_scales=scales.astype(np.float32), batched_colors=colors.viser_rgb(np.tile(colors.BAR, (s.beta, 1))),
+                batched_scales=scales.astype(np.float32), batched_colors=_bar_colors(s.beta, close[:s.beta]),
                 lod="off", cast_shadow=False, receive_shadow=False)
         if s.alpha:
             handles["strings"] = sc.add_line_segments(
-                SCENE_NODES["strings"], _segments(N[0], s.strings), _string_colors(T[0], vmax),
+                SCENE_NODES["strings"], _segments(N[0], s.strings), _string_colors(T[0], vmax, close[s.beta:]),
                 thickness=STRING_WIDTH_PX, thickness_units="screen")
         sv, sfaces = _sphere(1)
         node_colors = np.tile(colors.NODE, (s.n, 1))
@@ -326,19 +336,25 @@ def replay_html(traj: Trajectory, *, fps: float = 30.0, speed: float = 1.0,
             batched_colors=colors.viser_rgb(node_colors), lod="off", cast_shadow=False, receive_shadow=False)
 
         rec = server.get_scene_serializer()
+        marked = np.zeros(s.beta + s.alpha, dtype=bool)  # the members drawn red in the frame recorded last
         for k in range(1, len(tf)):
             rec.insert_sleep(interval)
+            close = contacts.mask(int(first[k]), int(last[k]))
             if s.beta:
                 c, q, _ = bar_poses(N[k], s.bars)
                 handles["bars"].batched_positions = c.astype(np.float32)
                 handles["bars"].batched_wxyzs = q.astype(np.float32)
+                if (close[:s.beta] != marked[:s.beta]).any():  # re-sent only when it changes
+                    handles["bars"].batched_colors = _bar_colors(s.beta, close[:s.beta])
             if s.alpha:
                 handles["strings"].points = _segments(N[k], s.strings)
-                handles["strings"].colors = _string_colors(T[k], vmax)
+                handles["strings"].colors = _string_colors(T[k], vmax, close[s.beta:])
             handles["nodes"].batched_positions = N[k].T.astype(np.float32)
+            marked = close
         rec.insert_sleep(interval)
         page = page_title(rec.as_html(dark_mode=dark_mode), f"{s.name or 'tensegrity'} (replay)")
-        return _with_legend(page, legend_html(vmax, strings=bool(s.alpha), bars=bool(s.beta)) + labels_script(s))
+        return _with_legend(page, legend_html(vmax, strings=bool(s.alpha), bars=bool(s.beta)) + labels_script(s)
+                            + contacts_html(contacts))
     finally:
         with contextlib.redirect_stdout(io.StringIO()):
             server.stop()
@@ -348,9 +364,37 @@ def _segments(N: np.ndarray, strings: np.ndarray) -> np.ndarray:
     return np.stack([N[:, strings[:, 0]].T, N[:, strings[:, 1]].T], axis=1).astype(np.float32)
 
 
-def _string_colors(tension: np.ndarray, vmax: float) -> np.ndarray:
-    c = colors.viser_rgb(colors.tension_colors(tension, vmax))  # viser takes linear colour values
+def _string_colors(tension: np.ndarray, vmax: float, close: np.ndarray) -> np.ndarray:
+    """(alpha, 2, 3) the strings' segment colours: by tension, the ``close`` ones in contact red."""
+    c = colors.viser_rgb(with_contacts(colors.tension_colors(tension, vmax), close))  # viser: linear values
     return np.repeat(c[:, None, :], 2, axis=1)
+
+
+def _bar_colors(beta: int, close: np.ndarray) -> np.ndarray:
+    """(beta, 3) the bars' colours: grey, the ``close`` ones in contact red (viser's linear values)."""
+    return colors.viser_rgb(with_contacts(np.tile(colors.BAR, (beta, 1)), close))
+
+
+def contacts_html(contacts: Contacts) -> str:
+    """The page's list of the run's close pairs (an HTML overlay, bottom left, and the same as JSON in a
+    ``<script type="application/json" id="CONTACTS_ID-data">``): each pair (b1.., s1..), when it is close,
+    s, in how many samples and its least clearance; empty when no pair comes within the margin."""
+    events = contacts.events()
+    data = json.dumps({"threshold_m": contacts.threshold, "contacts": events})
+    data = data.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+    script = f'<script type="application/json" id="{CONTACTS_ID}-data">{data}</script>'
+    if not events:
+        return script
+    what = "in contact" if contacts.threshold <= 0 else f"closer than {1e3 * contacts.threshold:.3g} mm"
+    rows = [f"<div>{html.escape(e['pair'])}: t = {e['first_t']:.2f}-{e['last_t']:.2f} s ({e['samples']} "
+            f"samples), least {1e3 * e['least_clearance_m']:.3g} mm</div>" for e in events[:MAX_LISTED]]
+    if len(events) > MAX_LISTED:
+        rows.append(f"<div>... and {len(events) - MAX_LISTED} more pairs</div>")
+    r, g, b = (int(v) for v in colors.CONTACT)
+    return (f'<div id="{CONTACTS_ID}" style="position:fixed;bottom:12px;left:12px;z-index:1000;padding:8px 10px;'
+            f'max-height:40vh;overflow:auto;background:rgba(255,255,255,0.88);color:#222;font:12px/1.5 '
+            f'sans-serif;border-radius:6px;box-shadow:0 1px 4px rgba(0,0,0,0.25)"><div style="color:rgb({r},{g},'
+            f'{b});font-weight:bold">members {what} (drawn red)</div>{"".join(rows)}</div>{script}')
 
 
 def write_replay_html(traj: Trajectory, path: str | os.PathLike, *, fps: float = 30.0, speed: float = 1.0,

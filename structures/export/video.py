@@ -9,7 +9,9 @@ same tension in every frame, and in the meshes), slack strings grey and thin, no
 nodes red with a support triangle. Bars, strings and nodes are drawn far to near (painter's order by
 depth). Each frame carries a time stamp, a tension colour bar with its range in newtons, optional fading
 trails of chosen nodes (the last second) and, for closed-loop runs, the position objectives' targets as
-small orange crosses.
+small orange crosses. Members in a close pair (below the run's clearance margin, or in contact) are drawn
+in :data:`structures.export.colors.CONTACT` red over their own colours in the frames where they are
+(:mod:`structures.export.contacts`), with a swatch under the colour bar when the run has any.
 
 The camera looks at the whole run: it is framed once on the bounding box of every node position over the
 trajectory (and of the targets), so the structure stays in view and the camera does not move.
@@ -40,6 +42,7 @@ from .. import limits
 from ..fileio import atomic_path
 from ..model import StructureError, out_of_range
 from . import colors
+from .contacts import run_contacts, sample_windows, with_contacts
 
 __all__ = ["VIEWS", "Camera", "make_camera", "render_frame", "frame_times", "write_video", "VideoInfo",
            "bar_core_color", "bar_width_px", "TRAIL", "SUFFIXES", "ENCODINGS"]
@@ -297,6 +300,7 @@ class _Renderer:
         self.bg = colors.BACKGROUND[::-1].astype(float)
         self.pinned = np.zeros(s.n, dtype=bool)
         self.pinned[list(s.pinned)] = True
+        self.contacts = run_contacts(traj)  # members close (below the margin, or touching) per sample
         self.template = self._template()
 
     # ---- fixed overlay: background and tension colour bar
@@ -327,11 +331,18 @@ class _Renderer:
         sy = y1 + max(8, int(round(16 * u)))
         cv2.line(img, (x0, sy), (x1, sy), _bgr(colors.SLACK), max(1, self.string_w // 2 + 1), cv2.LINE_AA)
         cv2.putText(img, "slack", (tx, sy + int(5 * u)), font, fs, self.node_bgr, tw, cv2.LINE_AA)
+        if len(self.contacts.frame):  # the run has close pairs: their colour too
+            cy = sy + max(8, int(round(16 * u)))
+            cv2.line(img, (x0, cy), (x1, cy), _bgr(colors.CONTACT), self.string_w + 1, cv2.LINE_AA)
+            th = self.contacts.threshold
+            cv2.putText(img, "contact" if th <= 0 else f"< {1e3 * th:.3g} mm", (tx, cy + int(5 * u)), font, fs,
+                        self.node_bgr, tw, cv2.LINE_AA)
         return img
 
     # ---- one frame
-    def frame(self, k: float) -> np.ndarray:
-        """The frame at fractional sample index k (linear interpolation between samples)."""
+    def frame(self, k: float, window: tuple[int, int] | None = None) -> np.ndarray:
+        """The frame at fractional sample index k (linear interpolation between samples); the members close
+        in any sample of ``window`` (first, last; default the sample nearest k) drawn in contact red."""
         s, cam, W, H = self.s, self.cam, self.w, self.h
         img = self.template.copy()
         N = _interp(self.N, k)  # (3, n)
@@ -361,9 +372,12 @@ class _Renderer:
         key, kind, ix = np.concatenate(keys), np.concatenate(kinds), np.concatenate(idx)
         order = np.argsort(-key, kind="stable")
 
+        nearest = int(round(min(max(k, 0.0), len(self.t) - 1.0)))
+        close = self.contacts.mask(*(window or (nearest, nearest)))
         tension = _interp(self.tension, k) if s.alpha else np.zeros(0)
-        scol = colors.tension_colors(tension, self.vmax)[:, ::-1] if s.alpha else None
-        slack = ~(tension > 0)
+        scol = with_contacts(colors.tension_colors(tension, self.vmax), close[s.beta:])[:, ::-1] if s.alpha else None
+        slack = ~(tension > 0) & ~close[s.beta:]
+        bcol = with_contacts(np.tile(colors.BAR, (s.beta, 1)), close[:s.beta])[:, ::-1]
         radius = s.bar_radius
         line, circle, AA = cv2.line, cv2.circle, cv2.LINE_AA
         for o in order:
@@ -374,8 +388,9 @@ class _Renderer:
                     continue
                 w = bar_width_px(radius[i], (z[a] + z[b]) / 2, cam, H)
                 p, q = (int(U[a]), int(V[a])), (int(U[b]), int(V[b]))
-                line(img, p, q, self.bar_bgr, w, AA, _SHIFT)
-                line(img, p, q, self.core_bgr, max(1, w // 4), AA, _SHIFT)
+                line(img, p, q, tuple(int(x) for x in bcol[i]), w, AA, _SHIFT)
+                if not close[i]:  # a bar in contact is red through
+                    line(img, p, q, self.core_bgr, max(1, w // 4), AA, _SHIFT)
             elif kd == 1:
                 a, b = s.strings[i]
                 if not (ok[a] and ok[b]):
@@ -596,6 +611,7 @@ def write_video(traj, path: str | os.PathLike, *, view: str = "iso", width: int 
     renderer = _Renderer(traj, camera, width, height, trails)
     t = renderer.t
     ks = np.interp(times, t, np.arange(len(t))) if len(t) > 1 else np.zeros(len(times))
+    first, last = sample_windows(t, times)  # each frame marks the contacts since the previous one
     with atomic_path(target, "path") as tmp:
         with _stderr_captured([]):  # FFmpeg's C messages stay off the terminal
             container, stream = _encoder(tmp, target, fps, width, height)
@@ -604,7 +620,7 @@ def write_video(traj, path: str | os.PathLike, *, view: str = "iso", width: int 
             if progress is not None:
                 progress(0, total)
             for i, k in enumerate(ks):
-                _encode(stream, container, renderer.frame(float(k)))
+                _encode(stream, container, renderer.frame(float(k), (int(first[i]), int(last[i]))))
                 if progress is not None:
                     progress(i + 1, total)
             _encode(stream, container, None)
