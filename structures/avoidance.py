@@ -7,9 +7,11 @@ accelerations are affine in the force densities, N'' = a0 + sum_j gamma_j A_j (t
 
     h'' + 2 a h' + a^2 h >= 0                                   (a > 0: the rate, 1/s)
 
-is one linear inequality G gamma >= g per pair (held with a small back-off, :data:`BACKOFF`). It makes h + h'/a... decay no faster than (1 + a t) e^(-a t):
-a pair that starts with h >= 0 and h' + a h >= 0 never comes closer than d_min (continuous time).
-Only pairs closer than d_min + margin get a row, so the program grows only near contact.
+is one linear inequality G gamma >= g per pair. With psi = h' + a h it reads psi' + a psi >= 0: a pair
+that starts with h >= 0 and psi >= 0 keeps both (continuous time), so it never comes closer than d_min.
+Rows go to the pairs closer than d_min + margin, or heading there fast enough that h + h'/a < margin
+(:func:`close_members`), so the program grows only near contact. Held with a small back-off
+(:data:`BACKOFF`): gamma is held over each step, which the continuous condition does not see.
 
 The derivatives are exact, closest points moving included. With w = P(s) - Q(t) the vector between the
 members' points at parameters z = (s, t), D = |w|, n = w / D, f(z, tau) = |w|, and d = f(z*(tau), tau) at

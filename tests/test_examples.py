@@ -57,3 +57,12 @@ def test_design_check_finds_the_dbar_infeasible_and_suggests_anchors(tmp_path):
     out = run("04_design_check.py", cwd=tmp_path)
     assert "INFEASIBLE" in out and "rows that cannot be met: y(n3)" in out
     assert re.search(r"add a string from n\d to an anchor at", out), out
+
+
+def test_collision_avoidance_keeps_the_bar_off_the_string(tmp_path):
+    out = run("07_collision_avoidance.py", cwd=tmp_path).splitlines()
+    plain, kept = out[-2], out[-1]
+    assert "dbar_cross.json" in plain and "first contact at t =" in plain
+    assert float(re.search(r"least clearance (-?[\d.]+) mm", plain).group(1)) < 0
+    assert "dbar_cross_avoid.json (d_min 10 mm)" in kept and "no contact" in kept
+    assert float(re.search(r"least clearance (-?[\d.]+) mm", kept).group(1)) >= 10.0 - 1e-3
