@@ -2,7 +2,8 @@
 tracking, and the clearance it keeps, against the same scenario run by the plain controller.
 
 Run: ``python benchmarks/bench_avoidance.py`` (~1 min). Cases: the T2D1 deployment (Sec. 4.3) of zero-thickness
-members with the default avoidance (d_min 1 cm); the same arm with members of real thickness
+members with the default avoidance (d_min 1 cm), over its first 2 s (no pair near yet: what watching costs) and
+whole (its strings meet as it deploys, so clearance wins over the last 2.4 s); the same arm with members of real thickness
 (assets/t2d1_deploy_thick.json, plain vs _avoid); the D-bar whose bar sweeps through an added string
 (assets/dbar_cross.json, plain vs _avoid). Target from issue 13: the closed loop with avoidance no more than
 1.5x the plain one on the arm. Wall times are the best of 3 runs; no test asserts a time.
@@ -54,7 +55,9 @@ def measure(sc: Scenario, repeats: int = 3) -> dict[str, float]:
 
 
 def main() -> None:
-    cases = [("T2D1 deployment", load_scenario(ASSETS / "t2d1_deploy.json"), with_default_avoidance("t2d1_deploy")),
+    arm, arm_kept = load_scenario(ASSETS / "t2d1_deploy.json"), with_default_avoidance("t2d1_deploy")
+    cases = [("T2D1 deployment, first 2 s", arm.replace(duration=2.0), arm_kept.replace(duration=2.0)),
+             ("T2D1 deployment", arm, arm_kept),
              ("T2D1 deployment, thick members", load_scenario(ASSETS / "t2d1_deploy_thick.json"),
               load_scenario(ASSETS / "t2d1_deploy_thick_avoid.json")),
              ("D-bar, bar through added string", load_scenario(ASSETS / "dbar_cross.json"),

@@ -216,8 +216,9 @@ def barrier(model: MemberPairs, av: Avoidance, N: np.ndarray, Nd: np.ndarray,
         # on the nodes' accelerations, C (k, h, 3), then G = C . A and n . w''(0) = C . a0
         weights = np.stack([1.0 - s, s, t - 1.0, -t], axis=1)  # (k, 4)
         C = np.zeros((len(pairs), len(nodes), 3))
-        np.add.at(C, (np.repeat(np.arange(len(pairs)), 4), np.searchsorted(nodes, _ends4(model, pairs)).reshape(-1)),
-                  (weights[:, :, None] * n.T[:, None, :]).reshape(-1, 3))
+        cols, k = np.searchsorted(nodes, _ends4(model, pairs)), np.arange(len(pairs))
+        for q in range(4):  # one end at a time: within it every pair k is its own row of C, so += is exact
+            C[k, cols[:, q]] += weights[:, q, None] * n.T
         Ck = C.reshape(len(pairs), -1)
         G = Ck @ A.transpose(0, 2, 1).reshape(alpha, -1).T  # sum over nodes and axes of C A
         g0 = Ck @ a0.T.reshape(-1)
