@@ -22,7 +22,7 @@ from structures import formats, limits, warmup
 from structures.model import Structure, StructureError
 
 from . import access
-from .panels import (Context, analysis, compose, diagnostics, edit, export, loads, nodes, objectives,
+from .panels import (Context, analysis, clearance, compose, diagnostics, edit, export, loads, nodes, objectives,
                      plots, simulate, structure, view)
 from .session import Autosaved, Session, read_autosaves, run_settings_of
 from .text import md_text
@@ -106,8 +106,8 @@ class Studio:
         client.gui.add_markdown("**Tensegrity Studio** — Class-k dynamics and force-density shape control")
         # a newcomer's order: the design, its run and playback (Run within the first screen), what the run
         # does (objectives, loads), why it may fail (diagnostics), then editing, composing, analysing
-        for panel in (structure, simulate, plots, objectives, loads, diagnostics, edit, nodes, compose, analysis,
-                      export, view):
+        for panel in (structure, simulate, plots, objectives, loads, diagnostics, clearance, edit, nodes, compose,
+                      analysis, export, view):
             panel.build(ctx)
         if self.restorable:
             self._offer_restore(ctx)

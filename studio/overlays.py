@@ -7,6 +7,9 @@ which :class:`studio.scene.StructureView` owns): the Check's diagnosis under ``/
   crimson for unmet rows, violet for redundant ones (unmet wins where a row is both).
 - A self-stress (force densities causing no motion) as the strings' colours on a diverging map: blue for
   negative entries, light grey for zero, red for positive; the mode is normalised to a largest entry of +1.
+- The pairs of members in contact or within the clearance margin (:func:`structures.collisions.clearance`)
+  of the frame shown: both members drawn in :data:`studio.scene.CONTACT` red by the view, and a short red
+  segment between their closest points under ``/clearance`` (:class:`ContactOverlay`).
 
 No physics here: the rows' nodes and directions come from the objectives (``Objective.directions``).
 """
@@ -18,14 +21,17 @@ import dataclasses
 import numpy as np
 import trimesh
 
+from structures.collisions import GROUND, Clearance
 from structures.control import ControlSpec
 from structures.diagnostics import Diagnostics
 from structures.export.colors import BAR, viser_rgb
 from structures.model import Structure
 
-from .scene import MemberColors, member_sizes
+from .contacts import nearest_close
+from .scene import CONTACT, MemberColors, member_sizes
 
-__all__ = ["RowMarks", "row_geometry", "row_marks", "stress_colors", "stress_member_colors", "DiagnosticsOverlay",
+__all__ = ["ContactMarks", "contact_marks", "ContactOverlay", "CONTACT_WIDTH", "RowMarks", "row_geometry",
+           "row_marks", "stress_colors", "stress_member_colors", "DiagnosticsOverlay",
            "UNMET", "REDUNDANT", "STRESS_NEGATIVE", "STRESS_ZERO", "STRESS_POSITIVE"]
 
 UNMET = np.array([220, 20, 60], dtype=np.uint8)  # crimson: rows the program cannot meet
@@ -38,6 +44,7 @@ STRESS_POSITIVE = np.array([178, 24, 43], dtype=np.uint8)
 HALO_SCALE = 1.8  # a marked node's halo radius, in node radii
 HALO_OPACITY = 0.35
 ARROW_NODE_RADII = 6.0  # a row's arrow length, in node radii
+CONTACT_WIDTH = 4.0  # px: the segment between a close pair's closest points
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,3 +138,60 @@ class DiagnosticsOverlay:
         for h in self.handles:
             h.remove()
         self.handles = []
+
+
+# ============================================================================ contacts
+@dataclasses.dataclass(frozen=True)
+class ContactMarks:
+    """What a frame's close pairs mark: bars (k,) and strings (l,) to draw red (0-based, each once) and
+    the segments between the pairs' closest points (h, 2, 3), m."""
+
+    bars: np.ndarray
+    strings: np.ndarray
+    segments: np.ndarray
+
+    @property
+    def empty(self) -> bool:
+        return len(self.segments) == 0
+
+
+def contact_marks(c: Clearance, n_bars: int) -> ContactMarks:
+    """The marks of the close pairs of ``c`` (members numbered bars first; :data:`GROUND` marks no member),
+    for a structure of ``n_bars`` bars: every close member red, the segments of the closest
+    :data:`studio.contacts.MOST_PER_SAMPLE` pairs (a huge margin sends no more)."""
+    members = np.unique(c.close_pairs.reshape(-1)) if len(c.close_pairs) else np.zeros(0, np.int64)
+    members = members[members != GROUND]
+    segments = np.asarray(c.close_points, dtype=float).reshape(-1, 2, 3)[nearest_close(c)]
+    return ContactMarks(bars=members[members < n_bars], strings=members[members >= n_bars] - n_bars,
+                        segments=segments)
+
+
+class ContactOverlay:
+    """The closest-point segments of a frame's close pairs in one client's scene, under ``name``
+    (``/clearance``): one line-segments object, hidden when no pair is close."""
+
+    def __init__(self, scene, name: str = "/clearance"):
+        self.scene = scene
+        self.name = name
+        self.handle = None
+
+    def show(self, marks: ContactMarks | None) -> None:
+        """Draw the segments of ``marks`` (None or empty: hide them)."""
+        if marks is None or marks.empty:
+            if self.handle is not None and self.handle.visible:
+                self.handle.visible = False
+            return
+        pts = marks.segments.astype(np.float32)
+        if self.handle is None or len(self.handle.points) != len(pts):
+            self.clear()
+            self.handle = self.scene.add_line_segments(
+                f"{self.name}/contacts", pts, viser_rgb(np.tile(CONTACT, (len(pts), 2, 1))),
+                thickness=CONTACT_WIDTH, thickness_units="screen")
+        else:
+            self.handle.points = pts
+            self.handle.visible = True
+
+    def clear(self) -> None:
+        if self.handle is not None:
+            self.handle.remove()
+        self.handle = None

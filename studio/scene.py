@@ -31,10 +31,13 @@ from structures.export.colors import (
 )
 from structures.model import Structure
 
-__all__ = ["StructureView", "bar_frames", "viser_rgb", "SELECTED", "MemberColors", "Sizes", "member_sizes", "pick",
-           "ray_point_distance", "ray_segment_distance", "label_points"]
+__all__ = ["StructureView", "bar_frames", "viser_rgb", "SELECTED", "CONTACT", "MemberColors", "Sizes", "member_sizes",
+           "pick", "ray_point_distance", "ray_segment_distance", "label_points"]
 
 SELECTED = np.array([255, 196, 0], dtype=np.uint8)  # selected nodes and members: amber
+#: members in contact or within the clearance margin in the frame shown: a pure red, apart from the pinned
+#: nodes' (200, 40, 40) and far from every colour of the tension map (viridis)
+CONTACT = np.array([255, 0, 0], dtype=np.uint8)
 NODE_FRACTION = 0.015  # node radius, as a fraction of the design's bounding-box diagonal
 MIN_NODE_RADIUS = 0.01  # m
 BAR_FRACTION = 0.005  # the bars' visible minimum radius, as a fraction of the diagonal
@@ -302,10 +305,12 @@ class StructureView:
     def show(self, s: Structure, N: np.ndarray, tension: np.ndarray | None = None, vmax: float = 1.0, *,
              selected_nodes: Sequence[int] = (), selected_bars: Sequence[int] = (),
              selected_strings: Sequence[int] = (), reference: np.ndarray | None = None,
-             pickable: bool = True, member_colors: MemberColors | None = None) -> None:
+             pickable: bool = True, member_colors: MemberColors | None = None,
+             contact_bars: Sequence[int] = (), contact_strings: Sequence[int] = ()) -> None:
         """Draw ``s`` at node positions N (3, n), strings coloured by tension (alpha,) N over [0, vmax], or
-        every member by ``member_colors`` (e.g. utilisation) when given; selected nodes and members
-        highlighted; ``reference`` (3, n) target positions (NaN = none) as a ghost. Rebuilds the scene objects only when the topology changed. ``pickable`` False marks a
+        every member by ``member_colors`` (e.g. utilisation) when given; the members in contact
+        (``contact_bars``, ``contact_strings``, 0-based) in :data:`CONTACT` red; selected nodes and members
+        highlighted over both; ``reference`` (3, n) target positions (NaN = none) as a ghost. Rebuilds the scene objects only when the topology changed. ``pickable`` False marks a
         playback frame: the labels (if shown) stay hidden until the next still frame (moving 100 labels a
         frame costs more than the rest of the frame)."""
         if self.structure is not s:
@@ -327,6 +332,8 @@ class StructureView:
             self.bars.batched_wxyzs = q.astype(np.float32)
             self.bars.batched_scales = np.column_stack([r, r, L]).astype(np.float32)
             c = np.tile(BAR, (s.beta, 1)) if member_colors is None else np.array(member_colors.bars, dtype=np.uint8)
+            if len(contact_bars):
+                c[list(contact_bars)] = CONTACT
             if len(selected_bars):
                 c[list(selected_bars)] = SELECTED
             self.bars.batched_colors = viser_rgb(c)
@@ -338,6 +345,8 @@ class StructureView:
                 cols = np.array(member_colors.strings, dtype=np.uint8)
             else:
                 cols = tension_colors(np.zeros(s.alpha) if tension is None else tension, vmax)
+            if len(contact_strings):
+                cols[list(contact_strings)] = CONTACT
             if len(selected_strings):
                 cols[list(selected_strings)] = SELECTED
             self.strings.colors = np.repeat(viser_rgb(cols)[:, None, :], 2, axis=1)

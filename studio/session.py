@@ -22,12 +22,15 @@ from typing import Any
 import numpy as np
 
 from structures import formats, limits, presets, statics, strings
+from structures.collisions import Clearance, ClearanceSettings, MemberPairs, clearance
 from structures.dynamics import Dynamics
 from structures.export.colors import drawn_span, tension_range
 from structures.fileio import atomic_write_text
 from structures.model import DEFAULT_DAMPING, DEFAULT_STIFFNESS, Structure, StructureError
 from structures.simulate import LiveRun, Trajectory, initial_state
 
+from .contacts import ContactEvent, ContactLog
+from .overlays import ContactMarks, ContactOverlay, contact_marks
 from .scene import MemberColors, StructureView
 
 __all__ = ["Session", "Autosaved", "default_design", "read_autosaves", "prune_autosaves", "run_settings_of",
@@ -65,9 +68,9 @@ Design = tuple[Structure, dict[str, Any] | None, dict[str, Any]]  # (structure, 
 #: structure and the control section are kept apart). Absent (or None) means the format's default: at rest
 #: at the reference shape, no gravity, no loads, rk4, the default tolerances, no name or description.
 SCENARIO_FIELDS = ("initial_nodes", "initial_velocities", "gravity", "external_forces", "integrator", "rtol",
-                   "atol", "output_dt", "name", "description")
+                   "atol", "output_dt", "name", "description", "clearance")
 _DEFAULTS = {"integrator": formats.DEFAULT_INTEGRATOR, "rtol": formats.DEFAULT_RTOL,
-             "atol": formats.DEFAULT_ATOL, "name": "", "description": ""}
+             "atol": formats.DEFAULT_ATOL, "name": "", "description": "", "clearance": ClearanceSettings()}
 #: The fields tied to the structure's nodes: dropped when an edit leaves them invalid for the new design.
 _STATE_FIELDS = ("initial_nodes", "initial_velocities", "external_forces")
 
@@ -317,6 +320,13 @@ class Session:
         #: utilisation, the Analysis panel's): used only while that design is the session's
         self.member_colors: tuple[Structure, MemberColors] | None = None
         self.recoloured = False  # the last frame drew the members in those colours, not by tension
+        #: the members' capsules of (design, clearance settings), built once per pair of them
+        self._pairs: tuple[Structure, ClearanceSettings, MemberPairs] | None = None
+        self.contacts_on = True  # a run's frames draw the pairs in contact (or within the margin) red
+        #: (run sample index, -1 at rest; its clearance) of the frame drawn last; None with contacts off
+        self.frame_clearance: tuple[int, Clearance] | None = None
+        self.contact_log = ContactLog()  # the run's contact events, grown by contact_events()
+        self._contact_overlay = ContactOverlay(self.view.scene)
         self.draw()
         self._sim_thread.start()
         self._play_thread.start()
@@ -599,7 +609,7 @@ class Session:
             return None
         r = self.run_settings  # references that move start where the scenario starts
         return formats.control_from_dict(self.control, self.structure, r.get("initial_nodes"), "studio",
-                                         r.get("initial_velocities"))
+                                         r.get("initial_velocities"), self.clearance_settings)
 
     def set_control(self, control: dict[str, Any] | None, what: str = "objectives") -> bool:
         """New objectives; refused (with the reason) if the parser or the controller would refuse them."""
@@ -654,6 +664,91 @@ class Session:
             self.run_settings = run
             self._after_design_change()
         return True
+
+    # -- clearance (the scenario's "clearance" section) and collision avoidance (control.avoidance) ----------
+    @property
+    def clearance_settings(self) -> ClearanceSettings:
+        """How the members' clearance is measured: the scenario's ``clearance`` section (default settings
+        when it has none)."""
+        return self.run_settings.get("clearance") or ClearanceSettings()
+
+    def set_clearance(self, what: str = "clearance", **fields: Any) -> bool:
+        """Change fields of the ``clearance`` section (``string_radius``, ``margin``, ``ground`` in m,
+        ``design_crossings``) as one undoable step (:meth:`set_run_fields`); a bad value is refused with a
+        notification naming the field, and nothing changes. Returns whether the settings now hold them."""
+        known = [f.name for f in dataclasses.fields(ClearanceSettings)]
+        try:
+            unknown = sorted(set(fields) - set(known))
+            if unknown:
+                raise StructureError(f"clearance: unknown field {unknown[0]!r} (expected one of {', '.join(known)})")
+            settings = dataclasses.replace(self.clearance_settings, **fields)
+        except StructureError as exc:
+            self.notify(f"{what}: refused", str(exc), True)
+            return False
+        return self.set_run_fields({"clearance": settings}, what)
+
+    def avoidance(self) -> dict[str, Any] | None:
+        """The control section's ``avoidance`` (d_min, margin m; rate 1/s) as written, or None (off)."""
+        a = (self.control or {}).get("avoidance")
+        return copy.deepcopy(a) if a is not None else None
+
+    def set_avoidance(self, avoidance: dict[str, Any] | None, what: str = "avoidance") -> bool:
+        """Turn collision avoidance on with ``avoidance`` (the scenario's ``control.avoidance``: d_min,
+        margin, rate) or off (None), as one undoable control edit checked by the parser
+        (:meth:`set_control`). Refused, with a notification, without objectives (avoidance acts through the
+        controller). Returns whether the control section now holds it."""
+        with self.lock:
+            if not (self.control or {}).get("objectives"):
+                if avoidance is None:
+                    return True
+                self.notify(f"{what}: refused", "avoidance acts through the controller: add an objective first "
+                            "(a run without one is a free response)", True)
+                return False
+            new = copy.deepcopy(self.control)
+            if avoidance is None:
+                new.pop("avoidance", None)
+            else:
+                new["avoidance"] = dict(avoidance)
+            return new == self.control or self.set_control(new, what)
+
+    def member_pairs(self) -> MemberPairs:
+        """The design's members as capsules under the clearance settings, built once per design and
+        settings (:meth:`structures.collisions.ClearanceSettings.pairs`)."""
+        s, settings = self.structure, self.clearance_settings
+        cached = self._pairs
+        if cached is None or cached[0] is not s or cached[1] != settings:
+            cached = self._pairs = (s, settings, settings.pairs(s))
+        return cached[2]
+
+    def contact_events(self) -> list[ContactEvent]:
+        """The contact events of the run so far (pairs in contact or within the margin, over spans of
+        samples), measured incrementally: each call measures only the samples added since the last
+        (:class:`studio.contacts.ContactLog`). For a refresher, not a GUI callback; it holds the session's
+        lock only to read what to measure."""
+        with self.lock:
+            live, s = self.live, self.structure
+            pairs, settings = self.member_pairs(), self.clearance_settings
+        return self.contact_log.update(live, s, pairs, settings)
+
+    def show_contacts(self, on: bool) -> None:
+        """Draw the pairs in contact (or within the margin) red, or not (the Clearance panel's box)."""
+        with self.lock:
+            self.contacts_on = bool(on)
+            self.draw()
+
+    def _frame_contacts(self, s: Structure, k: int, N: np.ndarray) -> ContactMarks | None:
+        """The close pairs of the shape N (3, n) drawn (run sample ``k``; -1 at rest) as red marks, its
+        clearance kept in :attr:`frame_clearance`; None with contacts off or a shape that cannot be measured."""
+        self.frame_clearance = None
+        if not self.contacts_on:
+            return None
+        settings = self.clearance_settings
+        try:
+            c = clearance(s, N, pairs=self.member_pairs(), threshold=settings.margin, ground=settings.ground)
+        except StructureError:
+            return None
+        self.frame_clearance = (k, c)
+        return contact_marks(c, s.beta) if len(c.close_pairs) else None
 
     def scenario_dict(self) -> dict[str, Any]:
         """The design as a tensegrity-scenario/1 object (structure inline): :meth:`scenario` written as
@@ -831,7 +926,7 @@ class Session:
 
     def trajectory(self) -> Trajectory | None:
         live = self.live
-        return live.trajectory() if live is not None and live.t else None
+        return live.trajectory(self.clearance_settings) if live is not None and live.t else None
 
     def _simulate_loop(self) -> None:
         """The simulation thread: grows the run ahead of the playback, never blocking the interface."""
@@ -907,7 +1002,9 @@ class Session:
             live = self.live
             k = self.frame_index()
             colors = None
+            shown = -1  # the run sample drawn (-1: the design at rest)
             if live is not None and k >= 0 and live.dyn.structure is s:
+                shown = k
                 N = live.N_samples[k]
                 tension = strings.tensions(s, N, live.gamma[k]) if s.alpha else None
                 ref = live.reference[k] if live.reference else None
@@ -919,12 +1016,16 @@ class Session:
                 ref = self.rest_reference()
                 vmax = tension_range(tension) if tension is not None else 1.0
                 colors = self.rest_member_colors()
+            marks = self._frame_contacts(s, shown, N)
             self.vmax = vmax  # the colour scale drawn is the one the legend reads: one value, set here
             self.drawn_tensions = None if colors is not None else drawn_span(tension)
             self.recoloured = colors is not None  # the tension legend does not read the members drawn
             self.view.show(s, N, tension, vmax, selected_nodes=self.selected_nodes,
                            selected_bars=self.selected_bars, selected_strings=self.selected_strings,
-                           reference=ref, pickable=not self.playing, member_colors=colors)
+                           reference=ref, pickable=not self.playing, member_colors=colors,
+                           contact_bars=() if marks is None else marks.bars,
+                           contact_strings=() if marks is None else marks.strings)
+            self._contact_overlay.show(marks)
         self.frame_ms = (time.perf_counter() - t0) * 1e3
 
     def set_member_colors(self, colors: MemberColors | None) -> None:

@@ -133,3 +133,30 @@ def test_a_bad_run_field_is_refused_in_one_line_and_changes_nothing(server, tmp_
         assert error and says in body and "\n" not in body
     finally:
         sess.close()
+
+
+CLEARANCE = ("clearance_min", "clearance_pair", "clearance_close_frame", "clearance_close_pair", "clearance_close")
+AVOIDANCE = ("avoidance_rows", "avoidance_binding", "avoidance_yielded", "avoidance_lost", "avoidance_frame",
+             "avoidance_pair", "avoidance_h", "avoidance_bound")
+
+
+def test_the_clearance_record_and_the_avoidance_are_the_same_from_the_saved_file(server, tmp_path):
+    """A session's clearance settings (thick strings, a wide margin) and avoidance options reach the saved file,
+    and the studio's run record (what it saves and exports) equals the CLI's, clearance and barrier included."""
+    sess = _tbar_session(server, tmp_path)
+    control = {"objectives": [{"kind": "position", "nodes": [0], "axes": "xy", "psi": 3.0, "theta": 1.0,
+                               "target": [[-0.6, 0.4]], "trajectory": {"type": "minjerk", "duration": 0.4}}],
+               "avoidance": {"d_min": 0.05, "margin": 0.5, "rate": 20.0}}
+    try:
+        assert sess.set_clearance(string_radius=0.02, margin=0.6)
+        assert sess.set_control(control)
+        assert sess.start(), sess.messages
+        _finished(sess)
+        studio = sess.trajectory().arrays()
+        saved, cli = _cli_run(sess, tmp_path)
+    finally:
+        sess.close()
+    assert saved["clearance"]["string_radius"] == 0.02 and saved["clearance"]["margin"] == 0.6
+    assert saved["control"]["avoidance"] == control["avoidance"]
+    assert len(cli["clearance_close"]) and cli["avoidance_rows"].sum() > 0  # the case exercises both
+    _assert_same(studio, cli, STATE + CONTROL + CLEARANCE + AVOIDANCE)

@@ -14,6 +14,8 @@ import numpy as np
 
 from structures.export.colors import colormap, viser_rgb
 
+from ..contacts import ContactEvent
+from ..scene import CONTACT
 from ..session import SPEEDS
 from ..text import md_text
 from . import Context
@@ -39,8 +41,11 @@ def legend_markdown(vmax: float, drawn: tuple[float, float] | None = None) -> st
     blocks = "".join(f'<span style="background:rgb({r},{g},{b});display:inline-block;width:14px;height:10px">'
                      f"</span>" for r, g, b in cols)
     now = f" · strings drawn {drawn[0]:.3g}-{drawn[1]:.3g} N" if drawn else ""
-    return (f"tension 0 {blocks} {vmax:.3g} N{now} · slack strings grey · infeasible steps are counted in the "
-            f"status line")
+    r, g, b = (int(v) for v in CONTACT)
+    contact = (f'<span style="background:rgb({r},{g},{b});display:inline-block;width:14px;height:10px"></span> '
+               "members in contact or within the clearance margin (Clearance folder)")
+    return (f"tension 0 {blocks} {vmax:.3g} N{now} · slack strings grey · {contact} · infeasible steps are "
+            f"counted in the status line")
 
 
 def flagged_marks(session, most: int = 12) -> tuple:
@@ -60,6 +65,17 @@ def flagged_marks(session, most: int = 12) -> tuple:
         if v - keep[-1] > span and len(keep) < most:
             keep.append(v)
     return tuple((round(float(v), 2), "!") for v in keep)
+
+
+def contact_timeline_marks(events: list[ContactEvent], most: int = 8) -> tuple:
+    """Timeline marks at the first ``most`` contact events' starts (s, rounded as the slider's step),
+    labelled with the pair ("b3-s7"); an event starting where an earlier mark is gets none."""
+    out: dict[float, str] = {}
+    for e in events:
+        t = round(float(e.t0), 2)
+        if t not in out and len(out) < most:
+            out[t] = f"{e.labels[0]}-{e.labels[1]}"
+    return tuple(out.items())
 
 
 def build(ctx: Context) -> None:
@@ -138,7 +154,7 @@ def build(ctx: Context) -> None:
         status.content = md_text(session.status_line())  # it carries error messages
         legend.content = (RECOLOURED if session.recoloured
                           else legend_markdown(session.vmax, session.drawn_tensions))
-        marks = flagged_marks(session)
+        marks = tuple(sorted(flagged_marks(session) + contact_timeline_marks(session.contact_events())))
         if marks != guard.get("marks"):
             guard["marks"] = marks
             timeline.marks = marks
