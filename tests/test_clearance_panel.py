@@ -9,6 +9,7 @@ from __future__ import annotations
 import html
 import json
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -257,10 +258,11 @@ def test_the_panels_fields_write_the_sessions_scenario_in_metres(server, swingin
     p = panel.build(ctx)
     p.margin.value = 12.5  # mm; viser calls the update callbacks of a server-side set at once
     assert swinging.clearance_settings.margin == pytest.approx(0.0125)
+    assert p.ground.visible is False  # no plane: no height to read as one at z = 0
     p.ground_on.value = True
-    assert swinging.clearance_settings.ground == 0.0
+    assert swinging.clearance_settings.ground == 0.0 and p.ground.visible is True
     assert swinging.undo() and swinging.clearance_settings.ground is None
-    assert p.ground_on.value is False  # the panel follows the undo (a design listener)
+    assert p.ground_on.value is False and p.ground.visible is False  # the panel follows the undo
     p.ground_on.value = True
     p.ground.value = float("inf")  # refused: the fields show the session's settings again
     assert any("clearance.ground: inf" in m[1] for m in swinging.messages)
@@ -269,7 +271,7 @@ def test_the_panels_fields_write_the_sessions_scenario_in_metres(server, swingin
     assert "add an objective first" in swinging.messages[-1][1] and p.avoid_on.value is False
     p.crossings.value = "count"
     assert swinging.clearance_settings.design_crossings == "count"
-    assert p.exempt.content.startswith("design crossings: 0 pairs cross") and "counted" in p.exempt.content
+    assert p.exempt.content == "design crossings: 0 pairs cross in the reference shape (planar layers)"
 
 
 def test_the_avoidance_box_writes_control_avoidance_in_metres_and_follows_undo(server, arm):
@@ -328,3 +330,142 @@ def test_a_margin_that_makes_every_pair_close_is_bounded_in_the_log_and_the_draw
     events = ContactLog().update(live, arm.structure, arm.member_pairs(), arm.clearance_settings)
     assert len(events) == MOST_PER_SAMPLE
     np.testing.assert_array_equal(np.sort([e.least for e in events]), nearest)
+
+
+# ---------------------------------------------------------------------------- walk-through fixes (issue 13)
+def _panel(server, sess: Session) -> panel.ClearancePanel:
+    return panel.build(Context(session=sess, client=types.SimpleNamespace(gui=server.gui, scene=server.scene)))
+
+
+def test_the_events_read_out_is_written_before_any_run_and_says_when_a_finished_run_had_none(server, swinging):
+    """The list was blank until the first event (its text was written only when the events changed), and a
+    finished run without contacts still read "none so far"."""
+    p = _panel(server, swinging)
+    panel._refresh(p, swinging)
+    assert p.events.content == "contact events: none so far" and p.run_least.content == ""
+    rest = swinging.structure.N  # the bar horizontal, 0.5 m above the string: nothing close
+    fake = types.SimpleNamespace(ctrl=None, t=[0.0, 0.01], N_samples=[rest, rest],
+                                 dyn=types.SimpleNamespace(structure=swinging.structure))
+    with swinging.lock:
+        swinging.live, swinging.computing = fake, False
+    try:
+        panel._refresh(p, swinging)
+        assert p.events.content == "contact events: none in the run"
+        # b1 (radius 20 mm) at z = 0 against s1 at z = -0.5 m: 480 mm, the least of the run
+        assert html.unescape(p.run_least.content) == "least over the run 480.0 mm: b1-s1 at t = 0.00 s"
+    finally:
+        with swinging.lock:
+            swinging.live = None
+
+
+def test_the_runs_least_clearance_is_shown_as_the_cli_prints_it(server, swinging):
+    """The frame's least alone did not tell whether a run kept its clearance (the CLI's "clearance: least
+    11.2 mm (b4-s3 at t = 3.05 s)" line had no counterpart in the studio)."""
+    assert swinging.set_clearance(margin=0.01)
+    p = _panel(server, swinging)
+    _run(swinging)
+    wait_until(lambda: swinging.contact_log.measured == len(swinging.live.t) or panel._refresh(p, swinging),
+               what="every sample measured")
+    panel._refresh(p, swinging)
+    c = _independent_clearance(swinging)
+    t = np.array(swinging.live.t)
+    least = swinging.contact_log.least
+    assert least.value == pytest.approx(c.min(), abs=1e-9) and least.t == t[np.argmin(c)]
+    assert html.unescape(p.run_least.content) == (f"least over the run {c.min() * 1e3:.1f} mm: b1-s1 at "
+                                                  f"t = {t[np.argmin(c)]:.2f} s")
+
+
+def test_an_event_that_opens_at_the_margin_says_when_the_contact_began():
+    """The studio's event began at the margin (2.83 s on dbar_cross.json) where the CLI's "first contact"
+    is the first overlap (2.89 s): the list now gives both."""
+    s, frames = _falling_bars()  # clearance |z| - 0.1: 0.03 at sample 9 (z = 0.13), -0.07 at 10 (z = 0.03)
+    live = types.SimpleNamespace(dyn=types.SimpleNamespace(structure=s), t=[0.01 * k for k in range(21)],
+                                 N_samples=frames)
+    settings = ClearanceSettings(margin=0.05)
+    (e,) = ContactLog().update(live, s, settings.pairs(s), settings)
+    assert e.t0 == pytest.approx(0.09) and e.t_contact == pytest.approx(0.10)
+    assert event_text(e) == "t = 0.09-0.11 s  b1-b2  deepest 70.0 mm, contact from 0.10 s"
+    (touch,) = ContactLog().update(live, s, settings.pairs(s), ClearanceSettings(margin=0.0))
+    assert touch.t_contact == touch.t0 and "contact from" not in event_text(touch)  # opens at the contact
+
+
+@pytest.mark.parametrize("preset, pair", [("dbar", "s1-s2"), ("tbar", "b1-b2")])
+def test_the_design_crossings_are_named_and_said_to_be_exempt(server, tmp_path, preset, pair):
+    """The folder said "1 pair crosses" without naming it or saying that it is left out (the CLI's check
+    names them). D-bar: the strings n2-n4 and n1-n3 cross at the centre; T-bar: its two bars."""
+    sess = recording_session(server, tmp_path, presets.build(preset))
+    try:
+        p = _panel(server, sess)
+        assert p.exempt.content == (f"design crossings: 1 pair crosses in the reference shape (planar layers): "
+                                    f"{pair} — exempt: not measured, never drawn red")
+        p.crossings.value = "count"
+        assert p.exempt.content.endswith(f": {pair} — counted (measured like any other pair)")
+    finally:
+        sess.close()
+    many = panel.settings_text([f"s{k}-s{k + 1}" for k in range(1, 10)], False)
+    assert "s6-s7 and 3 more — exempt" in many and "s7-s8" not in many
+
+
+def test_the_avoidance_record_lists_the_binding_pairs_before_the_watched_ones():
+    """On the thick arm the first 12 spans listed were pairs watched from t = 0 that never bound, the pairs
+    that did act hidden in "... 145 more"."""
+    t = 0.1 * np.arange(10)
+    n_watched = panel.SPANS_SHOWN + 1  # pairs (k, 20 + k) with rows at samples 0 and 1, never binding
+    rows = [(f, (k, 20 + k), False) for f in (0, 1) for k in range(n_watched)]
+    rows += [(6, (3, 40), True), (7, (3, 40), False)]  # b4-s5 (member 40 of 36 bars) binding at sample 6
+    e = {"avoidance_rows": np.bincount([r[0] for r in rows], minlength=10).astype(np.int32),
+         "avoidance_binding": np.array([0, 0, 0, 0, 0, 0, 1, 0, 0, 0], np.int32),
+         "avoidance_yielded": np.zeros(10, bool), "avoidance_frame": np.array([r[0] for r in rows]),
+         "avoidance_pair": np.array([r[1] for r in rows]), "avoidance_h": np.full(len(rows), 0.001),
+         "avoidance_bound": np.array([r[2] for r in rows])}
+    lines = html.unescape(panel.avoidance_text(e, t, n_bars=36)).split("  \n")
+    assert lines[1] == "t = 0.60-0.70 s  b4-s5  constrained (binding in 1)"
+    assert lines[2] == "t = 0.00-0.10 s  b1-b21  constrained (binding in 0)"  # then the watched, by time
+    assert lines[-1] == "... 2 more constrained spans"
+
+
+def test_avoidance_warns_when_a_pair_starts_closer_than_d_min(server, tmp_path):
+    """A d_min above the start shape's least clearance was taken silently; the run then fought the
+    structure from the first step. The thick arm's stowed b1-b36 (1 cm bars) start 42 mm apart."""
+    sc = formats.load_any(Path(__file__).resolve().parents[1] / "assets" / "t2d1_deploy_thick.json")
+    sess = recording_session(server, tmp_path, sc.structure, formats.scenario_to_dict(sc)["control"],
+                             run_settings_of(sc))
+    try:
+        s = sess.structure
+        N, b1, b36 = s.N, s.bars[0], s.bars[35]
+        ends = [N[:, [i]].T for i in (b1[0], b1[1], b36[0], b36[1])]  # (1, 3) each
+        gap = float(reference_distance(*ends)[0] - s.bar_radius[0] - s.bar_radius[35])  # less both radii
+        p = _panel(server, sess)
+        p.d_min.value = 10.0  # mm: below every start clearance
+        p.avoid_on.value = True  # viser runs the update callbacks of a server-side set at once
+        assert sess.avoidance()["d_min"] == pytest.approx(0.01)
+        assert not [m for m in sess.messages if m[0] == "avoidance"]
+        p.avoid_on.value = False
+        p.d_min.value = 50.0
+        p.avoid_on.value = True
+        assert sess.avoidance()["d_min"] == pytest.approx(0.05)  # taken, and the user told why it may not hold
+        ((_, body, error),) = [m for m in sess.messages if m[0] == "avoidance"]
+        assert not error and body.startswith(f"d_min 50 mm, but b1-b36 start {gap * 1e3:.1f} mm apart")
+    finally:
+        sess.close()
+
+
+def test_apply_turns_avoidance_on_with_the_fields_values(server, arm):
+    """Apply with the box unticked did nothing and said nothing: it now writes control.avoidance (and the
+    box follows)."""
+    p = _panel(server, arm)
+    assert p.avoid_on.value is False and arm.avoidance() is None
+    p.d_min.value, p.avoid_margin.value, p.rate.value = 20.0, 40.0, 15.0
+    for press in p.apply_avoid._impl.update_cb:  # what viser calls when the button is pressed
+        press(None)
+    assert arm.avoidance() == {"d_min": 0.02, "margin": 0.04, "rate": 15.0} and p.avoid_on.value is True
+
+
+def test_timeline_marks_are_spaced_so_that_their_labels_do_not_overlap():
+    """dbar_cross.json's marks: contacts b4-s3 at 2.83 s and s2-s3 at 2.92 s, infeasible steps every 0.13 s
+    from 4.84 s: on a 6 s timeline they overlapped into "b4s3" and "!!!!!!!!6". Kept: one a 0.72 s gap."""
+    from studio.panels.simulate import spaced_marks
+
+    marks = ((2.83, "b4-s3"), (2.92, "s2-s3")) + tuple((round(4.84 + 0.13 * k, 2), "!") for k in range(9))
+    assert spaced_marks(marks, 6.0) == ((0.0, "0"), (2.83, "b4-s3"), (4.84, "!"), (5.62, "!"))
+    assert spaced_marks((), 6.0) == ((0.0, "0"), (6.0, "6"))  # the slider's own end labels

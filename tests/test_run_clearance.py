@@ -360,3 +360,38 @@ def test_a_run_cut_at_an_overflow_keeps_the_barrier_rows_of_the_samples_kept():
     assert cut["avoidance_rows"].tolist() == [1, 0, 0, 1]
     assert cut["avoidance_frame"].tolist() == [0, 3] and cut["avoidance_h"].tolist() == [0.1, 0.2]
     assert cut["avoidance_bound"].tolist() == [True, False] and cut["avoidance_pair"].shape == (2, 2)
+
+
+def test_the_replays_list_words_the_overlap_as_the_studio_does(fall_run, tmp_path):
+    """The page said "least -60 mm" where the studio's list says "deepest 60.0 mm": one wording, from the
+    closed-form clearance (the bar's capsule through the string's)."""
+    traj = Trajectory.load(fall_run[1])
+    path = tmp_path / "fall.html"
+    write_replay_html(traj, path, fps=30)
+    page = path.read_text()
+    c = expected_clearance(traj.t)
+    close = np.flatnonzero(c < MARGIN)
+    assert (f"b1-s1: t = {traj.t[close[0]]:.2f}-{traj.t[close[-1]]:.2f} s ({len(close)} samples), "
+            f"deepest {-c.min() * 1e3:.1f} mm</div>") in page
+    assert "least -" not in page
+
+
+def test_the_video_names_the_close_pair_and_its_depth_under_the_time(fall_run, monkeypatch):
+    """The video drew the pair red but never said which pair it was, nor how deep: the frame now names it
+    under the time stamp ("b1-s1  deepest 26.9 mm"), over the samples the frame stands for."""
+    from structures.export.contacts import caption, run_contacts
+
+    traj = Trajectory.load(fall_run[1])
+    c = expected_clearance(traj.t)
+    close = np.flatnonzero(c < MARGIN)
+    assert caption(run_contacts(traj), int(close[0]), int(close[-1])) == [f"b1-s1  deepest {-c.min() * 1e3:.1f} mm"]
+    assert caption(run_contacts(traj), 0, int(close[0]) - 1) == []
+    drawn: list[str] = []
+    real = V.cv2.putText
+    monkeypatch.setattr(V.cv2, "putText", lambda img, text, *a, **kw: drawn.append(text) or real(img, text, *a, **kw))
+    k = int(np.argmin(c))
+    V.render_frame(traj, k, "iso", W, H)
+    assert f"b1-s1  deepest {-c[k] * 1e3:.1f} mm" in drawn
+    drawn.clear()
+    V.render_frame(traj, int(close[0]) - 1, "iso", W, H)
+    assert drawn and not any("b1-s1" in text for text in drawn)  # the time stamp only: nothing close

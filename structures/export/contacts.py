@@ -18,7 +18,17 @@ import numpy as np
 from ..collisions import GROUND, member_label
 from . import colors
 
-__all__ = ["Contacts", "run_contacts", "sample_windows", "with_contacts"]
+__all__ = ["CAPTION_PAIRS", "Contacts", "caption", "depth_text", "run_contacts", "sample_windows", "with_contacts"]
+
+CAPTION_PAIRS = 4  # close pairs a video frame names (the deepest)
+
+
+def depth_text(clearance_m: float) -> str:
+    """A pair's least clearance as every list of contacts words it: "deepest 25.0 mm" (the capsules
+    overlap by that much) or "closest 3.0 mm" (within the margin, not touching)."""
+    if clearance_m < 0:
+        return f"deepest {-clearance_m * 1e3:.1f} mm"
+    return f"closest {clearance_m * 1e3:.1f} mm"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,6 +57,18 @@ class Contacts:
         m = self.pair[lo:hi].reshape(-1)
         out[m[m != GROUND]] = True
         return out
+
+    def pairs_in(self, first: int, last: int) -> list[tuple[str, float]]:
+        """The pairs close at any sample ``first`` .. ``last`` (inclusive), deepest first: their labels
+        ("b3-s7", "s2-ground") and least clearance over those samples, m (negative: overlap)."""
+        lo, hi = np.searchsorted(self.frame, [first, last + 1])
+        if lo == hi:
+            return []
+        keys, inverse = np.unique(self.pair[lo:hi], axis=0, return_inverse=True)
+        least = np.full(len(keys), np.inf)
+        np.minimum.at(least, np.reshape(inverse, -1), self.clearance[lo:hi])
+        return [(f"{member_label(int(keys[k, 0]), self.n_bars)}-{member_label(int(keys[k, 1]), self.n_bars)}",
+                 float(least[k])) for k in np.argsort(least, kind="stable")]
 
     def events(self) -> list[dict[str, Any]]:
         """Each close pair once (first close first): its labels ("b3-s7", "s2-ground"), the first and last
@@ -83,6 +105,14 @@ def sample_windows(t: np.ndarray, frame_t: np.ndarray) -> tuple[np.ndarray, np.n
                                    side="right") - 1, 0, len(t) - 1)
     first = np.concatenate([last[:1], np.minimum(last[:-1] + 1, last[1:])])
     return first, last
+
+
+def caption(contacts: Contacts, first: int, last: int, most: int = CAPTION_PAIRS) -> list[str]:
+    """The lines a video frame standing for samples ``first`` .. ``last`` names its close pairs with
+    ("b4-s3  deepest 25.0 mm", deepest first), at most ``most`` and then "... and 2 more"; none when none."""
+    pairs = contacts.pairs_in(first, last)
+    lines = [f"{label}  {depth_text(value)}" for label, value in pairs[:most]]
+    return lines + ([f"... and {len(pairs) - most} more"] if len(pairs) > most else [])
 
 
 def with_contacts(rgb: np.ndarray, close: np.ndarray) -> np.ndarray:

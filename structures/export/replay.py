@@ -27,7 +27,7 @@ import numpy as np
 from ..fileio import atomic_write_text
 from ..model import StructureError
 from . import colors
-from .contacts import Contacts, run_contacts, sample_windows, with_contacts
+from .contacts import Contacts, depth_text, run_contacts, sample_windows, with_contacts
 
 if TYPE_CHECKING:
     from ..simulate import Trajectory
@@ -45,6 +45,9 @@ LEGEND_ID = "tensegrity-legend"  # id of the page's tension legend (an HTML over
 LABELS_ID = "tensegrity-labels"  # id of the legend's "labels" checkbox; the labels are in LABELS_ID + "-layer"
 CONTACTS_ID = "tensegrity-contacts"  # id of the page's list of close pairs; its data in CONTACTS_ID + "-data"
 MAX_LISTED = 30  # close pairs listed by name on the page (the data holds them all)
+#: px from the page's bottom to the list of close pairs: above viser's playback bar (play, frame, scrubber:
+#: about 40 px high), which the list covered at 12 px
+CONTACTS_BOTTOM_PX = 56
 
 # The labels overlay: every animation frame, while the box is ticked, each n/b/s label is placed at its node,
 # bar centre or string midpoint as the page's three.js camera projects them (positions read from the
@@ -376,9 +379,10 @@ def _bar_colors(beta: int, close: np.ndarray) -> np.ndarray:
 
 
 def contacts_html(contacts: Contacts) -> str:
-    """The page's list of the run's close pairs (an HTML overlay, bottom left, and the same as JSON in a
-    ``<script type="application/json" id="CONTACTS_ID-data">``): each pair (b1.., s1..), when it is close,
-    s, in how many samples and its least clearance; empty when no pair comes within the margin."""
+    """The page's list of the run's close pairs (an HTML overlay, bottom left above the playback bar, and the
+    same as JSON in a ``<script type="application/json" id="CONTACTS_ID-data">``): each pair (b1.., s1..),
+    when it is close, s, in how many samples and how deep (or how close) it came; empty when no pair comes
+    within the margin."""
     events = contacts.events()
     data = json.dumps({"threshold_m": contacts.threshold, "contacts": events})
     data = data.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
@@ -387,14 +391,15 @@ def contacts_html(contacts: Contacts) -> str:
         return script
     what = "in contact" if contacts.threshold <= 0 else f"closer than {1e3 * contacts.threshold:.3g} mm"
     rows = [f"<div>{html.escape(e['pair'])}: t = {e['first_t']:.2f}-{e['last_t']:.2f} s ({e['samples']} "
-            f"samples), least {1e3 * e['least_clearance_m']:.3g} mm</div>" for e in events[:MAX_LISTED]]
+            f"samples), {depth_text(e['least_clearance_m'])}</div>" for e in events[:MAX_LISTED]]
     if len(events) > MAX_LISTED:
         rows.append(f"<div>... and {len(events) - MAX_LISTED} more pairs</div>")
     r, g, b = (int(v) for v in colors.CONTACT)
-    return (f'<div id="{CONTACTS_ID}" style="position:fixed;bottom:12px;left:12px;z-index:1000;padding:8px 10px;'
-            f'max-height:40vh;overflow:auto;background:rgba(255,255,255,0.88);color:#222;font:12px/1.5 '
-            f'sans-serif;border-radius:6px;box-shadow:0 1px 4px rgba(0,0,0,0.25)"><div style="color:rgb({r},{g},'
-            f'{b});font-weight:bold">members {what} (drawn red)</div>{"".join(rows)}</div>{script}')
+    return (f'<div id="{CONTACTS_ID}" style="position:fixed;bottom:{CONTACTS_BOTTOM_PX}px;left:12px;z-index:1000;'
+            f'padding:8px 10px;max-height:40vh;overflow:auto;background:rgba(255,255,255,0.88);color:#222;'
+            f'font:12px/1.5 sans-serif;border-radius:6px;box-shadow:0 1px 4px rgba(0,0,0,0.25)">'
+            f'<div style="color:rgb({r},{g},{b});font-weight:bold">members {what} (drawn red)</div>'
+            f'{"".join(rows)}</div>{script}')
 
 
 def write_replay_html(traj: Trajectory, path: str | os.PathLike, *, fps: float = 30.0, speed: float = 1.0,

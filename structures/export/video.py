@@ -11,7 +11,8 @@ depth). Each frame carries a time stamp, a tension colour bar with its range in 
 trails of chosen nodes (the last second) and, for closed-loop runs, the position objectives' targets as
 small orange crosses. Members in a close pair (below the run's clearance margin, or in contact) are drawn
 in :data:`structures.export.colors.CONTACT` red over their own colours in the frames where they are
-(:mod:`structures.export.contacts`), with a swatch under the colour bar when the run has any.
+(:mod:`structures.export.contacts`), with a swatch under the colour bar when the run has any, and named
+under the time stamp ("b4-s3  deepest 25.0 mm", the deepest few).
 
 The camera looks at the whole run: it is framed once on the bounding box of every node position over the
 trajectory (and of the targets), so the structure stays in view and the camera does not move.
@@ -42,7 +43,7 @@ from .. import limits
 from ..fileio import atomic_path
 from ..model import StructureError, out_of_range
 from . import colors
-from .contacts import run_contacts, sample_windows, with_contacts
+from .contacts import caption, run_contacts, sample_windows, with_contacts
 
 __all__ = ["VIEWS", "Camera", "make_camera", "render_frame", "frame_times", "write_video", "VideoInfo",
            "bar_core_color", "bar_width_px", "TRAIL", "SUFFIXES", "ENCODINGS"]
@@ -419,7 +420,25 @@ class _Renderer:
         t_now = float(np.interp(k, np.arange(len(self.t)), self.t)) if len(self.t) > 1 else float(self.t[0])
         cv2.putText(img, f"t = {t_now:.2f} s", (int(16 * self.unit) + 4, int(36 * self.unit) + 8),
                     cv2.FONT_HERSHEY_SIMPLEX, self.font * 1.2, self.node_bgr, self.text_w + 1, AA)
+        self._draw_caption(img, window or (nearest, nearest))
         return img
+
+    def _draw_caption(self, img: np.ndarray, window: tuple[int, int]) -> None:
+        """Under the time: the pairs close in the frame's samples, named (b4-s3) and how deep, in contact red."""
+        lines = caption(self.contacts, *window)
+        if not lines:
+            return
+        font, x, y0 = cv2.FONT_HERSHEY_SIMPLEX, int(16 * self.unit) + 4, int(36 * self.unit) + 8
+        step = max(12, int(round(22 * self.unit)))
+        width = max(cv2.getTextSize(line, font, self.font, self.text_w)[0][0] for line in lines)
+        pad = max(2, int(round(4 * self.unit)))
+        r0, r1 = max(0, y0 + step // 3), min(self.h, y0 + len(lines) * step + 2 * pad)
+        c0, c1 = max(0, x - pad), min(self.w, x + width + pad)
+        box = img[r0:r1, c0:c1]  # a veil of the background under the text: readable over the members
+        box[:] = (0.25 * box + 0.75 * self.bg).astype(np.uint8)
+        for j, line in enumerate(lines):
+            cv2.putText(img, line, (x, y0 + (j + 1) * step), font, self.font, _bgr(colors.CONTACT), self.text_w,
+                        cv2.LINE_AA)
 
     def _draw_reference(self, img: np.ndarray, k: float, N: np.ndarray) -> None:
         # nearest sample: the NaN pattern of a target does not blend

@@ -3,14 +3,16 @@ avoidance.
 
 - Settings, the scenario's ``clearance`` section (:class:`structures.collisions.ClearanceSettings`): the
   margin (pairs closer than it are "close": drawn red, listed), the strings' capsule radius, the ground
-  plane, whether the design's own crossings (planar layers) are exempt, and how many are.
-- The least clearance of the frame shown ("least 12.3 mm: b3-s7") and the run's contact events with their
-  time spans ("t = 1.20-1.31 s  b3-s7  deepest 2.1 mm"), measured sample by sample as the run grows
+  plane, whether the design's own crossings (planar layers) are exempt, and which pairs they are.
+- The least clearance of the frame shown ("least 12.3 mm: b3-s7"), of the run so far (as ``tensegrity
+  simulate`` prints it) and the run's contact events with their time spans ("t = 1.20-1.31 s  b3-s7  deepest
+  2.1 mm, contact from 1.24 s": an event opens at the margin), measured sample by sample as the run grows
   (:meth:`studio.session.Session.contact_events`, from the refresher, never in a GUI callback); Go jumps
   the timeline to the chosen event's deepest sample.
 - Avoidance (the scenario's ``control.avoidance``: d_min, margin, rate), written into the control section
-  exactly as a file holds it, undoable; and, when the run recorded the avoidance arrays, which pairs the
-  barrier rows constrained over which time spans, and the steps where clearance won over the objectives.
+  exactly as a file holds it, undoable, with a warning when a pair starts closer than d_min; and, when the
+  run recorded the avoidance arrays, which pairs the barrier rows constrained over which time spans (the
+  binding ones first), and the steps where clearance won over the objectives.
 
 Inputs are in mm (the scenario holds m); every label a person reads is 1-based (b1.., s1..).
 """
@@ -25,30 +27,48 @@ import numpy as np
 import viser
 
 from structures.avoidance import AVOIDANCE_DEFAULTS
-from structures.collisions import DESIGN_CROSSINGS, member_label
+from structures.collisions import DESIGN_CROSSINGS, Clearance, clearance, member_label, member_pairs
+from structures.model import StructureError
 
-from ..contacts import ContactEvent, event_text, least_text
+from ..contacts import ContactEvent, event_text, least_text, run_least_text
 from ..text import md_text
 from . import Context
 
 EVENTS_SHOWN = 20  # events listed in the text (the dropdown offers EVENTS_OFFERED)
 EVENTS_OFFERED = 100
 SPANS_SHOWN = 12  # avoidance spans listed
+CROSSINGS_NAMED = 6  # design crossings named in the settings' note
 NO_EVENT = "(no contact yet)"
 MM = 1e-3  # m per mm
 
 
 # ============================================================================ pure parts
-def settings_text(exempt: int, n_pairs_note: str = "") -> str:
-    """How many of the design's own crossings are left unmeasured (markdown)."""
-    what = "pair crosses" if exempt == 1 else "pairs cross"
-    return f"design crossings: {exempt} {what} in the reference shape (planar layers){n_pairs_note}"
+def settings_text(crossings: list[str], counted: bool, most: int = CROSSINGS_NAMED) -> str:
+    """The design's own crossings (pairs crossing in the reference shape, labels like "s1-s2"), named (at
+    most ``most``), and whether they are exempt (never measured, never drawn red) or counted."""
+    n = len(crossings)
+    what = "pair crosses" if n == 1 else "pairs cross"
+    head = f"design crossings: {n} {what} in the reference shape (planar layers)"
+    if not n:
+        return head
+    names = ", ".join(crossings[:most]) + (f" and {n - most} more" if n > most else "")
+    how = "counted (measured like any other pair)" if counted else "exempt: not measured, never drawn red"
+    return f"{head}: {names} — {how}"
 
 
-def events_text(events: list[ContactEvent], dropped: int = 0, most: int = EVENTS_SHOWN) -> str:
-    """The contact events as the panel lists them (markdown, one a line), at most ``most``."""
+def crossing_labels(structure) -> list[str]:
+    """The pairs of ``structure``'s members that cross in its reference shape (what "exempt" leaves out),
+    1-based labels ("b1-b2"), whatever the panel's setting."""
+    pairs = member_pairs(structure, 0.0, "exempt")
+    return [f"{pairs.label(int(i))}-{pairs.label(int(j))}" for i, j in pairs.exempt_pairs()]
+
+
+def events_text(events: list[ContactEvent], dropped: int = 0, most: int = EVENTS_SHOWN,
+                finished: bool = False) -> str:
+    """The contact events as the panel lists them (markdown, one a line), at most ``most``; with none,
+    "none so far" while the run computes and "none in the run" once ``finished``."""
     if not events:
-        return "contact events: none so far"
+        return "contact events: none in the run" if finished else "contact events: none so far"
     lines = [md_text(event_text(e)) for e in events[:most]]
     if len(events) > most:
         lines.append(f"... {len(events) - most} more")
@@ -138,8 +158,9 @@ def avoidance_text(e: dict[str, np.ndarray] | None, t: np.ndarray, n_bars: int, 
     head = (f"avoidance in the run: barrier rows in {int((rows > 0).sum())} of {len(rows)} samples, binding in "
             f"{int((np.asarray(e['avoidance_binding']) > 0).sum())}, clearance won over the objectives in "
             f"{int(np.count_nonzero(e['avoidance_yielded']))}")
+    shown = sorted(spans, key=lambda s: (s.binding == 0, s.t0))[:most]  # the binding ones first: they acted
     lines = [f"t = {_span_time(s)}  {member_label(s.pair[0], n_bars)}-{member_label(s.pair[1], n_bars)}  "
-             f"constrained (binding in {s.binding})" for s in spans[:most]]
+             f"constrained (binding in {s.binding})" for s in shown]
     if len(spans) > most:
         lines.append(f"... {len(spans) - most} more constrained spans")
     lines += [f"t = {_span_time(s)}  yielded: objectives given up so that clearance holds" for s in yielded[:most]]
@@ -164,6 +185,7 @@ class ClearancePanel:
     exempt: viser.GuiMarkdownHandle
     draw_red: viser.GuiCheckboxHandle
     least: viser.GuiMarkdownHandle
+    run_least: viser.GuiMarkdownHandle
     events: viser.GuiMarkdownHandle
     event: viser.GuiDropdownHandle
     go: viser.GuiButtonHandle
@@ -175,6 +197,7 @@ class ClearancePanel:
     avoid_record: viser.GuiMarkdownHandle
     following: bool = False  # the panel is showing the session's settings: updates are not the user's
     shown_events: list[ContactEvent] = dataclasses.field(default_factory=list)
+    events_key: tuple[Any, ...] | None = None  # (events, dropped, finished) the list was written for
     record_key: tuple[Any, bool] | None = None  # (run, computing) the avoidance text was made for
     lock: threading.RLock = dataclasses.field(default_factory=threading.RLock)
 
@@ -206,6 +229,7 @@ def _make_controls(gui) -> ClearancePanel:
             exempt=gui.add_markdown(""),
             draw_red=gui.add_checkbox("draw close pairs red", True),
             least=gui.add_markdown(""),
+            run_least=gui.add_markdown(""),
             events=gui.add_markdown(""),
             event=gui.add_dropdown("contact event", [NO_EVENT], initial_value=NO_EVENT),
             go=gui.add_button("Go to event"),
@@ -249,14 +273,14 @@ def _attach_settings(panel: ClearancePanel, ctx: Context) -> None:
 def _follow(panel: ClearancePanel, session) -> None:
     """Show the session's clearance and avoidance settings (after any change: this panel's, an undo, a file)."""
     with session.lock:
-        st, avoid = session.clearance_settings, session.avoidance()
-        exempt = len(session.member_pairs().exempt)
+        st, avoid, structure = session.clearance_settings, session.avoidance(), session.structure
     with panel.lock:
         panel.following = True  # viser calls on_update for the server's own sets too
         try:
             panel.margin.value = round(st.margin / MM, 6)
             panel.string_radius.value = round(st.string_radius / MM, 6)
             panel.ground_on.value = st.ground is not None
+            panel.ground.visible = st.ground is not None  # a height shown with no plane read as a plane at 0
             if st.ground is not None:
                 panel.ground.value = st.ground
             panel.crossings.value = st.design_crossings
@@ -267,8 +291,7 @@ def _follow(panel: ClearancePanel, session) -> None:
                 handle.value = round(float(value) / scale, 6)
         finally:
             panel.following = False
-        note = "" if st.design_crossings == "exempt" else " — counted (measured)"
-        panel.exempt.content = settings_text(exempt, note)
+        panel.exempt.content = settings_text(crossing_labels(structure), st.design_crossings == "count")
 
 
 # ---------------------------------------------------------------------------- events
@@ -290,12 +313,17 @@ def _refresh(panel: ClearancePanel, session) -> None:
     """Read-outs: the frame's least clearance, the events so far (measured incrementally here, off the GUI
     callbacks), the avoidance record."""
     events = session.contact_events()
-    fc = session.frame_clearance
+    log, fc = session.contact_log, session.frame_clearance
+    live = session.live
+    finished = live is not None and not session.computing and log.measured >= len(live.t)
     panel.least.content = md_text(least_text(None if fc is None else fc[1]))
+    panel.run_least.content = md_text(run_least_text(log.least, finished))
     with panel.lock:
-        if events != panel.shown_events:
+        key = (events, log.dropped, finished)
+        if key != panel.events_key:  # the first refresh writes it too (the list is never blank)
+            panel.events_key = key
             panel.shown_events = events
-            panel.events.content = events_text(events, session.contact_log.dropped)
+            panel.events.content = events_text(events, log.dropped, finished=finished)
             options = event_options(events)
             if list(panel.event.options) != options:
                 k = chosen_number(panel.event.value)  # an open event's entry changes as it grows: keep its number
@@ -323,6 +351,29 @@ def _refresh_record(panel: ClearancePanel, session) -> None:
 
 
 # ---------------------------------------------------------------------------- avoidance
+def start_warning(d_min: float, start: Clearance | None) -> str | None:
+    """Why avoidance with ``d_min`` (m) may not hold from the first step: a pair of the start shape's
+    clearance ``start`` is already closer than d_min (its barrier row then pushes the pair apart at once,
+    which the structure may not allow: the run's record shows "lost" samples); None when none is."""
+    if start is None or not np.isfinite(start.minimum) or start.minimum >= d_min:
+        return None
+    return (f"d_min {d_min / MM:.3g} mm, but {start.labels[0]}-{start.labels[1]} start {start.minimum / MM:.1f} mm "
+            f"apart: the barrier pushes such pairs apart from the first step, which the structure may not allow")
+
+
+def _start_clearance(session) -> Clearance | None:
+    """The clearance of the shape the run starts from (the scenario's initial nodes, else the reference
+    shape) under the session's settings; None when it cannot be measured."""
+    with session.lock:
+        s, settings = session.structure, session.clearance_settings
+        N0 = session.run_settings.get("initial_nodes")
+        pairs = session.member_pairs()
+    try:
+        return clearance(s, s.N if N0 is None else N0, pairs=pairs, ground=settings.ground)
+    except StructureError:
+        return None
+
+
 def avoidance_values(d_min_mm: float, margin_mm: float, rate: float) -> dict[str, float]:
     """The ``control.avoidance`` section from the panel's fields (mm, mm, 1/s -> m, m, 1/s)."""
     return {"d_min": float(d_min_mm) * MM, "margin": float(margin_mm) * MM, "rate": float(rate)}
@@ -331,12 +382,17 @@ def avoidance_values(d_min_mm: float, margin_mm: float, rate: float) -> dict[str
 def _attach_avoidance(panel: ClearancePanel, ctx: Context) -> None:
     session = ctx.session
 
-    def apply(_) -> None:
+    def apply(on: bool) -> None:
+        """Avoidance on with the fields' values (the box follows: a design listener), or off."""
         if panel.following:
             return
         values = avoidance_values(panel.d_min.value, panel.avoid_margin.value, panel.rate.value)
-        if not session.set_avoidance(values if panel.avoid_on.value else None):
+        if not session.set_avoidance(values if on else None):
             _follow(panel, session)
+            return
+        why = start_warning(values["d_min"], _start_clearance(session)) if on else None
+        if why is not None:
+            session.notify("avoidance", why, False)
 
-    panel.avoid_on.on_update(apply)
-    panel.apply_avoid.on_click(apply)
+    panel.avoid_on.on_update(lambda _: apply(bool(panel.avoid_on.value)))
+    panel.apply_avoid.on_click(lambda _: apply(True))  # Apply with the box unticked turns avoidance on

@@ -78,6 +78,33 @@ def contact_timeline_marks(events: list[ContactEvent], most: int = 8) -> tuple:
     return tuple(out.items())
 
 
+#: the least gap between two labelled timeline marks, as a fraction of the timeline: a label ("b4-s3", "!")
+#: is about 5 characters of a ~250 px slider; closer marks overlapped into one unreadable smear
+MARK_GAP = 0.12
+
+
+def spaced_marks(marks: tuple, end: float, gap: float = MARK_GAP) -> tuple:
+    """The timeline's marks ((t s, label), ...) sorted, each at least ``gap`` x ``end`` (s, the timeline's
+    length) after the previous one kept (the first of a cluster stays), with the ends 0 and ``end``
+    labelled where no mark is that close to them (a slider with marks shows no other labels)."""
+    span = gap * max(float(end), 1e-9)
+    kept: list[tuple[float, str]] = []
+    for t, label in sorted(marks):
+        if not kept or t - kept[-1][0] >= span:
+            kept.append((float(t), str(label)))
+    head = [(0.0, "0")] if not kept or kept[0][0] >= span else []
+    tail = [(float(end), f"{end:g}")] if not kept or end - kept[-1][0] >= span else []
+    return tuple(head + kept + tail)
+
+
+def set_marks(slider, marks: tuple) -> None:
+    """Show ``marks`` ((t, label), ...) under ``slider``. viser 1.1 takes marks only at ``add_slider``; a
+    later ``slider.marks = ...`` sets a plain attribute that never reaches the page: the prop is ``_marks``."""
+    from viser._messages import GuiSliderMark
+
+    slider._marks = tuple(GuiSliderMark(value=float(t), label=label) for t, label in marks)
+
+
 def build(ctx: Context) -> None:
     gui, session = ctx.gui, ctx.session
     with gui.add_folder("Simulation"):
@@ -154,10 +181,10 @@ def build(ctx: Context) -> None:
         status.content = md_text(session.status_line())  # it carries error messages
         legend.content = (RECOLOURED if session.recoloured
                           else legend_markdown(session.vmax, session.drawn_tensions))
-        marks = tuple(sorted(flagged_marks(session) + contact_timeline_marks(session.contact_events())))
+        marks = spaced_marks(flagged_marks(session) + contact_timeline_marks(session.contact_events()), timeline.max)
         if marks != guard.get("marks"):
             guard["marks"] = marks
-            timeline.marks = marks
+            set_marks(timeline, marks)
         guard["setting"] = True
         try:
             if abs(timeline.value - session.play_t) > 0.005:

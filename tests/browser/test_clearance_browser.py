@@ -59,6 +59,12 @@ def test_a_bar_through_a_string_is_listed_drawn_red_and_reached_from_the_list(op
     wait_until(lambda: not session.computing, what="the run to finish")
     (event,) = session.contact_events()
     assert event.labels == ("b1", "s1")
+    run_least = tab.page.get_by_text("least over the run -", exact=False)  # the run's least, as the CLI's
+    wait_until(lambda: run_least.count() > 0 and run_least.first.inner_text().endswith(
+        f": b1-s1 at t = {event.t_least:.2f} s"), what="the run's least clearance in the folder")
+    marks = ".mantine-Slider-markLabel"  # the timeline's marks: set after the slider was made, they never showed
+    wait_until(lambda: "b1-s1" in tab.page.eval_on_selector_all(marks, "els => els.map(e => e.textContent)"),
+               what="the contact marked on the timeline")
     close_notifications(tab.page)
     session.pause()
     session.seek(0.0)  # the start: the bar horizontal, far from the string
@@ -80,3 +86,35 @@ def test_a_bar_through_a_string_is_listed_drawn_red_and_reached_from_the_list(op
     wait_until(lambda: _red_pixels(tab) >= 100, what="the pair red on the canvas")
     least = tab.page.get_by_text("least -", exact=False)
     wait_until(lambda: least.count() > 0 and ": b1-s1" in least.first.inner_text(), what="the frame's least")
+
+
+def test_the_replays_list_of_contacts_leaves_the_playback_bar_usable(browser, tmp_path):
+    """The replay page's list of close pairs sat at 12 px from the bottom, over viser's playback bar: the
+    play button, the frame field and the start of the scrubber could not be clicked. Each point of the
+    bar's row must now reach the bar, while the list stays on screen."""
+    from structures.export.replay import CONTACTS_ID, write_replay_html
+    from structures.simulate import Trajectory
+    from studio.cli import main
+    from tests.test_run_clearance import FALL  # a bar falling through a string: one close pair, b1-s1
+
+    path = tmp_path / "fall.json"
+    path.write_text(json.dumps(FALL))
+    assert main(["simulate", str(path), "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    page_path = tmp_path / "fall.html"
+    write_replay_html(Trajectory.load(tmp_path / "run"), page_path, fps=30)
+    context = browser.new_context(viewport={"width": 1440, "height": 900})
+    try:
+        page = context.new_page()
+        page.goto(page_path.as_uri())
+        listed = page.locator(f"#{CONTACTS_ID}")
+        wait_until(lambda: listed.is_visible() and "b1-s1: t = " in listed.inner_text(), what="the list of contacts")
+        scrubber = page.locator(".mantine-Slider-root").first
+        wait_until(lambda: scrubber.bounding_box() is not None, what="the playback bar")
+        bar = scrubber.bounding_box()
+        y = bar["y"] + bar["height"] / 2
+        xs = [8.0, 20.0, 40.0, 65.0] + [bar["x"] + k * 20.0 for k in range(12)]  # play, frame field, scrubber
+        covered = page.evaluate(f"""([xs, y]) => xs.filter(x => {{
+            const e = document.elementFromPoint(x, y); return !!(e && e.closest('#{CONTACTS_ID}')); }})""", [xs, y])
+        assert covered == [], f"the list covers the playback bar at x = {covered}"
+    finally:
+        context.close()
