@@ -587,6 +587,7 @@ class Controller:
         self._ref_times: np.ndarray | None = None  # references evaluated on the run's grid (precompute)
         self._ref_cache: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._y = np.zeros(0)  # the dual multiplier of the last solved step (warm start)
+        self._newton_fails = False  # the next step's Newton is known not to converge (skip_newton)
         #: the members as capsules (built once) when the spec keeps them apart
         self.member_pairs = None if spec.avoidance is None else spec.avoidance.clearance.pairs(s)
         self._yielding = False  # the last step kept clear by giving up objectives (clearance won)
@@ -668,6 +669,32 @@ class Controller:
                 out[AXES.index(a), list(o.nodes)] = Y[c]
         return out
 
+    # -- what structures.fastloop packs (the compiled loop runs the same laws on these) --------------------
+    def row_coordinates(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(coordinate 0/1/2 (m,), column in :attr:`nodes` (m,)) of each row of Gamma, or None when a row is
+        a direction about an axis ('t', 'r': it depends on the state)."""
+        return self._gather
+
+    def tabulated_references(self) -> tuple[np.ndarray | None, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+        """(times (T,) s or None, per objective (Ybar, Ybar', Ybar'') each (T, j, h)): the references
+        :meth:`precompute` evaluated on the run's grid."""
+        return self._ref_times, self._ref_cache
+
+    @property
+    def warm_start(self) -> np.ndarray:
+        """(m,) the dual multiplier of the last solved step (empty before the first): Newton's warm start."""
+        return self._y
+
+    @warm_start.setter
+    def warm_start(self, y: np.ndarray) -> None:
+        self._y = y
+
+    def skip_newton(self) -> None:
+        """The next step's semismooth Newton solve is known not to converge (the compiled loop ran it out of
+        iterations at that state from the same warm start, and :attr:`warm_start` holds its last iterate, as
+        a failed solve leaves it): that step goes to Clarabel at once."""
+        self._newton_fails = True
+
     def row_labels(self) -> list[str]:
         """(m,) names of the rows of Gamma, e.g. "x(n3)"."""
         return [lab for o in self.spec.objectives for lab in o.row_labels(self.structure.labels)]
@@ -715,9 +742,12 @@ class Controller:
             # semismooth Newton on the dual, warm-started (its answer is KKT-certified); Clarabel otherwise
             if len(self._y) != len(mu):  # cold start: the multiplier of the bound-free least-norm solution
                 self._y = np.linalg.lstsq(Gamma @ Gamma.T, mu, rcond=1e-12)[0]
-            g, y, ok = projection_l2(Gamma, mu, self.lo, self.hi, self._y)
             st = "newton"
-            self._y = y
+            if self._newton_fails:  # the compiled loop's Newton ran out of iterations here, from this warm start
+                self._newton_fails, ok = False, False
+            else:
+                g, y, ok = projection_l2(Gamma, mu, self.lo, self.hi, self._y)
+                self._y = y
             if not ok:
                 g, st = self._exact.solve(Gamma, mu, None, np.zeros(len(self.lo)))
                 ok = st == "Solved"
@@ -904,13 +934,15 @@ class Controller:
         step, slack parts included (with dt = 0: at this instant, rho = L (1 - (gamma - z L'/L) / k)).
         With rho from the length now, stiff strings against small commands go slack or double their force
         within a step: the T-bar manoeuvre of the tests departs 0.7 mm from the ideal run, 5-9 cm with rho
-        from the mid-step length. Clamped at 0."""
+        from the mid-step length. Clamped at 0. Samples at once: N, Nd (T, 3, n) and gamma (T, alpha) give
+        (T, alpha), each row what the sample alone gives (element by element the same arithmetic)."""
         s = self.structure
-        S = N[:, s.strings[:, 1]] - N[:, s.strings[:, 0]]
-        Sd = Nd[:, s.strings[:, 1]] - Nd[:, s.strings[:, 0]]
-        L = np.sqrt(np.sum(S * S, axis=0))
-        Ld = np.divide(np.sum(S * Sd, axis=0), L, out=np.zeros_like(L), where=L > 0)
-        return string_rest_lengths(gamma, L, s.stiffness, s.damping, Ld, over=dt)
+        S = N[..., :, s.strings[:, 1]] - N[..., :, s.strings[:, 0]]
+        Sd = Nd[..., :, s.strings[:, 1]] - Nd[..., :, s.strings[:, 0]]
+        L = np.sqrt(np.sum(S * S, axis=-2))
+        Ld = np.divide(np.sum(S * Sd, axis=-2), L, out=np.zeros_like(L), where=L > 0)
+        k, z = (np.broadcast_to(v, L.shape) for v in (s.stiffness, s.damping))
+        return string_rest_lengths(gamma, L, k, z, Ld, over=dt)
 
 
 def with_twist_damping(spec: ControlSpec, structure: Structure, *, psi: float = 10.0, weight: float = 0.1,

@@ -1,6 +1,8 @@
 """Every compiled kernel of the package, in this one module: the string law (App. A), the accelerations
-(Eqs. 2.37-2.41, merged nodes), the constraint projection, the RK4 loop and member clearance (segment
-distance and the sort-and-sweep of ``structures.collisions``; not part of a run, so not warmed up).
+(Eqs. 2.37-2.41, merged nodes), the constraint projection, the RK4 loop, member clearance (segment
+distance and the sort-and-sweep of ``structures.collisions``; not part of a run, so not warmed up) and the
+closed loop in batches (``structures.fastloop``: the controller's affine map, error dynamics and Eq. 3.28 by
+semismooth Newton, between RK4 steps of the RK4 loop above).
 
 Why one module: with ``cache=True`` numba keeps each kernel's machine code on disk and discards it only when
 the source file of THAT kernel changes; a kernel that calls a kernel of another module keeps the callee's old
@@ -733,3 +735,321 @@ def pair_motion(N, Nd, ends, pairs, st, out):
         elif free_t and Htt > 0.0:
             corr = ft * ft / Htt
         out[k, 5] = (ww - nw * nw) / D - corr
+
+
+# ---------------------------------------------------------------------------------------------- closed loop
+# The force-density controller of ``structures.control`` (Ch. 3) and the RK4 step of the loop, compiled for
+# the runs ``structures.fastloop`` covers: exact mode, cost "l2", gamma actuation, x/y/z rows, references
+# tabulated on the run's grid, no avoidance. The same algorithm as ``control.affine_map`` (Eq. 3.10 exact),
+# ``Controller.desired`` (Eqs. 3.8, 3.20, 3.24) and ``control.projection_l2`` (Eq. 3.28's dual); a step the
+# compiled path cannot certify goes back to Python.
+
+#: loop codes: 0 every step taken; 1 the controller's answer at the last state is left to Python (Newton did
+#: not converge, a singular cluster, a non-finite answer); 2 the RK4 step failed (its status in last[1])
+LOOP_DONE, LOOP_HANDBACK, LOOP_RK4_FAILED = 0, 1, 2
+#: what :func:`_projection_l2` ended with
+NEWTON_CONVERGED, NEWTON_EXHAUSTED, NEWTON_SINGULAR = 0, 1, 2
+#: semismooth Newton iterations and backtracking halvings (``control.projection_l2``'s defaults)
+_NEWTON_ITERATIONS = 30
+_NEWTON_BACKTRACKS = 40
+
+
+@nb.njit(**_JIT)
+def _cholesky(A, L):
+    """A = L L^T for a symmetric (n, n) A into the lower triangle of L, row by row (the factorisation of
+    :func:`_solve`); False when A is not positive definite (or NaN)."""
+    n = A.shape[0]
+    for j in range(n):
+        for i in range(j + 1):
+            v = A[j, i]
+            for p in range(i):
+                v -= L[j, p] * L[i, p]
+            if i < j:
+                L[j, i] = v / L[i, i]
+            elif v > 0.0:
+                L[j, j] = np.sqrt(v)
+            else:
+                return False
+    return True
+
+
+@nb.njit(**_JIT)
+def _cholesky_solve(L, X):
+    """X <- (L L^T)^-1 X in place, X (n, k): forward then back substitution, all k columns at once."""
+    n, k = X.shape
+    for i in range(n):
+        for p in range(i):
+            f = L[i, p]
+            for c in range(k):
+                X[i, c] -= f * X[p, c]
+        f = L[i, i]
+        for c in range(k):
+            X[i, c] /= f
+    for i in range(n - 1, -1, -1):
+        for p in range(i + 1, n):
+            f = L[p, i]
+            for c in range(k):
+                X[i, c] -= f * X[p, c]
+        f = L[i, i]
+        for c in range(k):
+            X[i, c] /= f
+
+
+@nb.njit(**_JIT)
+def _affine_rows(N, Nd, bars, s0, s1, H, DsT, Y0, G, Q, Y0b, rows, Gamma, a0):
+    """The objective rows of the exact affine map N'' = a0 + sum_j gamma_j a_j at (N, N') (``control.
+    affine_map``): Gamma (m, alpha) m/s^2 per N/m and a0 (m,) m/s^2, row r the coordinate rows[1, r] of
+    column rows[2, r] of the restricted operators H (beta_a, h), Ds (given transposed: DsT (h, alpha)) and
+    Y0 (3, h); bars (2, beta_a) the active bars' ends. False when the bar system is not positive definite
+    (Python's least squares takes over).
+
+    a_j = s_j (x) Ds_j + B diag(Lambda_j) H with lambda = A^-1 (r0 + Rg gamma), A = (B^T B) o G,
+    r0 = -|b'|^2 - b . Y0b, Rg = (B^T S) o Q (Eqs. 2.17, 2.37, 3.10 exact); the bar part of row r is
+    sum_i Rg[i, j] (A^-1 (B[d] o H[:, p]))_i (A symmetric), so the solve takes m + 1 right-hand sides."""
+    m, alpha, nb_a = Gamma.shape[0], Gamma.shape[1], bars.shape[1]
+    S = np.empty((3, alpha))
+    for j in range(alpha):
+        for d in range(3):
+            S[d, j] = N[d, s1[j]] - N[d, s0[j]]
+    for r in range(m):  # the strings' own pull: S[d, j] Ds[j, p]  (Eq. 2.37)
+        d, p = rows[1, r], rows[2, r]
+        for j in range(alpha):
+            Gamma[r, j] = S[d, j] * DsT[p, j]
+        a0[r] = Y0[d, p]
+    if nb_a == 0:
+        return True
+    B = np.empty((3, nb_a))
+    Bd = np.empty((3, nb_a))
+    for i in range(nb_a):
+        for d in range(3):
+            B[d, i] = N[d, bars[1, i]] - N[d, bars[0, i]]
+            Bd[d, i] = Nd[d, bars[1, i]] - Nd[d, bars[0, i]]
+    A = np.empty((nb_a, nb_a))
+    for i in range(nb_a):
+        for q in range(nb_a):
+            A[i, q] = (B[0, i] * B[0, q] + B[1, i] * B[1, q] + B[2, i] * B[2, q]) * G[i, q]
+    L = np.empty((nb_a, nb_a))
+    if not _cholesky(A, L):
+        return False
+    X = np.empty((nb_a, m + 1))  # [r0, B[d_r] o H[:, p_r] for every row]
+    for i in range(nb_a):
+        X[i, 0] = -(Bd[0, i] * Bd[0, i] + Bd[1, i] * Bd[1, i] + Bd[2, i] * Bd[2, i]) \
+            - (B[0, i] * Y0b[0, i] + B[1, i] * Y0b[1, i] + B[2, i] * Y0b[2, i])
+        for r in range(m):
+            X[i, 1 + r] = B[rows[1, r], i] * H[i, rows[2, r]]
+    _cholesky_solve(L, X)
+    Rg = np.empty((nb_a, alpha))
+    for i in range(nb_a):
+        b0, b1, b2 = B[0, i], B[1, i], B[2, i]
+        for j in range(alpha):
+            Rg[i, j] = (b0 * S[0, j] + b1 * S[1, j] + b2 * S[2, j]) * Q[i, j]
+    for r in range(m):
+        d, p = rows[1, r], rows[2, r]
+        acc = 0.0
+        for i in range(nb_a):  # a0 = Y0 + B (lam0 o H)  (Eq. 2.39a at gamma = 0)
+            acc += B[d, i] * (X[i, 0] * H[i, p])
+        a0[r] += acc
+        for i in range(nb_a):
+            x = X[i, 1 + r]
+            for j in range(alpha):
+                Gamma[r, j] += Rg[i, j] * x
+    return True
+
+
+@nb.njit(**_JIT)
+def _desired_rows(N, Nd, k, rows, refs, gains, feedforward, out):
+    """(m,) the L N'' R the objectives ask for at step k (``Controller.desired``), row r of kind rows[0, r]
+    (0 position: Eq. 3.8, Ybar'' - E' Psi - E Theta; 1 velocity: Eq. 3.20, Ybar' - E_v Psi; 2 acceleration:
+    Eq. 3.24, Ybar'') on coordinate rows[1, r] of node rows[3, r]; refs (3, steps, m) Ybar, Ybar', Ybar''
+    tabulated on the run's grid; gains (2, m, m) Psi and Theta acting on the row vector (block diagonal)."""
+    m = out.shape[0]
+    E = np.empty(m)
+    Ed = np.empty(m)
+    for r in range(m):
+        pos, vel = N[rows[1, r], rows[3, r]], Nd[rows[1, r], rows[3, r]]
+        if rows[0, r] == 0:
+            E[r] = pos - refs[0, k, r]
+            Ed[r] = vel - (refs[1, k, r] if feedforward else 0.0)
+        else:
+            E[r] = 0.0
+            Ed[r] = vel - refs[0, k, r]
+    for r in range(m):
+        a, b = 0.0, 0.0
+        for q in range(m):
+            a += Ed[q] * gains[0, q, r]
+            b += E[q] * gains[1, q, r]
+        if rows[0, r] == 0:
+            out[r] = (refs[2, k, r] if feedforward else 0.0) - a - b
+        elif rows[0, r] == 1:
+            out[r] = (refs[1, k, r] if feedforward else 0.0) - a
+        else:
+            out[r] = refs[0, k, r]
+
+
+@nb.njit(**_JIT)
+def _newton_primal(C, y, bounds, v, x):
+    """v = C^T y and x = clip(v, bounds[0], bounds[1]): the minimiser of Eq. 3.28's Lagrangian for the
+    multiplier y."""
+    m, n = C.shape
+    for j in range(n):
+        v[j] = 0.0
+    for r in range(m):
+        f = y[r]
+        for j in range(n):
+            v[j] += C[r, j] * f
+    for j in range(n):
+        x[j] = min(max(v[j], bounds[0, j]), bounds[1, j])
+
+
+@nb.njit(**_JIT)
+def _newton_residual(C, x, d, F):
+    """F = C x - d; returns ||F||_2."""
+    m, n = C.shape
+    nF = 0.0
+    for r in range(m):
+        acc = 0.0
+        for j in range(n):
+            acc += C[r, j] * x[j]
+        F[r] = acc - d[r]
+        nF += F[r] * F[r]
+    return np.sqrt(nF)
+
+
+@nb.njit(**_JIT)
+def _projection_l2(C, d, bounds, y, x, tol, max_iter, backtracks):
+    """min 1/2 ||x||^2 s.t. C x = d, lo <= x <= hi (Eq. 3.28) by semismooth Newton on its dual, y (m,)
+    the warm start updated in place, x (n,) the answer: ``control.projection_l2`` (bounds (2, n): lo, and
+    hi +inf for no upper bound). Newton matrix J = C_F C_F^T + 1e-13 max(1, tr J / m) I over the strings
+    strictly inside their bounds, backtracking on ||F||. Returns NEWTON_CONVERGED when ||C x - d|| <= tol
+    max(1, max |d|), NEWTON_EXHAUSTED when max_iter steps did not get there, NEWTON_SINGULAR when J was not
+    positive definite to a Cholesky (numpy's LU may still solve it: the Python path's to try)."""
+    m, n = C.shape
+    scale = 1.0
+    for r in range(m):
+        scale = max(scale, abs(d[r]))
+    v, vn, xn = np.empty(n), np.empty(n), np.empty(n)
+    F, Fn, yn, step = np.empty(m), np.empty(m), np.empty(m), np.empty((m, 1))
+    J, L, CT = np.empty((m, m)), np.empty((m, m)), np.empty((n, m))
+    for r in range(m):
+        for j in range(n):
+            CT[j, r] = C[r, j]
+    _newton_primal(C, y, bounds, v, x)
+    nF = _newton_residual(C, x, d, F)
+    for _ in range(max_iter):
+        if nF <= tol * scale:
+            return NEWTON_CONVERGED
+        for r in range(m):  # J = C_F C_F^T, string by string (outer products: contiguous rows of C^T)
+            for q in range(m):
+                J[r, q] = 0.0
+        for j in range(n):
+            if v[j] > bounds[0, j] and v[j] < bounds[1, j]:
+                for r in range(m):
+                    c = CT[j, r]
+                    for q in range(m):
+                        J[r, q] += c * CT[j, q]
+        trace = 0.0
+        for r in range(m):
+            trace += J[r, r]
+        reg = 1e-13 * max(1.0, trace / m)
+        for r in range(m):
+            J[r, r] += reg
+            step[r, 0] = -F[r]
+        if not _cholesky(J, L):
+            return NEWTON_SINGULAR
+        _cholesky_solve(L, step)
+        t = 1.0
+        nFn = nF
+        for _ in range(backtracks):
+            for r in range(m):
+                yn[r] = y[r] + t * step[r, 0]
+            _newton_primal(C, yn, bounds, vn, xn)
+            nFn = _newton_residual(C, xn, d, Fn)
+            if nFn < (1.0 - 1e-4 * t) * nF:
+                break
+            t *= 0.5
+        for r in range(m):
+            y[r] = y[r] + t * step[r, 0]
+            F[r] = Fn[r]
+        for j in range(n):
+            v[j] = vn[j]
+            x[j] = xn[j]
+        nF = nFn
+    return NEWTON_CONVERGED if nF <= tol * scale else NEWTON_EXHAUSTED
+
+
+@nb.njit(**_JIT)
+def closed_loop_steps(N, Nd, gamma, step0, nsteps, keep_every, W, dt, project, proj_tol, bar_error_limit,
+                      e0, e1, lsq, s0, s1, k, z, rho, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch,
+                      bars, H, DsT, Y0, G, Q, Y0b, rows, refs, gains, feedforward, bounds, y, newton_tol,
+                      N_out, Nd_out, gamma_out, residual_out, last):
+    """The closed loop of ``structures.simulate.LiveRun`` for nsteps steps from step step0: each step one RK4
+    step (:func:`_rk4_steps`, projected) with gamma held, then the controller's answer at the new state
+    (``Controller.step``, exact mode, cost l2): Gamma and mu (Eq. 3.27; :func:`_affine_rows`,
+    :func:`_desired_rows`), gamma by Eq. 3.28 (:func:`_projection_l2`) warm-started from y, its residual
+    ||Gamma gamma - mu||_2 (m/s^2). The controller's arrays as :func:`_affine_rows` and :func:`_desired_rows`
+    take them; bounds (2, alpha) lo, hi.
+
+    (N, N') and gamma (the answer at the current state) advance in place, and y with them; a step whose count
+    is a multiple of keep_every writes its state, gamma and residual into row w of N_out, Nd_out, gamma_out,
+    residual_out. Returns (steps taken, samples written, loop code): LOOP_DONE; LOOP_HANDBACK, the state
+    advanced but its answer left to Python (last[2] the Newton outcome there, y its last iterate when it ran
+    out of iterations, else as before); LOOP_RK4_FAILED, the state as before the failed step, last[1] the RK4
+    loop's status. last[0]: the residual of the last answer."""
+    n, alpha, m = N.shape[1], gamma.shape[0], rows.shape[1]
+    N1, Nd1 = np.empty((3, n)), np.empty((3, n))
+    no_N, no_g = np.empty((0, 3, n)), np.empty((0, alpha))
+    lam = np.zeros(e0.shape[0])
+    Gamma, a0, mu, g1 = np.empty((m, alpha)), np.empty(m), np.empty(m), np.empty(alpha)
+    # typed values, not literals (a literal is a type of its own): _rk4_steps compiled once
+    one, no_out = np.int64(1), np.int64(0)
+    iterations, backtracks = np.int64(_NEWTON_ITERATIONS), np.int64(_NEWTON_BACKTRACKS)
+    use_strings = project != project  # False: gamma held over the stages
+    written = 0
+    for i in range(nsteps):
+        _copy(N, N1)
+        _copy(Nd, Nd1)
+        _, _, st = _rk4_steps(N1, Nd1, gamma, use_strings, W, dt, one, project, proj_tol,
+                              e0, e1, lsq, s0, s1, k, z, rho, cnp, cn, cbp, cb, cmp, cm, cgp, cg, chp, ch,
+                              no_out, no_N, no_N, no_g, lam, bar_error_limit)
+        if st != 0:
+            last[1] = st
+            return i, written, LOOP_RK4_FAILED
+        _copy(N1, N)
+        _copy(Nd1, Nd)
+        if not _affine_rows(N, Nd, bars, s0, s1, H, DsT, Y0, G, Q, Y0b, rows, Gamma, a0):
+            return i + 1, written, LOOP_HANDBACK
+        _desired_rows(N, Nd, step0 + i + 1, rows, refs, gains, feedforward, mu)
+        for r in range(m):
+            mu[r] = mu[r] - a0[r]
+        yk = y.copy()
+        newton = _projection_l2(Gamma, mu, bounds, yk, g1, newton_tol, iterations, backtracks)
+        if newton != NEWTON_CONVERGED:
+            last[2] = newton
+            if newton == NEWTON_EXHAUSTED:  # as the Python path leaves it: its warm start the last iterate
+                for r in range(m):
+                    y[r] = yk[r]
+            return i + 1, written, LOOP_HANDBACK
+        res = 0.0
+        for r in range(m):
+            acc = 0.0
+            for j in range(alpha):
+                acc += Gamma[r, j] * g1[j]
+            res += (acc - mu[r]) * (acc - mu[r])
+        res = np.sqrt(res)
+        if not np.isfinite(res):  # Python's finiteness check says what became of the run
+            return i + 1, written, LOOP_HANDBACK
+        for r in range(m):
+            y[r] = yk[r]
+        for j in range(alpha):
+            gamma[j] = g1[j]
+        last[0] = res
+        if (step0 + i + 1) % keep_every == 0:
+            for d in range(3):
+                for j in range(n):
+                    N_out[written, d, j] = N[d, j]
+                    Nd_out[written, d, j] = Nd[d, j]
+            for j in range(alpha):
+                gamma_out[written, j] = gamma[j]
+            residual_out[written] = res
+            written += 1
+    return nsteps, written, LOOP_DONE

@@ -31,6 +31,7 @@ from .model import Structure, StructureError, node_ref
 
 if TYPE_CHECKING:
     from .control import ControlSpec, ControlStep, Controller
+    from .fastloop import FastLoop
 
 __all__ = ["Trajectory", "simulate", "INTEGRATORS", "LiveRun", "Pull"]
 
@@ -730,7 +731,7 @@ def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.
     """Controller and RK4 step by step (a :class:`LiveRun`), keeping every out_every-th sample and the
     last state; the result's arrays start with sample 0 (t = 0)."""
     run = LiveRun(dyn, ctrl, N0, Nd0, dt, horizon=nsteps, keep_every=out_every)
-    report = max(1, nsteps // 100)
+    report = max(1, nsteps // 100) if progress is not None else nsteps  # 1 % steps for a progress bar
     while run.steps < nsteps and run.status == "ok":
         run.advance(min(report, nsteps - run.steps))
         if progress is not None:
@@ -896,6 +897,11 @@ class LiveRun:
                 if not r.steps:
                     break
                 continue
+            if F is None and self._compiled_loop() is not None:  # unpushed steps in compiled batches
+                done = self._advance_compiled(min(nsteps - taken, self._unforced_steps()))
+                taken += done
+                if done:
+                    continue
             gamma, rho = self._pending
             r = rk4(dyn, self.N, self.Nd, self.dt, 1, gamma=gamma, rest_length=rho)
             if r.status != "ok":
@@ -906,6 +912,55 @@ class LiveRun:
             taken += 1
             self._pending = self._sample()
         return taken
+
+    def _compiled_loop(self) -> "FastLoop | None":
+        """The compiled closed loop (:class:`structures.fastloop.FastLoop`) when it covers this run (after the
+        first step's answer, which sets the warm start), built on first use; None: the Python path."""
+        if not hasattr(self, "_fast"):
+            from .fastloop import FastLoop, uncovered
+
+            ctrl = self.ctrl
+            covered = len(ctrl.warm_start) == ctrl.m and uncovered(ctrl, self.dt) is None
+            self._fast = FastLoop(self.dyn, ctrl, self.dt) if covered else None
+        return self._fast
+
+    def _advance_compiled(self, nsteps: int) -> int:
+        """Up to nsteps unpushed closed-loop steps in one compiled batch, recorded as the Python path records
+        them (a state whose answer the batch hands back gets it from :meth:`_sample`); returns the steps
+        taken (0: the next step is the Python path's). A sample's solve_ms is the batch's wall time per step
+        (the controller and the RK4 step: the kernel cannot time its parts), its assemble_ms 0."""
+        from .fastloop import LOOP_HANDBACK
+
+        b = self._fast.run(self.N, self.Nd, self._pending[0], self.steps, nsteps, self.keep_every)
+        if not b.steps:
+            return 0
+        ms, keep = b.wall_s * 1e3 / b.steps, self.keep_every
+        first = (self.steps // keep + 1) * keep  # the first kept step of the batch
+        Ns, Nds, gs, rs = b.samples
+        rho = self.ctrl.rest_lengths(Ns, Nds, gs, self.dt)  # the motor schedule, the batch's samples at once
+        for w in range(len(rs)):
+            t = (first + w * keep) * self.dt
+            self._unrecorded = self._compiled_sample(t, Ns[w], Nds[w], gs[w], rho[w], float(rs[w]), ms)
+            self._record(t)
+        self.N, self.Nd, self.steps = b.N, b.Nd, self.steps + b.steps
+        if b.code == LOOP_HANDBACK:
+            if b.newton_exhausted:  # the same Newton from the same warm start would only fail again
+                self.ctrl.skip_newton()
+            self._pending = self._sample()
+        else:
+            self._pending = (b.gamma, None)
+            if self.steps % keep:
+                self._unrecorded = self._compiled_sample(self.steps * self.dt, b.N, b.Nd, b.gamma, None,
+                                                         b.residual, ms)
+        return b.steps
+
+    def _compiled_sample(self, t: float, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray, rho: np.ndarray | None,
+                         residual: float, ms: float) -> dict[str, Any]:
+        """A compiled step's sample, with the entries :meth:`_sample` gives a solved step (``rho``: its rest
+        lengths, m, already computed, or None: when the arrays are asked for)."""
+        return {"N_samples": N, "Nd_samples": Nd, "gamma_command": gamma, "rest_length_command": rho,
+                "gamma": gamma, "reference": self.ctrl.reference_nodes(t), "residual": residual, "solve_ms": ms,
+                "assemble_ms": 0.0, "control_status": self.CODES["solved"]}
 
     # -- pushes (the studio's spring drag; a recorded push replayed) ----------------------------------------
     def set_pull(self, pull: "Pull | None") -> None:
@@ -970,15 +1025,28 @@ class LiveRun:
                        assemble_ms=np.array(self.assemble_ms[:T]),
                        control_status=np.array(self.control_status[:T], dtype=np.int8),
                        gamma_command=np.array(self.gamma_command[:T]).reshape(T, s.alpha),
-                       rest_length_command=np.array(
-                           [rho if rho is not None else self.ctrl.rest_lengths(N, Nd, g, self.dt) for rho, N, Nd, g in
-                            zip(self.rest_length_command[:T], self.N_samples[:T], self.Nd_samples[:T],
-                                self.gamma_command[:T])]).reshape(T, s.alpha),
+                       rest_length_command=self._rest_length_schedule(T),
                        reference=np.array(self.reference[:T]).reshape(-1, 3, s.n))
         if self.avoids:
             out.update(self._avoidance_arrays(T))
         if self.push_steps:
             out["push_force"] = self._push_samples(T)
+        return out
+
+    def _rest_length_schedule(self, T: int) -> np.ndarray:
+        """(T, alpha) the rest lengths that deliver each sample's command, m: those the strings were driven by
+        (actuation "rest_length"), else the motor schedule computed for all samples in one call
+        (``Controller.rest_lengths`` over samples: each row what the sample alone gives)."""
+        s = self.dyn.structure
+        out = np.empty((T, s.alpha))
+        todo = [m for m, rho in enumerate(self.rest_length_command[:T]) if rho is None]
+        for m, rho in enumerate(self.rest_length_command[:T]):
+            if rho is not None:
+                out[m] = rho
+        if todo:
+            pick = lambda seq: np.array([seq[m] for m in todo]).reshape(len(todo), *np.shape(seq[todo[0]]))
+            out[todo] = self.ctrl.rest_lengths(pick(self.N_samples), pick(self.Nd_samples),
+                                               pick(self.gamma_command), self.dt)
         return out
 
     def _avoidance_arrays(self, T: int) -> dict[str, np.ndarray]:

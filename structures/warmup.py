@@ -3,12 +3,13 @@ on-disk cache (warm), and tell beforehand which of the two it will be.
 
 numba compiles a kernel of :mod:`structures.kernels` on its first call, for that call's argument types,
 and keeps the machine code on disk (``cache=True``; in ``__pycache__`` or ``$NUMBA_CACHE_DIR``). On a clean
-clone, or after ``kernels.py`` changed, the first run therefore compiles: about 6 s on two cores, against
+clone, or after ``kernels.py`` changed, the first run therefore compiles: about 9 s on two cores, against
 a fraction of a second to load. Every caller hands the kernels the same types (float64 and int64 arrays,
 C-contiguous and writable; ``strings.string_arrays``, ``Dynamics``), so each kernel compiles exactly once;
-:func:`warm_up` calls the five that Python calls — the RK4 loop, the projection, the accelerations, the
-string law and the member clearance every run records — through the package's own paths on a tiny structure, so they compile for exactly those
-types and a later run finds them ready.
+:func:`warm_up` calls the six that Python calls — the RK4 loop, the projection, the accelerations, the
+string law, the member clearance every run records and the compiled closed loop (``structures.fastloop``) —
+through the package's own paths on a tiny structure, so they compile for exactly those types and a later
+run finds them ready.
 
 Faces: ``tensegrity simulate`` says so in one line when :func:`cache_is_cold` (and warms up before its
 progress bar); the studio starts :func:`start` the moment it starts, and its status line reads
@@ -25,10 +26,10 @@ from collections.abc import Sequence
 __all__ = ["ENTRY_POINTS", "COLD_COMPILE_S", "cache_is_cold", "warm_up", "Warmup", "start", "current"]
 
 #: the kernels Python calls (their callees compile with them)
-ENTRY_POINTS = ("_rk4_steps", "_project", "_accel", "string_gammas", "member_clearance")
+ENTRY_POINTS = ("_rk4_steps", "_project", "_accel", "string_gammas", "member_clearance", "closed_loop_steps")
 #: s: what a cold compile of :data:`ENTRY_POINTS` takes on the project's machine (2 cores), for messages
-#: (benchmarks/bench_coldstart.py measures it)
-COLD_COMPILE_S = 6
+#: (benchmarks/bench_coldstart.py measures it; the compiled closed loop added about 3 s of it)
+COLD_COMPILE_S = 9
 
 
 def _dispatchers() -> list:
@@ -67,11 +68,14 @@ def _ready(dispatcher) -> bool:
 def warm_up() -> float:
     """Compile or load every kernel of :data:`ENTRY_POINTS` for the types the package passes them, by one
     step of each path on a tiny structure (the T-bar): the projection, the accelerations and string law,
-    the RK4 loop and the clearance. Returns the wall time it took, s."""
+    the RK4 loop, the clearance and two steps of a closed loop (the first step's answer is Python's, the
+    second the compiled loop's). Returns the wall time it took, s."""
     import numpy as np
 
     from . import collisions, presets
+    from .control import ControlSpec, Controller, Objective
     from .dynamics import Dynamics
+    from .fastloop import FastLoop
     from .integrate import project_state, rk4
 
     t0 = time.perf_counter()
@@ -81,6 +85,11 @@ def warm_up() -> float:
     dyn.accelerations(N, Nd)  # string_gammas, _accel
     rk4(dyn, N, Nd, 1e-3, 1)  # _rk4_steps (its elastic-law and held-gamma paths are one specialisation)
     collisions.clearance(s, N)  # member_clearance (every run records its clearance)
+    Y, zero = N[:2, :1], np.zeros((2, 1))
+    ctrl = Controller(dyn, ControlSpec((Objective.make("position", [0], "xy", lambda t: (Y, zero, zero)),)))
+    ctrl.precompute(1e-3 * np.arange(3))
+    first = ctrl.step(0.0, N, Nd)  # the Python path's first answer sets the warm start, as in a LiveRun
+    FastLoop(dyn, ctrl, 1e-3).run(N, Nd, first.gamma, 0, 2, 1)  # closed_loop_steps (whatever the environment)
     return time.perf_counter() - t0
 
 

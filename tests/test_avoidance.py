@@ -123,10 +123,12 @@ def test_clearance_wins_when_the_target_itself_would_cross():
     assert np.linalg.norm(traj.N[-1][:2, 2] - [1.0, -1.1]) > 0.01
 
 
-def test_avoidance_changes_nothing_while_no_pair_comes_near():
+def test_avoidance_changes_nothing_while_no_pair_comes_near(monkeypatch):
     """The T-bar manoeuvre never brings members within the margin: with avoidance it is the same run, to the
-    bit."""
+    bit (both on the Python path: the compiled loop, which the plain run would take, sums in its own order)."""
     from structures.formats import load_scenario
+
+    monkeypatch.setenv("TENSEGRITY_PYTHON_LOOP", "1")
 
     sc = load_scenario("assets/tbar_control.json")
     _, plain, _ = run_scenario("tbar_control")

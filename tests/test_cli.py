@@ -303,8 +303,9 @@ def test_simulate_user_errors(capsys, tmp_path):
 
 # ====================================================================== closed loop
 
-def test_simulate_closed_loop_reports_the_controller(capsys, tmp_path):
+def test_simulate_closed_loop_reports_the_controller(capsys, tmp_path, monkeypatch):
     pytest.importorskip("structures.control")
+    monkeypatch.setenv("TENSEGRITY_PYTHON_LOOP", "1")  # the Python path times assembly and program apart
     out_dir = tmp_path / "out"
     code, out, err = run(capsys, "simulate", ASSETS / "tbar_control.json", "--out", out_dir, "--duration", "0.5",
                          "--quiet")

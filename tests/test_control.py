@@ -391,6 +391,7 @@ def test_clarabel_answers_when_newton_fails(monkeypatch):
     monkeypatch.undo()
     newton = simulate(rot, duration=1.0, dt=0.01, control=tbar_spec(gamma_max=0.5))
     monkeypatch.setattr(control, "projection_l2", failing)
+    monkeypatch.setenv("TENSEGRITY_PYTHON_LOOP", "1")  # the Python path's Newton (the compiled loop has its own)
     before = len(calls)
     clar = simulate(rot, duration=1.0, dt=0.01, control=tbar_spec(gamma_max=0.5))
     assert len(calls) - before == 101  # Newton "failed" at every step: Clarabel answered them all

@@ -29,8 +29,8 @@ from structures import presets
 PACKAGE = Path(structures.__file__).parent
 ASSETS = PACKAGE.parent / "assets"
 
-#: a short RK4 run of the T-bar set moving (strings taut) and its clearance, printing whether the cache was
-#: cold before it
+#: a short RK4 run of the T-bar set moving (strings taut) and its clearance (then the warm-up, which adds
+#: the compiled closed loop), printing whether the cache was cold before it
 #: (structures.warmup.cache_is_cold) and the final node matrix, as JSON
 RUN = """
 import json, sys
@@ -47,6 +47,7 @@ N, Nd, _ = project_state(dyn, s.N, np.random.default_rng(0).normal(size=(3, s.n)
 r = rk4(dyn, N, Nd, 1e-3, 50, out_every=50)
 from structures import collisions
 collisions.clearance(s, r.N)  # as every run records its clearance
+warmup.warm_up()  # and the compiled closed loop: the cache is whole after this run
 print(json.dumps(r.N.tolist()))
 """
 
@@ -78,6 +79,8 @@ warmup.warm_up()
 names = warmup.ENTRY_POINTS
 before = {n: [str(s) for s in getattr(kernels, n).signatures] for n in names}
 for path in sorted(Path(sys.argv[1]).glob("*.json")):
+    if json.loads(path.read_text()).get("format") != formats.SCENARIO_FORMAT:
+        continue  # structures (run by the scenarios) and sweep files
     obj = formats.load_any(path)
     if isinstance(obj, formats.Scenario):
         kw = obj.simulate_kwargs()
@@ -155,7 +158,7 @@ def test_a_cold_cli_run_compiles_each_kernel_once_and_says_so_in_one_line(tmp_pa
     argv = ["simulate", str(ASSETS / "t2d1_deploy.json"), "--out", str(tmp_path / "run"), "--duration", "0.05"]
     cold = _python(SIGNATURES, *argv, cache=cache)
     lines = [line for line in cold.stderr.splitlines() if "compiling the solver" in line]
-    assert lines == ["tensegrity: compiling the solver (first run only, about 6 s)"], cold.stderr
+    assert lines == ["tensegrity: compiling the solver (first run only, about 9 s)"], cold.stderr
     assert cold.stderr.index("compiling the solver") < cold.stderr.index("%|"), "the line comes before the bar"
     report = json.loads(cold.stdout.strip().splitlines()[-1])
     assert report["cold_after"] is False
