@@ -21,9 +21,9 @@ import viser
 from structures import formats, limits, warmup
 from structures.model import Structure, StructureError
 
-from . import access
+from . import access, sweepboard
 from .panels import (Context, analysis, clearance, compose, diagnostics, edit, export, loads, nodes, objectives,
-                     plots, simulate, structure, view)
+                     plots, simulate, structure, sweep, view)
 from .session import Autosaved, Session, read_autosaves, run_settings_of
 from .text import md_text
 
@@ -44,13 +44,16 @@ class Studio:
         workspace: where designs autosave (``autosave/<session>.json``, one file per tab; the newest are
             offered for restore at the next start, with an old shared ``autosave.json``).
         light: software-rendering friendly scene (no HDRI environment map), for tests and slow machines.
+        sweep: a sweep's results folder (``tensegrity sweep --out DIR``) each tab can browse (the Sweep folder);
+            read once here, refused (StructureError) when it holds no sweep's results.
     """
 
     def __init__(self, design: str | Path | None = None, *, host: str = "127.0.0.1", port: int = 8080,
                  workspace: str | Path | None = None, light: bool = False, verbose: bool = False,
-                 token: str | None = None):
+                 token: str | None = None, sweep: str | Path | None = None):
         self.workspace = Path(workspace) if workspace is not None else DEFAULT_WORKSPACE
         self.initial = self._load(design) if design is not None else None
+        self.sweep = sweepboard.load_folder(sweep) if sweep is not None else None
         self.restorable = read_autosaves(self.workspace) if design is None else []  # newest first
         self.light = light
         self.token = token if token is not None else access.new_token()
@@ -104,6 +107,8 @@ class Studio:
 
         session.notify = notify
         client.gui.add_markdown("**Tensegrity Studio** — Class-k dynamics and force-density shape control")
+        if self.sweep is not None:  # first: the studio was started to browse it
+            sweep.build(ctx, self.sweep)
         # a newcomer's order: the design, its run and playback (Run within the first screen), what the run
         # does (objectives, loads), why it may fail (diagnostics), then editing, composing, analysing
         for panel in (structure, simulate, plots, objectives, loads, diagnostics, clearance, edit, nodes, compose,
@@ -192,10 +197,10 @@ def _listen(gate: access.Gate, host: str, port: int, verbose: bool) -> viser.Vis
 
 
 def serve(design: str | Path | None = None, *, host: str = "127.0.0.1", port: int = 8080,
-          workspace: str | Path | None = None) -> None:
+          workspace: str | Path | None = None, sweep: str | Path | None = None) -> None:
     """Serve the studio until interrupted (Ctrl-C); print its address, token included, and a warning when
-    it listens beyond this machine."""
-    app = Studio(design, host=host, port=port, workspace=workspace)
+    it listens beyond this machine. ``sweep``: a sweep's results folder to browse."""
+    app = Studio(design, host=host, port=port, workspace=workspace, sweep=sweep)
     if not access.is_loopback(host):
         print(f"Tensegrity Studio: warning: listening on {host}, the studio is reachable from the network "
               "(the token in its address still guards it)", file=sys.stderr, flush=True)

@@ -4,7 +4,8 @@ Subcommands: ``preset`` (list presets, or write one to a file), ``info`` (what a
 holds, and whether it is in static equilibrium), ``simulate`` (run a scenario, open or closed loop, write the
 trajectory), ``check`` (whether a scenario's control objectives can be met, before running it) and
 ``export`` (a run or a structure to meshes, tables, video, a replay page, MJCF or its analysis) and
-``analyse`` (modes, stability, strength and minimal-mass sizing of a design). Room is kept for ``studio``.
+``analyse`` (modes, stability, strength and minimal-mass sizing of a design) and ``sweep`` (a design sweep's
+cases on Dask: structures.sweep). Room is kept for ``studio``.
 
 Exit status: 0 success; 1 a simulation that diverged (its trajectory up to that point is still written), or
 ``check`` finding the objectives infeasible; 2 a user mistake (bad file, bad option): one line
@@ -130,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_export_parser(sub)
     _add_analyse_parser(sub)
     _add_complexity_parser(sub)
+    _add_sweep_parser(sub)
 
     p = sub.add_parser("studio", help="serve the browser design studio",
                        description="Serve Tensegrity Studio (viser) and print its address, which carries this "
@@ -144,6 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="port (default 8080; 0 picks a free one; a port in use is refused)")
     p.add_argument("--workspace", metavar="DIR",
                    help="where designs autosave (default ~/.tensegrity-studio)")
+    p.add_argument("--sweep", metavar="DIR",
+                   help="a sweep's results folder (tensegrity sweep --out DIR) to browse: its scatter plot in "
+                        "the scene, a click on a point loads that case's design and scenario")
     p.set_defaults(run=_cmd_studio)
     return parser
 
@@ -154,7 +159,7 @@ def _cmd_studio(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
         raise StructureError(f"--port: must be 0..65535, got {args.port}")
     try:
-        serve(args.file, host=args.host, port=args.port, workspace=args.workspace)
+        serve(args.file, host=args.host, port=args.port, workspace=args.workspace, sweep=args.sweep)
     except OSError as exc:
         raise StructureError(f"cannot listen on {args.host}:{args.port} ({exc.strerror or exc})") from None
     return 0
@@ -1289,4 +1294,53 @@ def _cmd_complexity(args: argparse.Namespace) -> int:
         study = complexity.mass_study(args.length, args.load, args.q_max, alpha_T=args.alpha_t, alpha_D=args.alpha_d,
                                       **options)
     print(json.dumps(study.as_dict(), indent=2) if args.json else "\n".join(study.lines()))
+    return 0
+
+
+# ====================================================================== sweep
+
+def _add_sweep_parser(sub) -> None:
+    p = sub.add_parser("sweep", help="run a design sweep (tensegrity-sweep/1) on Dask and write its table and plots",
+                       description="Run every case of a tensegrity-sweep/1 file (a base scenario, the parameters "
+                                   "varied, the metrics recorded) on a Dask LocalCluster (one single-threaded "
+                                   "worker process per core) or on the scheduler at --scheduler. Rows are "
+                                   "written as cases finish; run it again on the same --out to resume: cases "
+                                   "already recorded are not run again. Writes results.parquet, results.csv, "
+                                   "sweep_*.png and sweep.html (structures.sweep).")
+    p.add_argument("sweep", metavar="SWEEP.json", help="a tensegrity-sweep/1 file")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for the results (created; resumed if it "
+                                                                "holds some)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: "
+                                                          "a LocalCluster on this machine)")
+    p.add_argument("--workers", type=_positive_int, metavar="N", help="LocalCluster workers (default: one per core)")
+    p.add_argument("--serial", action="store_true", help="no Dask: run the cases one by one in this process")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=_cmd_sweep)
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from structures.sweep import load_sweep, runner
+    from structures.sweep.plots import write_plots
+
+    if args.scheduler is not None and (args.workers is not None or args.serial):
+        raise StructureError("--scheduler: the cluster's workers are its own; leave out --workers and --serial")
+    sweep = load_sweep(args.sweep)
+    _compile_if_cold()
+    bar = _tqdm(sweep.case_count, sweep.name or "sweep", args.quiet)
+    try:
+        if args.serial:
+            done = runner.run_serial(sweep, args.out, progress=_bar_callback(bar))
+        else:
+            done = runner.run_sweep(sweep, args.out, scheduler=args.scheduler, workers=args.workers,
+                                    progress=_bar_callback(bar))
+    finally:
+        if bar is not None:
+            bar.close()
+    files = list(done.files) + (write_plots(sweep, done.rows, args.out) if done.rows else [])
+    counts = ", ".join(f"{n} {s}" for s, n in done.counts().items() if n)
+    print(f"{sweep.name or sweep.source}: {len(done.rows)} cases ({counts}); {done.ran} run now"
+          f"{f' on {done.workers} workers' if done.ran and not args.serial else ''}, {done.skipped} recorded "
+          f"before; {done.wall_s:.1f} s")
+    for f in files:
+        print(f"  {f}")
     return 0

@@ -196,6 +196,9 @@ class StructureView:
         self._on_bar: Callable[[int], None] | None = None
         self._on_string: Callable[[int], None] | None = None
         self._on_empty: Callable[[], None] | None = None
+        #: consulted first on every click with its ray (origin, direction) and the pixel angle (rad per px):
+        #: one that returns True took the click (the sweep board's points), and the design does not see it
+        self.pickers: list[Callable[[np.ndarray, np.ndarray, float], bool]] = []
         self.frame_listeners: list[Callable[[np.ndarray], None]] = []
         self.labels_on = False
         self._labels: list = []
@@ -231,6 +234,9 @@ class StructureView:
             pixel_angle = DEFAULT_PIXEL_ANGLE
         if not (math.isfinite(pixel_angle) and pixel_angle > 0):
             pixel_angle = DEFAULT_PIXEL_ANGLE
+        for claim in list(self.pickers):
+            if claim(event.ray_origin, event.ray_direction, pixel_angle):
+                return
         hit = self.aimed(event.ray_origin, event.ray_direction, pixel_angle)
         if hit is None:
             if self._on_empty is not None:

@@ -21,6 +21,7 @@ class Context:
     diagnostics_panel: Any = None
     analysis_panel: Any = None
     loads_panel: Any = None  # the Loads and start panel's controls (studio.panels.loads)
+    sweep_panel: Any = None  # the Sweep folder (studio.panels.sweep), when the studio was given a sweep
 
     @property
     def gui(self):
