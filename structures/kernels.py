@@ -141,19 +141,10 @@ def _solve(A, r):
         x[0] = r[0] / A[0, 0]
         return x
     L = np.empty((n, n))
-    for j in range(n):  # L[j, :j+1], row by row (column-oriented inner products over contiguous rows)
-        for i in range(j + 1):
-            v = A[j, i]
-            for p in range(i):
-                v -= L[j, p] * L[i, p]
-            if i < j:
-                L[j, i] = v / L[i, i]
-            elif v > 0.0:
-                L[j, j] = np.sqrt(v)
-            else:  # not positive definite (or NaN): no solution to give
-                for q in range(n):
-                    x[q] = np.nan
-                return x
+    if not _cholesky(A, L):  # not positive definite (or NaN): no solution to give
+        for q in range(n):
+            x[q] = np.nan
+        return x
     for i in range(n):  # L y = r
         v = r[i]
         for p in range(i):
@@ -756,8 +747,9 @@ _NEWTON_BACKTRACKS = 40
 
 @nb.njit(**_JIT)
 def _cholesky(A, L):
-    """A = L L^T for a symmetric (n, n) A into the lower triangle of L, row by row (the factorisation of
-    :func:`_solve`); False when A is not positive definite (or NaN)."""
+    """A = L L^T for a symmetric (n, n) A into the lower triangle of L, row by row (column-oriented inner
+    products over contiguous rows; :func:`_solve` and the compiled closed loop); False when A is not
+    positive definite (or NaN)."""
     n = A.shape[0]
     for j in range(n):
         for i in range(j + 1):

@@ -28,7 +28,7 @@ from structures.export.colors import BAR, viser_rgb
 from structures.model import Structure
 
 from .contacts import nearest_close
-from .scene import CONTACT, MemberColors, member_sizes
+from .scene import CONTACT, MemberColors, member_sizes, show_segments
 
 __all__ = ["ContactMarks", "contact_marks", "ContactOverlay", "CONTACT_WIDTH", "RowMarks", "row_geometry",
            "row_marks", "stress_colors", "stress_member_colors", "DiagnosticsOverlay",
@@ -177,19 +177,10 @@ class ContactOverlay:
 
     def show(self, marks: ContactMarks | None) -> None:
         """Draw the segments of ``marks`` (None or empty: hide them)."""
-        if marks is None or marks.empty:
-            if self.handle is not None and self.handle.visible:
-                self.handle.visible = False
-            return
-        pts = marks.segments.astype(np.float32)
-        if self.handle is None or len(self.handle.points) != len(pts):
-            self.clear()
-            self.handle = self.scene.add_line_segments(
-                f"{self.name}/contacts", pts, viser_rgb(np.tile(CONTACT, (len(pts), 2, 1))),
-                thickness=CONTACT_WIDTH, thickness_units="screen")
-        else:
-            self.handle.points = pts
-            self.handle.visible = True
+        pts = np.zeros((0, 2, 3)) if marks is None else marks.segments
+        if self.handle is not None and not len(pts) and not self.handle.visible:
+            return  # hidden already: nothing sent
+        self.handle = show_segments(self.scene, self.handle, f"{self.name}/contacts", pts, CONTACT, CONTACT_WIDTH)
 
     def clear(self) -> None:
         if self.handle is not None:

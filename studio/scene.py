@@ -176,6 +176,25 @@ def label_points(s: Structure, N: np.ndarray) -> np.ndarray:
     return np.concatenate([P, *mids]) if mids else P
 
 
+def show_segments(scene, handle, name: str, pts: np.ndarray, rgb: Sequence[float], width: float):
+    """Line segments (h, 2, 3) m of one colour ``rgb`` (sRGB 0-255) and ``width`` px in ``scene`` under ``name``:
+    ``handle`` (the object shown before, or None) updated in place when it has as many segments, else
+    replaced; returns the handle to keep. No segments: the handle hidden."""
+    if not len(pts):
+        if handle is not None:
+            handle.visible = False
+        return handle
+    pts = np.asarray(pts, dtype=np.float32)
+    if handle is None or len(handle.points) != len(pts):
+        if handle is not None:
+            handle.remove()
+        return scene.add_line_segments(name, pts, viser_rgb(np.tile(np.asarray(rgb), (len(pts), 2, 1))),
+                                       thickness=width, thickness_units="screen")
+    handle.points = pts
+    handle.visible = True
+    return handle
+
+
 class StructureView:
     """The scene objects of one design under ``name`` in a viser scene (a client's own scene).
 
@@ -407,20 +426,9 @@ class StructureView:
         """The target shape's bars (those with a targeted end) as thin lines, so a ghost reads as a design."""
         s = self.structure
         keep = mask[s.bars[:, 0]] | mask[s.bars[:, 1]] if s.beta else np.zeros(0, bool)
-        if not keep.any():
-            if self.ghost_bars is not None:
-                self.ghost_bars.visible = False
-            return
-        pts = np.stack([G[:, s.bars[keep, 0]].T, G[:, s.bars[keep, 1]].T], axis=1).astype(np.float32)
-        if self.ghost_bars is None or len(self.ghost_bars.points) != len(pts):
-            if self.ghost_bars is not None:
-                self.ghost_bars.remove()
-            self.ghost_bars = self.scene.add_line_segments(
-                f"{self.name}/target_bars", pts, viser_rgb(np.tile(REFERENCE, (len(pts), 2, 1))),
-                thickness=GHOST_BAR_WIDTH, thickness_units="screen")
-        else:
-            self.ghost_bars.points = pts
-            self.ghost_bars.visible = True
+        pts = np.stack([G[:, s.bars[keep, 0]].T, G[:, s.bars[keep, 1]].T], axis=1)
+        self.ghost_bars = show_segments(self.scene, self.ghost_bars, f"{self.name}/target_bars", pts, REFERENCE,
+                                        GHOST_BAR_WIDTH)
 
     def _remove_objects(self) -> None:
         for h in (self.bars, self.nodes, self.strings, self.ghost, self.ghost_bars):
