@@ -22,23 +22,15 @@ from structures.simulate import simulate
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
 
 
-def run_case(name: str, file: str, repeats: int = 3) -> None:
-    sc = load_scenario(ASSETS / file)
-    s, kw = sc.structure, sc.simulate_kwargs()
-    simulate(s, **kw)  # warm up (compilation, imports)
-    walls = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        tr = simulate(s, **kw)
-        walls.append(time.perf_counter() - t0)
-    wall = min(walls)
-    # the same loop by hand, timing its parts
+def python_step_parts(sc, steps: int) -> dict[str, float]:
+    """The closed loop of scenario ``sc`` by hand on the Python path, ``steps`` steps, timing its parts: total
+    s of the assembly (Gamma, mu), the solve (Eq. 3.28) and the RK4 step."""
+    s = sc.structure
     dyn = Dynamics(s)
     ctrl = Controller(dyn, sc.control_spec)
-    steps = int(round(sc.duration / sc.dt))
     ctrl.precompute(sc.dt * np.arange(steps + 1))
     N, Nd = (np.array(sc.initial_nodes) if sc.initial_nodes is not None else np.array(s.N)), np.zeros((3, s.n))
-    parts = {"dynamics (RK4 step)": 0.0, "assembly (Gamma, mu)": 0.0, "solve (Eq. 3.28)": 0.0}
+    parts = {"assembly (Gamma, mu)": 0.0, "solve (Eq. 3.28)": 0.0, "dynamics (RK4 step)": 0.0}
     with threadpool_limits(limits=1, user_api="blas"):
         for k in range(steps):
             a = time.perf_counter()
@@ -52,6 +44,21 @@ def run_case(name: str, file: str, repeats: int = 3) -> None:
             parts["assembly (Gamma, mu)"] += b - a
             parts["solve (Eq. 3.28)"] += c - b
             parts["dynamics (RK4 step)"] += d - c
+    return parts
+
+
+def run_case(name: str, file: str, repeats: int = 3) -> None:
+    sc = load_scenario(ASSETS / file)
+    s, kw = sc.structure, sc.simulate_kwargs()
+    simulate(s, **kw)  # warm up (compilation, imports)
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        tr = simulate(s, **kw)
+        walls.append(time.perf_counter() - t0)
+    wall = min(walls)
+    steps = int(round(sc.duration / sc.dt))
+    parts = python_step_parts(sc, steps)
     print(f"{name}: {sc.duration:g} s at dt {sc.dt:g} ({steps} steps): {wall:.3f} s wall, "
           f"{sc.duration / wall:.1f}x real time, status {tr.status}")
     for k, v in parts.items():

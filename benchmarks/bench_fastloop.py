@@ -22,8 +22,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from bench_control import python_step_parts
 from structures import fastloop
 from structures.control import Controller
 from structures.dynamics import Dynamics
@@ -104,24 +104,9 @@ def breakdown(repeat: int) -> None:
     b = batch()
     whole = _best(batch, repeat) / b.steps
     held = _best(lambda: rk4(dyn, live.N, live.Nd, sc.dt, b.steps, gamma=gamma, out_every=0), repeat) / b.steps
-    # the Python path's parts, step by step (as benchmarks/bench_control.py)
+    # the Python path's parts, step by step (benchmarks/bench_control.py's loop)
     _path(True)
-    dyn = Dynamics(s)
-    ctrl = Controller(dyn, sc.control_spec)
-    ctrl.precompute(sc.dt * np.arange(steps + 1))
-    N, Nd = np.array(s.N), np.zeros((3, s.n))
-    parts = np.zeros(3)
-    with threadpool_limits(limits=1, user_api="blas"):
-        for k in range(steps):
-            a = time.perf_counter()
-            Gamma, mu = ctrl.assemble(k * sc.dt, N, Nd)
-            t1 = time.perf_counter()
-            g, _, _ = ctrl.solve(Gamma, mu)
-            t2 = time.perf_counter()
-            r = rk4(dyn, N, Nd, sc.dt, 1, gamma=g)
-            N, Nd = r.N, r.Nd
-            parts += (t1 - a, t2 - t1, time.perf_counter() - t2)
-    parts *= 1e6 / steps
+    parts = np.array(list(python_step_parts(sc, steps).values())) * 1e6 / steps
     print(f"2. per step on the arm ({b.steps} steps in one batch; {steps - b.steps} left to Python at a hand-back)")
     print(f"   compiled: {whole * 1e6:6.1f} us = RK4 {held * 1e6:6.1f} us + controller {(whole - held) * 1e6:6.1f} us")
     print(f"   python:   {parts.sum():6.1f} us = assembly {parts[0]:6.1f} + program {parts[1]:6.1f} "
