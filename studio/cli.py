@@ -1318,13 +1318,27 @@ def _add_sweep_parser(sub) -> None:
     p.set_defaults(run=_cmd_sweep)
 
 
+def _recorded_cases(sweep: Any, out: str) -> int:
+    """How many of ``sweep``'s cases the results folder ``out`` holds rows for (by case key; 0 when new)."""
+    from structures.sweep import cases, results
+
+    return len({c.key for c in cases(sweep)} & set(results.read_rows(Path(out))))
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from time import perf_counter
+
     from structures.sweep import load_sweep, runner
     from structures.sweep.plots import write_plots
 
+    started = perf_counter()  # s: the whole command (the engine's start and warm-up are no case's time)
     if args.scheduler is not None and (args.workers is not None or args.serial):
         raise StructureError("--scheduler: the cluster's workers are its own; leave out --workers and --serial")
     sweep = load_sweep(args.sweep)
+    before = _recorded_cases(sweep, args.out)
+    if before:
+        print(f"{PROG}: resuming: {before} of {sweep.case_count} cases already recorded in {args.out}",
+              file=sys.stderr)
     _compile_if_cold()
     bar = _tqdm(sweep.case_count, sweep.name or "sweep", args.quiet)
     try:
@@ -1333,6 +1347,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         else:
             done = runner.run_sweep(sweep, args.out, scheduler=args.scheduler, workers=args.workers,
                                     progress=_bar_callback(bar))
+    except KeyboardInterrupt:  # the rows of finished cases are in DIR/parts: say so, and how to go on
+        if bar is not None:
+            bar.close()
+        print(f"{PROG}: interrupted: {_recorded_cases(sweep, args.out)} of {sweep.case_count} cases recorded in "
+              f"{args.out}; run the same command again to resume", file=sys.stderr)
+        return 130
     finally:
         if bar is not None:
             bar.close()
@@ -1340,7 +1360,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     counts = ", ".join(f"{n} {s}" for s, n in done.counts().items() if n)
     print(f"{sweep.name or sweep.source}: {len(done.rows)} cases ({counts}); {done.ran} run now"
           f"{f' on {done.workers} workers' if done.ran and not args.serial else ''}, {done.skipped} recorded "
-          f"before; {done.wall_s:.1f} s")
+          f"before; {done.wall_s:.1f} s running cases, {perf_counter() - started:.1f} s in all")
     for f in files:
         print(f"  {f}")
     return 0

@@ -38,7 +38,7 @@ from .scene import ray_point_distance
 
 __all__ = ["SweepData", "Axis", "Board", "Placement", "BoardView", "load_folder", "numeric_columns",
            "column_label", "make_axis", "layout", "placement_for", "pick_point", "readout", "status_counts",
-           "case_design", "STATUS", "STATUS_COLORS", "MAX_POINTS"]
+           "case_design", "case_description", "STATUS", "STATUS_COLORS", "MAX_POINTS"]
 
 STATUS = "status"  # the colour-by choice that colours points by their row's status
 #: a row's status -> its points' colour (ok and diverged as the sweep's own plots draw them)
@@ -175,7 +175,19 @@ def case_design(data: SweepData, row: Mapping[str, Any]) -> formats.Scenario:
     case = row.get("case")
     source = f"sweep case {case + 1}" if isinstance(case, int) else "sweep case"
     d = case_scenario(data.sweep, row)
+    d["description"] = case_description(data, row, str(d.get("description") or ""))
     return formats.scenario_from_dict(d, data.folder, source=source)
+
+
+def case_description(data: SweepData, row: Mapping[str, Any], base: str) -> str:
+    """The loaded case's description: which case, its values first (the base's own text may name others,
+    e.g. "in 3 s" where this case deploys in 2 s), then the base's text."""
+    case = row.get("case")
+    which = f"case {case + 1} of {len(data.rows)}" if isinstance(case, int) else "a case"
+    values = ", ".join(f"{p.name} = {_show(row.get(p.name))}" for p in data.sweep.parameters)
+    sweep = data.sweep.name or data.folder.name
+    return f"Sweep {sweep!r}, {which}: {values}." + (f" The base scenario, before these values: {base}" if base
+                                                     else "")
 
 
 # ====================================================================== axes and layout

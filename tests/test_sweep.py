@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +66,9 @@ BAD = [
     (_with("parameters/0/path", "control.objectives[3].psi"), "parameters[0].path: control.objectives[3].psi: [3] "
                                                                "does not exist"),
     (_with("parameters/0/path", "control.gains.psi"), "parameters[0].path: control.gains.psi: 'gains' is not in"),
+    (_with("parameters/0/path", "control.objectivs[0].psi"), "'objectivs' is not in the base; did you mean "
+                                                              "'objectives'?"),
+    (_with("parameters/0/path", "control.objectives[0].pis"), "'pis' is not in the base; did you mean 'psi'?"),
     (_with("parameters/0/path", "structure.params.stifness"), "parameters[0].path: preset 'tbar' has no parameter "
                                                                "'stifness'"),
     (_with("parameters/0/path", "recipe.steps[0].params.alpha_T"), "parameters[0].path: a recipe path, but the "
@@ -307,6 +311,8 @@ def test_cli_serial_sweep_writes_table_and_plots(tmp_path, capsys):
     code, out, err = run(capsys, "sweep", path, "--out", tmp_path / "o", "--serial", "--quiet")
     assert code == 0, err
     assert out.startswith("tiny: 6 cases (6 ok); 6 run now, 0 recorded before;")
+    first = out.splitlines()[0]  # the cases' time and the whole command's (a cluster's start is no case's)
+    assert re.fullmatch(r".*; \d+\.\d s running cases, \d+\.\d s in all", first), first
     names = {p.name for p in (tmp_path / "o").iterdir()}
     assert {"results.parquet", "results.csv", "sweep.json", "sweep.html", "sweep_pareto.png", "sweep_psi.png",
             "sweep_theta.png", "parts"} == names
@@ -314,6 +320,28 @@ def test_cli_serial_sweep_writes_table_and_plots(tmp_path, capsys):
                                                                                   '"status","message","reached"')
     code, out, _ = run(capsys, "sweep", path, "--out", tmp_path / "o", "--serial", "--quiet")
     assert code == 0 and "0 run now, 6 recorded before" in out
+
+
+def test_cli_interrupted_sweep_says_what_it_kept_and_resumes_saying_so(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(tbar_sweep()))
+    calls, real = [], runner.run_case
+
+    def ctrl_c_at_the_third(sweep, case):
+        calls.append(case.index)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(sweep, case)
+
+    monkeypatch.setattr(runner, "run_case", ctrl_c_at_the_third)
+    code, _, err = run(capsys, "sweep", path, "--out", tmp_path / "o", "--serial", "--quiet")
+    assert code == 130 and "Traceback" not in err
+    assert err.strip().splitlines()[-1] == (f"tensegrity: interrupted: 2 of 6 cases recorded in {tmp_path / 'o'}; "
+                                            f"run the same command again to resume")
+    monkeypatch.setattr(runner, "run_case", real)
+    code, out, err = run(capsys, "sweep", path, "--out", tmp_path / "o", "--serial", "--quiet")
+    assert code == 0 and "4 run now, 2 recorded before" in out
+    assert f"tensegrity: resuming: 2 of 6 cases already recorded in {tmp_path / 'o'}" in err
 
 
 def test_sweep_page_draws_every_case_and_redraws_on_new_axes(browser, tmp_path):
@@ -341,6 +369,31 @@ def test_sweep_page_draws_every_case_and_redraws_on_new_axes(browser, tmp_path):
         shown = page.eval_on_selector("#plot polyline", "p => p.getAttribute('points').trim().split(' ').length")
         assert shown == len(plots.pareto_front(rows, "peak_error_m", "min_clearance_m"))  # the page's own front
         assert not errors, errors
+    finally:
+        page.close()
+
+
+def test_sweep_page_marks_a_front_of_one_point_and_drops_a_stale_tip(browser, tmp_path):
+    from structures.sweep import plots
+
+    sw = sweep_from_dict(tbar_sweep())
+    rows = [{"case": i, "key": str(i), "psi": 2.0 + i, "theta": 1.0, "status": "ok", "message": "",
+             "peak_error_m": e, "peak_tension_n": t} for i, (e, t) in enumerate([(0.1, 10.0), (0.2, 20.0),
+                                                                                 (0.3, 15.0)])]
+    page_path = tmp_path / "sweep.html"  # case 0 beats both others on both figures: a front of one point
+    page_path.write_text(plots.html_page(sw, rows))
+    page = browser.new_page()
+    try:
+        page.goto(page_path.as_uri())
+        page.select_option("#x", "peak_error_m")
+        page.select_option("#y", "peak_tension_n")
+        red = page.eval_on_selector_all("#plot circle", "cs => cs.filter(c => c.getAttribute('fill') === "
+                                                        "'#d62728').map(c => +c.dataset.case)")
+        assert red == [0]  # drawn red, though a polyline of one point shows nothing
+        page.hover('#plot circle[data-case="2"]')
+        assert page.locator("#tip").is_visible()
+        page.select_option("#x", "psi")  # the hovered circle is redrawn elsewhere: its tip goes
+        assert not page.locator("#tip").is_visible()
     finally:
         page.close()
 

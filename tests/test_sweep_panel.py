@@ -276,6 +276,8 @@ def test_a_click_on_a_point_loads_its_case_undoably(tab, data):
     assert (objective["psi"], objective["theta"]) == (2.0, 3.0)
     assert sess.run_settings["duration"] == 0.3 and sess.run_settings["closed_loop"]
     assert "**case 4 of 6** · ok" in panel.picked.content
+    # the scenario's description says which case and its values first (the base's text names the base's)
+    assert sess.run_settings["description"].startswith("Sweep 'tiny T-bar', case 4 of 6: psi = 2, theta = 3.")
     assert sess.undo() and sess.structure is arm  # loading a case is undoable like loading a file
 
 

@@ -194,14 +194,14 @@ function draw() {
   }
   el("text", {x: (L + W - R) / 2, y: H - 10, "text-anchor": "middle"}, svg).textContent = x;
   el("text", {x: 14, y: (T + H - B) / 2, transform: `rotate(-90 14 ${(T + H - B) / 2})`, "text-anchor": "middle"}, svg).textContent = y;
-  if (document.getElementById("front").checked) {
-    const f = front(x, y);
-    if (f.length) el("polyline", {points: f.map(i => px(num(rows[i][x])) + "," + py(num(rows[i][y]))).join(" "),
-                                  fill: "none", stroke: "#d62728", "stroke-width": 1.5}, svg);
-  }
+  const f = document.getElementById("front").checked ? front(x, y) : [], onFront = new Set(f);
+  if (f.length) el("polyline", {points: f.map(i => px(num(rows[i][x])) + "," + py(num(rows[i][y]))).join(" "),
+                                fill: "none", stroke: "#d62728", "stroke-width": 1.5}, svg);
   const tip = document.getElementById("tip");
-  for (const [vx, vy, i] of pts) {
-    const c = el("circle", {cx: px(vx), cy: py(vy), r: 4, fill: colour[rows[i].status] || "#999", "data-case": rows[i].case}, svg);
+  tip.style.display = "none";  // its circle is gone: a tip left up would describe whatever is drawn there now
+  for (const [vx, vy, i] of pts) {  // the front's points red (a front of one point is no line)
+    const c = el("circle", {cx: px(vx), cy: py(vy), r: onFront.has(i) ? 5 : 4, "data-case": rows[i].case,
+                            fill: onFront.has(i) ? "#d62728" : (colour[rows[i].status] || "#999")}, svg);
     c.addEventListener("mouseenter", ev => { tip.textContent = Object.entries(rows[i]).filter(([k]) => k !== "key")
       .map(([k, v]) => k + ": " + v).join("\\n"); tip.style.display = "block"; tip.style.left = (ev.clientX + 12) + "px";
       tip.style.top = (ev.clientY + 12) + "px"; });

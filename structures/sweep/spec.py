@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import difflib
 import inspect
 import json
 import math
@@ -180,6 +181,13 @@ def _show_path(steps: tuple) -> str:
     return out
 
 
+def _did_you_mean(key: str, obj: Any) -> str:
+    """``"; did you mean 'psi'?"`` when ``obj`` (an object) has a key close to the mistyped ``key``, else ""."""
+    near = difflib.get_close_matches(key, [k for k in obj if isinstance(k, str)], n=1) if isinstance(obj, dict) \
+        else []
+    return f"; did you mean {near[0]!r}?" if near else ""
+
+
 def _targets(obj: Any, steps: tuple, where: str, create_last: bool) -> list[tuple[Any, Any]]:
     """The (container, key) pairs ``steps`` address in ``obj`` (several through a wildcard). Each step must
     exist, except the last object key when ``create_last``."""
@@ -197,7 +205,7 @@ def _targets(obj: Any, steps: tuple, where: str, create_last: bool) -> list[tupl
         keys = [head]
     else:
         if not isinstance(obj, dict) or (head not in obj and not (create_last and not rest)):
-            raise StructureError(f"{where}: {head!r} is not in the base")
+            raise StructureError(f"{where}: {head!r} is not in the base{_did_you_mean(head, obj)}")
         keys = [head]
     if not rest:
         return [(obj, k) for k in keys]
