@@ -724,14 +724,6 @@ class Controller:
         res = float(np.linalg.norm(Gamma @ gamma - mu))
         return ControlStep(gamma, res, status, solver_status, (t1 - t0) * 1e3, (t2 - t1) * 1e3, Gamma, mu, avoid)
 
-    def barrier(self, N: np.ndarray, Nd: np.ndarray) -> Barrier:
-        """The clearance barrier rows at (N, N') (:func:`structures.avoidance.barrier`)."""
-        def accelerations(nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            am = affine_map(self.ops, N, Nd, nodes)
-            return am.a0, am.A
-        return barrier(self.member_pairs, self.spec.avoidance, N, Nd, accelerations)
-
-    # -- the programs ----------------------------------------------------------------------------------
     def solve(self, Gamma: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, str, str]:
         """gamma for Gamma gamma = mu by the spec's cost and mode; (gamma, status, solver status)."""
         spec = self.spec
@@ -740,14 +732,11 @@ class Controller:
             return g, "soft", st
         if spec.cost == "l2":
             # semismooth Newton on the dual, warm-started (its answer is KKT-certified); Clarabel otherwise
-            if len(self._y) != len(mu):  # cold start: the multiplier of the bound-free least-norm solution
-                self._y = np.linalg.lstsq(Gamma @ Gamma.T, mu, rcond=1e-12)[0]
             st = "newton"
             if self._newton_fails:  # the compiled loop's Newton ran out of iterations here, from this warm start
                 self._newton_fails, ok = False, False
             else:
-                g, y, ok = projection_l2(Gamma, mu, self.lo, self.hi, self._y)
-                self._y = y
+                g, self._y, ok = self._newton(Gamma, mu)
             if not ok:
                 g, st = self._exact.solve(Gamma, mu, None, np.zeros(len(self.lo)))
                 ok = st == "Solved"
@@ -764,6 +753,14 @@ class Controller:
         g, st2 = self._soft_solve(Gamma, mu)
         return g, "fallback", f"{st}; fallback {st2}"
 
+    def _newton(self, Gamma: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Eq. 3.28 by the semismooth Newton method on its dual (:func:`projection_l2`) from the last step's
+        multiplier (cold start: the multiplier of the bound-free least-norm solution); (gamma, multiplier,
+        converged). The caller keeps the multiplier as the next warm start when it wants to."""
+        if len(self._y) != len(mu):
+            self._y = np.linalg.lstsq(Gamma @ Gamma.T, mu, rcond=1e-12)[0]
+        return projection_l2(Gamma, mu, self.lo, self.hi, self._y)
+
     # -- the clearance barrier (Sec. 5.2.2) ----------------------------------------------------------------
     def _keep_clear(self, Gamma: np.ndarray, mu: np.ndarray,
                     bar: Barrier) -> tuple[np.ndarray, str, str, AvoidanceStep]:
@@ -775,9 +772,7 @@ class Controller:
         tol = self._barrier_tol(bar)
         none = np.zeros(bar.rows, bool)
         if self.spec.mode == "exact" and not self._yielding:
-            if len(self._y) != len(mu):
-                self._y = np.linalg.lstsq(Gamma @ Gamma.T, mu, rcond=1e-12)[0]
-            g, y, ok = projection_l2(Gamma, mu, self.lo, self.hi, self._y)
+            g, y, ok = self._newton(Gamma, mu)
             if ok:
                 self._y = y
                 g = self._clip(g)
