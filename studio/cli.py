@@ -1334,6 +1334,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     started = perf_counter()  # s: the whole command (the engine's start and warm-up are no case's time)
     if args.scheduler is not None and (args.workers is not None or args.serial):
         raise StructureError("--scheduler: the cluster's workers are its own; leave out --workers and --serial")
+    if args.serial and args.workers is not None:
+        raise StructureError("--serial: runs the cases one by one in this process; leave out --workers")
     sweep = load_sweep(args.sweep)
     before = _recorded_cases(sweep, args.out)
     if before:
@@ -1363,4 +1365,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
           f"before; {done.wall_s:.1f} s running cases, {perf_counter() - started:.1f} s in all")
     for f in files:
         print(f"  {f}")
+    failed = [r for r in done.rows if r["status"] == "failed"]
+    if failed:  # a diverged case is a result; a failed one (its scenario refused, an error) is not
+        print(f"{PROG}: {len(failed)} case{'s' if len(failed) > 1 else ''} failed (status 'failed', the reason "
+              f"in 'message'), first: {failed[0].get('message', '')}", file=sys.stderr)
+        return 1
     return 0

@@ -408,3 +408,28 @@ def test_the_written_sweep_json_reads_back_to_the_same_cases(tmp_path, changes):
     runner._prepare(sw, tmp_path)
     again = load_sweep(tmp_path / "sweep.json")
     assert [(c.values, c.key) for c in cases(again)] == [(c.values, c.key) for c in cases(sw)]
+
+
+def test_csv_cells_that_start_like_a_formula_are_text_in_the_spreadsheet(tmp_path):
+    import pyarrow as pa
+
+    sch = pa.schema([("message", pa.string()), ("peak", pa.float64())])
+    rows = [{"message": "=HYPERLINK(\"http://x\")", "peak": -1.5}, {"message": "@SUM(A1)", "peak": 2.0},
+            {"message": "ok", "peak": None}]
+    parquet, csv = sweep_results.write_table(tmp_path, rows, sch)
+    lines = csv.read_text().splitlines()
+    assert lines[1].startswith("\"'=HYPERLINK") and lines[2].startswith("\"'@SUM") and lines[3].startswith("\"ok\"")
+    assert ",-1.5" in lines[1]  # a negative number stays a number
+    assert [r["message"] for r in sweep_results.read_table(parquet)] == [r["message"] for r in rows]  # as given
+
+
+def test_cli_exit_1_naming_the_first_failed_case_and_serial_with_workers_refused(tmp_path, capsys):
+    d = tbar_sweep(parameters=[{"name": "rest_ratio", "path": "structure.params.rest_ratio", "values": [0.5, 1.5]}])
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(d))
+    code, _, err = run(capsys, "sweep", path, "--out", tmp_path / "o", "--serial", "--workers", "2")
+    assert_user_error(code, err, "--serial", "--workers")
+    code, out, err = run(capsys, "sweep", path, "--out", tmp_path / "o", "--serial", "--quiet")
+    assert code == 1 and "1 case failed" in err and "rest_ratio" in err, err
+    assert "1 ok" in out and "1 failed" in out  # the sweep itself finished: its table and plots are written
+    assert (tmp_path / "o" / "results.csv").exists()

@@ -109,8 +109,27 @@ def write_table(out: Path, rows: Sequence[dict], sch) -> tuple[Path, Path]:
     with atomic_path(paths[0], "--out") as tmp:
         pq.write_table(table, tmp)
     with atomic_path(paths[1], "--out") as tmp:
-        pcsv.write_csv(table, tmp)
+        pcsv.write_csv(_spreadsheet_safe(table), tmp)
     return paths
+
+
+#: a text cell a spreadsheet would read as a formula (OWASP's "CSV injection": =, +, -, @, tab, CR)
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def _spreadsheet_safe(table: Any) -> Any:
+    """``table`` with every text cell that starts like a formula prefixed by an apostrophe, so a spreadsheet
+    shows it as text (the CSV only: the Parquet table keeps the values as they are). Numbers are never text
+    here, so a negative number is untouched."""
+    pa = _pa()
+    for i, field in enumerate(table.schema):
+        if not pa.types.is_string(field.type):
+            continue
+        values = table.column(i).to_pylist()
+        if any(isinstance(v, str) and v.startswith(_FORMULA_START) for v in values):
+            safe = [f"'{v}" if isinstance(v, str) and v.startswith(_FORMULA_START) else v for v in values]
+            table = table.set_column(i, field, pa.array(safe, type=field.type))
+    return table
 
 
 def read_table(path: str | os.PathLike) -> list[dict]:
