@@ -310,3 +310,23 @@ def test_a_design_change_while_browsing_brings_the_design_back(tab):
     panel_mod.browse(ctx, panel)
     sess.set_design(presets.build("tbar"), None, "preset tbar")
     assert not panel.browsing and sess.view.nodes.visible and len(panel.view.points) == 0
+
+
+def test_placement_mode_adds_no_node_through_the_board_and_still_places_on_the_design(tab):
+    from studio.panels import nodes as nodes_mod
+
+    sess, ctx, panel = tab
+    tool = nodes_mod._make_controls(ctx.gui, sess.structure)  # the Add node folder, as build makes it
+    nodes_mod._attach(tool, ctx)
+    tool.place.value = True
+    n = sess.structure.n
+    down = lambda p: types.SimpleNamespace(  # noqa: E731  a ray straight down through p, onto z = 0
+        ray_origin=(p[0], p[1], 5.0), ray_direction=(0.0, 0.0, -1.0),
+        client=types.SimpleNamespace(camera=types.SimpleNamespace(fov=0.8, image_height=900)))
+    _choose_axes(panel, "psi", "theta")
+    panel_mod.browse(ctx, panel)
+    sess.view._clicked(down(np.array([40.0, 40.0])))  # empty space while the board is shown: the board's
+    assert sess.structure.n == n
+    panel_mod.back(ctx, panel)
+    sess.view._clicked(down(np.array([40.0, 40.0])))  # the design again: placement places
+    assert sess.structure.n == n + 1

@@ -104,17 +104,21 @@ def _attach(panel: NodesPanel, ctx: Context) -> None:
     def _(_) -> None:
         _add(panel, session, np.asarray(panel.position.value, dtype=float))
 
-    @ctx.client.scene.on_click()
-    def _(event) -> None:
-        if not panel.place.value or session.view.aimed(event.ray_origin, event.ray_direction) is not None:
-            return  # not placing, or a click on the design (it selects)
+    def place(origin, direction, pixel_angle: float) -> bool:
+        """The placement's part of the scene-wide click (:attr:`StructureView.pickers`, after any board that
+        holds the scene): a click in placement mode that aims at nothing of the design places a node."""
+        if not panel.place.value or session.view.aimed(origin, direction, pixel_angle) is not None:
+            return False  # not placing, or a click on the design (it selects)
         z = float(panel.plane_z.value)
-        p = ray_plane(event.ray_origin, event.ray_direction, z)
+        p = ray_plane(origin, direction, z)
         if p is None:
             session.notify("place node: refused", f"the click's ray does not meet the plane z = {z:g} m in "
                                                   "front of the camera", True)
-            return
+            return True
         _add(panel, session, p)
+        return True
+
+    session.view.pickers.append(place)
 
 
 def _add(panel: NodesPanel, session, p: np.ndarray) -> bool:

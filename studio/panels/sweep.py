@@ -260,5 +260,5 @@ def build(ctx: Context, data: SweepData) -> SweepPanel:
             back(ctx, panel)
 
     session.design_listeners.append(design_changed)
-    session.view.pickers.append(_claim(ctx, panel))
+    session.view.pickers.insert(0, _claim(ctx, panel))  # first: while shown, the board takes every click
     return panel
