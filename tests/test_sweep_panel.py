@@ -278,7 +278,9 @@ def test_a_click_on_a_point_loads_its_case_undoably(tab, data):
     assert "**case 4 of 6** · ok" in panel.picked.content
     # the scenario's description says which case and its values first (the base's text names the base's)
     assert sess.run_settings["description"].startswith("Sweep 'tiny T-bar', case 4 of 6: psi = 2, theta = 3.")
+    assert panel_mod.CHANGED not in panel.picked.content
     assert sess.undo() and sess.structure is arm  # loading a case is undoable like loading a file
+    assert "**case 4 of 6**" in panel.picked.content and panel_mod.CHANGED in panel.picked.content
 
 
 def test_a_case_that_no_longer_builds_is_said_in_one_line(tab):

@@ -33,6 +33,7 @@ __all__ = ["SweepPanel", "build", "browse", "back", "choose", "STATUS_LABEL"]
 
 STATUS_LABEL = "status"  # the colour-by entry that colours points by status
 NOTHING = "No point chosen yet: browse the sweep and click a point."
+CHANGED = "*The design shown is no longer this case: it was undone or edited after loading.*"
 
 
 @dataclasses.dataclass
@@ -59,6 +60,7 @@ class SweepPanel:
     browsing: bool = False
     camera: tuple | None = None
     chosen: int | None = None
+    loaded: tuple[int, int] | None = None  # (row index, the session's design_version) of the case loaded last
     lock: Any = dataclasses.field(default_factory=threading.RLock)
 
 
@@ -216,7 +218,9 @@ def choose(ctx: Context, panel: SweepPanel, k: int) -> bool:
         if not panel.browsing or panel.chosen != i:  # gone back, or another point clicked meanwhile
             return False
         back(ctx, panel)  # first: the design view's own framing then follows the new design
+        panel.loaded = None
         ctx.session.set_design(sc.structure, sc.control, f"load {case}", run=run_settings_of(sc))
+        panel.loaded = (i, ctx.session.design_version)
     return True
 
 
@@ -258,6 +262,9 @@ def build(ctx: Context, data: SweepData) -> SweepPanel:
     def design_changed() -> None:  # an undo or a preset while browsing: the design view comes back
         if panel.browsing:
             back(ctx, panel)
+        if panel.loaded is not None and panel.loaded[1] != session.design_version:  # undone or edited since
+            panel.picked.content = readout(panel.data, panel.data.rows[panel.loaded[0]]) + "\n\n" + CHANGED
+            panel.loaded = None
 
     session.design_listeners.append(design_changed)
     session.view.pickers.insert(0, _claim(ctx, panel))  # first: while shown, the board takes every click
