@@ -75,6 +75,18 @@ _DEFAULTS = {"integrator": formats.DEFAULT_INTEGRATOR, "rtol": formats.DEFAULT_R
 _STATE_FIELDS = ("initial_nodes", "initial_velocities", "external_forces")
 
 
+def tracking_error(N: np.ndarray, reference: np.ndarray) -> float:
+    """The largest |N - Ybar| over the coordinates a sample's reference (3, n) m sets (NaN elsewhere), m;
+    0 when it sets none (the studio's "tracking error" of a frame: the plot's and the status line's)."""
+    m = np.isfinite(reference)
+    return float(np.abs(N[m] - reference[m]).max()) if m.any() else 0.0
+
+
+def _length(x: float) -> str:
+    """A length for people: mm below a metre, 3 significant figures."""
+    return f"{x * 1e3:.3g} mm" if abs(x) < 1.0 else f"{x:.3g} m"
+
+
 def run_settings_of(sc: formats.Scenario) -> dict[str, Any]:
     """A scenario's run settings as a Session keeps them: duration (s), dt (s), closed_loop and every field of
     :data:`SCENARIO_FIELDS` that differs from the format's default (node matrices (3, n) read-only)."""
@@ -1098,6 +1110,8 @@ class Session:
             flag = f" · {flags} infeasible step(s)" if flags else " · solver ok"
             if 0 <= k < len(live.residual):
                 flag += f" · residual {live.residual[k]:.1e}"
+            if 0 <= k < min(len(live.reference), len(live.N_samples)):
+                flag += f" · tracking error {_length(tracking_error(live.N_samples[k], live.reference[k]))}"
         return (f"t = {self.play_t:.2f} s / computed {self.computed_t():.2f} s of "
                 f"{self.horizon * live.dt:.2f} s · {self.speed:g}x · sim {self._wall_rate:.1f}x real time · "
                 f"{self.sim_status}{flag}")

@@ -21,6 +21,7 @@ import numpy as np
 
 from structures import strings
 
+from ..session import tracking_error
 from . import Context
 
 MAX_POINTS = 600
@@ -308,12 +309,8 @@ def _refresh(p: Plots, session) -> None:
         _scaled(p, p.gamma, (t, G.max(axis=1), G.mean(axis=1), G.min(axis=1)), "N/m", ("max", "mean", "min"))
     _run_plots(p, live, idx, t, G, js)
     if live.reference:
-        e = []
-        for i in idx:
-            R = live.reference[i]
-            m = np.isfinite(R)
-            e.append(float(np.abs(live.N_samples[i][m] - R[m]).max()) if m.any() else 0.0)
-        _scaled(p, p.err, (t, np.array(e)), "m", ("|error|",))
+        e = np.array([tracking_error(live.N_samples[i], live.reference[i]) for i in idx])
+        _scaled(p, p.err, (t, e), "m", ("|error|",))
         _log_ticks(p, p.res, t, np.maximum(np.array(live.residual)[idx], 1e-18))
 
 
