@@ -1,4 +1,5 @@
-"""Ready-made structures of the thesis: T-bar, D-bar, double pendulum, the T_kD_1 family and the T2D1 arm.
+"""Ready-made structures of the thesis: T-bar, D-bar, double pendulum, the T_kD_1 family, the T2D1 arm and the
+cylindrical triplex.
 
 Usage::
 
@@ -39,6 +40,10 @@ Preset notes (choices the thesis leaves open are marked *):
   configuration.
 - Member order*: along x, each D-bar's bars/strings followed by those of the T-bar centred at its far end;
   the arm's base members come last.
+- ``triplex`` (Fig. 5.1, Sec. 5.2.1): :mod:`structures.formfind`'s prism of 3 bars standing on z = 0 (axis +z),
+  n1-n3 the bottom triangle (pinned: on the table), n4-n6 the top; b_i joins n_i to n_(i+3); s1-s3 bottom,
+  s4-s6 top, s7-s9 verticals n1-n6, n2-n4, n3-n5. The twist is form-found (150 deg), the height follows from
+  the bar length*. Lab-model defaults*: 0.3 m bars, radius 0.1 m, 50 g bars of 4 mm radius.
 """
 
 from __future__ import annotations
@@ -51,7 +56,7 @@ from typing import Any
 
 import numpy as np
 
-from . import statics
+from . import formfind, statics
 from .model import Structure, StructureError, out_of_range
 
 __all__ = [
@@ -732,6 +737,34 @@ def _arm(p: dict) -> Structure:
     return _with_prestress(st, p["gamma_min"])
 
 
+def _triplex(p: dict) -> Structure:
+    """Fig. 5.1's cylindrical triplex standing on the table (z = 0, axis +z), bottom n1-n3 pinned.
+
+    The twist comes out of form-finding (:func:`structures.formfind.form_find_twist`: the equilibrium matrix of
+    Eq. 3.2 loses rank), the height from the bar length (:func:`structures.formfind.prism_height`), then the
+    prestress program gives gamma >= gamma_min and the rest lengths (Eq. A.2).
+    """
+    L, r = p["bar_length"], p["radius"]
+    twist = formfind.form_find_twist(3, height=L, r_bottom=r)  # the twist does not depend on the height
+    h = formfind.prism_height(L, twist, r)
+    g = formfind.prism(3, twist, height=h, r_bottom=r)
+    s = Structure.build(g.N, g.bars, g.strings, pinned=TRIPLEX_PINNED, **_member_kwargs(p),
+                        name="cylindrical triplex (Fig. 5.1)",
+                        meta={"twist_deg": math.degrees(twist), "height_m": h, "radius_m": r})
+    return _with_prestress(s, p["gamma_min"])
+
+
+#: the triplex's bottom nodes n1-n3, pinned: it stands on the table under the camera (Fig. 5.2)
+TRIPLEX_PINNED = (0, 1, 2)
+
+
+def _lab_members() -> tuple[Param, ...]:
+    """The member params with a lab model's defaults: 50 g bars of 4 mm radius (an aluminium tube with its
+    end caps and markers), strings as the other presets."""
+    lab = {"bar_mass": 0.05, "bar_radius": 0.004}
+    return tuple(dataclasses.replace(q, default=lab.get(q.name, q.default)) for q in _members())
+
+
 _DIM = Param("dim", "choice", 2, "", "2 (z = 0 plane, Ch. 2-3) or 3 (Sec. 4.2)", choices=(2, 3))
 
 PRESETS: dict[str, Preset] = {
@@ -788,6 +821,14 @@ PRESETS: dict[str, Preset] = {
                "deployed; prestressed",
                (Param("deployed", "bool", False, "", "false: stowed (end effector x = 1); true: deployed (x = 7)"),
                 _gamma_min()) + _members(), _arm),
+        Preset("triplex", "Cylindrical triplex of Fig. 5.1 (6 nodes, bottom n1-n3 pinned, 3 bars, 9 strings): "
+               "twist form-found (150 deg), sized as the lab model under the camera; prestressed",
+               (Param("bar_length", "float", 0.3, "m", "bar length (0.3: a desk model 0.2 m across and 0.23 m "
+                      "tall, under a third of the default 1280x720 camera's view height from 1 m up)", lo=0.0,
+                      open_lo=True, step=0.01),
+                Param("radius", "float", 0.1, "m", "radius of the bottom and top triangles; the height "
+                      "follows from the bar length", lo=0.0, open_lo=True, step=0.005),
+                _gamma_min()) + _lab_members(), _triplex),
     )
 }
 

@@ -18,7 +18,7 @@ from tests.helpers import assert_user_error, run
 
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = ROOT / "assets"
-PRESET_NAMES = ["tbar", "dbar", "double-pendulum", "tkd1", "t2d1-arm"]
+PRESET_NAMES = ["tbar", "dbar", "double-pendulum", "tkd1", "t2d1-arm", "triplex"]
 
 
 def field(out: str, name: str) -> str:

@@ -126,7 +126,7 @@ def test_node_mass_list_round_trip(tmp_path):
     assert structure_to_dict(s)["node_mass"] == [{"node": 4, "mass": 0.5}]
 
 
-@pytest.mark.parametrize("name", ["tbar", "dbar", "double-pendulum", "tkd1", "t2d1-arm"])
+@pytest.mark.parametrize("name", [e["name"] for e in __import__("structures.presets").presets.describe()])
 def test_every_preset_round_trips(tmp_path, name):
     presets = pytest.importorskip("structures.presets")
     s = presets.build(name, None)

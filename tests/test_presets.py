@@ -303,7 +303,7 @@ def test_bad_params(name, params, match):
 
 def test_describe_and_meta():
     listing = P.describe()
-    assert [d["name"] for d in listing] == ["tbar", "dbar", "double-pendulum", "tkd1", "t2d1-arm"]
+    assert [d["name"] for d in listing] == ["tbar", "dbar", "double-pendulum", "tkd1", "t2d1-arm", "triplex"]
     tk = next(d for d in listing if d["name"] == "tkd1")
     k = next(p for p in tk["params"] if p["name"] == "k")
     assert (k["default"], k["type"]) == (2, "int")

@@ -40,7 +40,7 @@ def _load_as_the_studio_does(session: Session, name: str) -> None:
 
 
 def test_every_asset_has_a_case():
-    assert len(FILES) == 17 and "tbar_free.json" in FILES and "double_pendulum.json" in FILES
+    assert len(FILES) == 19 and "tbar_free.json" in FILES and "double_pendulum.json" in FILES
 
 
 @pytest.mark.parametrize("name", FILES)

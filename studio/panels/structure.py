@@ -27,6 +27,7 @@ PRESET_MENU = {
     "D-bar 2D (Sec. 2.9)": ("dbar", {"dim": 2}),
     "D-bar 3D (Sec. 4.2)": ("dbar", {"dim": 3}),
     "double pendulum (Sec. 2.7)": ("double-pendulum", {}),
+    "cylindrical triplex (Sec. 5.2.1)": ("triplex", {}),
 }
 
 
