@@ -46,7 +46,7 @@ from . import colors
 from .contacts import caption, run_contacts, sample_windows, with_contacts
 
 __all__ = ["VIEWS", "Camera", "make_camera", "render_frame", "frame_times", "write_video", "VideoInfo",
-           "bar_core_color", "bar_width_px", "TRAIL", "SUFFIXES", "ENCODINGS"]
+           "bar_core_color", "bar_width_px", "painter_order", "TRAIL", "SUFFIXES", "ENCODINGS"]
 
 #: Camera presets: name -> (azimuth, elevation) in degrees. The camera sits in direction
 #: (cos el cos az, cos el sin az, sin el) from the target and looks back at it; z is up.
@@ -271,6 +271,23 @@ def bar_width_px(radius: float, depth: float, camera: Camera, height: int) -> in
 
 
 # ---------------------------------------------------------------------------------------------- renderer
+def painter_order(z: np.ndarray, bars: np.ndarray, strings: np.ndarray,
+                  node_depth: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The primitives far to near (painter's order): (kind (p,) 0 bar, 1 string, 2 node; index (p,) into
+    bars, strings or nodes). A member's depth is its midpoint's, from the nodes' depths z (n,) m; a node's is
+    ``node_depth`` (n,) m, default z. At equal depth (a planar run seen edge-on or from above) strings are
+    drawn under bars under nodes. Shared by the video and the lab cameras' images (structures.vision.images)."""
+    z = np.asarray(z, dtype=float)
+    bars, strings = np.asarray(bars, dtype=int).reshape(-1, 2), np.asarray(strings, dtype=int).reshape(-1, 2)
+    nodes = z if node_depth is None else np.asarray(node_depth, dtype=float)
+    key = np.concatenate([(z[bars[:, 0]] + z[bars[:, 1]]) / 2, (z[strings[:, 0]] + z[strings[:, 1]]) / 2 + 1e-7,
+                          nodes - 2e-7])
+    kind = np.repeat(np.arange(3), (len(bars), len(strings), len(nodes)))
+    ix = np.concatenate([np.arange(len(bars)), np.arange(len(strings)), np.arange(len(nodes))])
+    order = np.argsort(-key, kind="stable")
+    return kind[order], ix[order]
+
+
 class _Renderer:
     """What stays fixed over a video: camera, sizes, colours, the overlay template."""
 
@@ -355,23 +372,7 @@ class _Renderer:
         if self.trails:
             self._draw_trails(img, k)
 
-        # primitives sorted far to near: kind 0 bar, 1 string, 2 node
-        keys, kinds, idx = [], [], []
-        if s.beta:
-            a, b = s.bars[:, 0], s.bars[:, 1]
-            keys.append((z[a] + z[b]) / 2)
-            kinds.append(np.zeros(s.beta, int))
-            idx.append(np.arange(s.beta))
-        if s.alpha:
-            a, b = s.strings[:, 0], s.strings[:, 1]
-            keys.append((z[a] + z[b]) / 2 + 1e-7)  # strings under bars under nodes
-            kinds.append(np.ones(s.alpha, int))
-            idx.append(np.arange(s.alpha))
-        keys.append(z - 2e-7)  # at equal depth (a planar run seen edge-on or from above):
-        kinds.append(np.full(s.n, 2))
-        idx.append(np.arange(s.n))
-        key, kind, ix = np.concatenate(keys), np.concatenate(kinds), np.concatenate(idx)
-        order = np.argsort(-key, kind="stable")
+        kind, ix = painter_order(z, s.bars, s.strings)
 
         nearest = int(round(min(max(k, 0.0), len(self.t) - 1.0)))
         close = self.contacts.mask(*(window or (nearest, nearest)))
@@ -381,8 +382,7 @@ class _Renderer:
         bcol = with_contacts(np.tile(colors.BAR, (s.beta, 1)), close[:s.beta])[:, ::-1]
         radius = s.bar_radius
         line, circle, AA = cv2.line, cv2.circle, cv2.LINE_AA
-        for o in order:
-            kd, i = kind[o], ix[o]
+        for kd, i in zip(kind.tolist(), ix.tolist()):
             if kd == 0:
                 a, b = s.bars[i]
                 if not (ok[a] and ok[b]):
@@ -570,11 +570,12 @@ class VideoInfo:
     duration_s: float
 
 
-def _encoder(tmp: Path, target: Path, fps: float, width: int,
-             height: int) -> tuple[av.container.OutputContainer, av.video.stream.VideoStream]:
+def _encoder(tmp: Path, target: Path, fps: float, width: int, height: int,
+             options: dict[str, str] | None = None) -> tuple[av.container.OutputContainer, av.video.stream.VideoStream]:
     """Open the temporary file ``tmp`` of ``target`` for writing in the container and codec of the target's
-    suffix (:data:`ENCODINGS`): (container, stream). Raises StructureError naming ``path`` when FFmpeg
-    refuses."""
+    suffix (:data:`ENCODINGS`): (container, stream); ``options``: the codec's options in place of
+    :data:`CODEC_OPTIONS` (the lab cameras' near-lossless videos, structures.vision.videos). Raises
+    StructureError naming ``path`` when FFmpeg refuses."""
     fmt, codec, options = ENCODINGS[target.suffix.lower()]
     try:
         container = av.open(str(tmp), mode="w", format=fmt, options=options)
@@ -582,7 +583,8 @@ def _encoder(tmp: Path, target: Path, fps: float, width: int,
         raise StructureError(f"path: {target}: cannot open a {fmt} file for writing ({exc})") from None
     try:
         rate = fractions.Fraction(float(fps)).limit_denominator(1001)
-        stream = container.add_stream(codec, rate=rate, options=CODEC_OPTIONS.get(codec, {}))
+        stream = container.add_stream(codec, rate=rate, options=CODEC_OPTIONS.get(codec, {}) if options is None
+                                      else options)
         stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
         stream.codec_context.time_base = 1 / rate
     except (av.FFmpegError, ValueError) as exc:
