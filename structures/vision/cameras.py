@@ -23,6 +23,8 @@ import math
 import cv2
 import numpy as np
 
+from ..model import StructureError
+
 __all__ = ["Intrinsics", "Camera", "StereoRig", "rig_above", "rig_for", "depth_sigma", "look_at",
            "DEFAULT_WIDTH", "DEFAULT_HEIGHT", "DEFAULT_FOCAL_PX", "DEFAULT_BASELINE"]
 
@@ -37,7 +39,7 @@ DEFAULT_BASELINE = 0.25
 
 def _check_finite(value: np.ndarray, field: str) -> None:
     if not np.all(np.isfinite(value)):
-        raise ValueError(f"{field}: must be finite numbers")
+        raise StructureError(f"{field}: must be finite numbers")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,13 +62,13 @@ class Intrinsics:
         for name in ("fx", "fy"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"camera.{name}: must be a positive number of pixels, got {v!r}")
+                raise StructureError(f"camera.{name}: must be a positive number of pixels, got {v!r}")
         for name in ("width", "height"):
             v = getattr(self, name)
             if not (isinstance(v, (int, np.integer)) and 16 <= v <= 8192):
-                raise ValueError(f"camera.{name}: must be a whole number of pixels in 16..8192, got {v!r}")
+                raise StructureError(f"camera.{name}: must be a whole number of pixels in 16..8192, got {v!r}")
         if len(self.dist) != 5:
-            raise ValueError(f"camera.dist: expected 5 coefficients (k1, k2, p1, p2, k3), got {len(self.dist)}")
+            raise StructureError(f"camera.dist: expected 5 coefficients (k1, k2, p1, p2, k3), got {len(self.dist)}")
         _check_finite(np.array([self.cx, self.cy, *self.dist], dtype=float), "camera intrinsics")
 
     @property
@@ -98,11 +100,11 @@ class Camera:
         R = np.asarray(self.R, dtype=float)
         t = np.asarray(self.t, dtype=float).reshape(3)
         if R.shape != (3, 3):
-            raise ValueError(f"camera.R: expected a (3, 3) rotation, got shape {R.shape}")
+            raise StructureError(f"camera.R: expected a (3, 3) rotation, got shape {R.shape}")
         _check_finite(R, "camera.R")
         _check_finite(t, "camera.t")
         if np.abs(R @ R.T - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
-            raise ValueError("camera.R: not a rotation (R R^T = I, det R = +1)")
+            raise StructureError("camera.R: not a rotation (R R^T = I, det R = +1)")
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "t", t)
 
@@ -164,7 +166,7 @@ def look_at(eye: np.ndarray, target: np.ndarray, up_hint: np.ndarray = (0.0, 1.0
     eye, target = np.asarray(eye, float), np.asarray(target, float)
     z = target - eye
     if np.linalg.norm(z) < 1e-9:
-        raise ValueError("camera: the eye and the target are the same point")
+        raise StructureError("camera: the eye and the target are the same point")
     z = z / np.linalg.norm(z)
     up = np.asarray(up_hint, float)
     if abs(up @ z) > 0.999 * np.linalg.norm(up):  # looking along the hint: take another
@@ -181,9 +183,9 @@ def rig_above(target: np.ndarray = (0.0, 0.0, 0.0), height: float = 1.0, baselin
     """Fig. 5.2's rig: two cameras ``height`` m above ``target`` (3,) m, looking straight down (-z), the right
     one ``baseline`` m along +x world from the left, centred on the target; images' up is +y world."""
     if not (math.isfinite(height) and height > 0):
-        raise ValueError(f"camera.height: must be a positive distance in m, got {height!r}")
+        raise StructureError(f"camera.height: must be a positive distance in m, got {height!r}")
     if not (math.isfinite(baseline) and baseline > 0):
-        raise ValueError(f"camera.baseline: must be a positive distance in m, got {baseline!r}")
+        raise StructureError(f"camera.baseline: must be a positive distance in m, got {baseline!r}")
     intr = intrinsics or Intrinsics.ideal()
     target = np.asarray(target, float).reshape(3)
     cams = []
