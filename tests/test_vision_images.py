@@ -174,3 +174,21 @@ def test_node_positions_of_the_wrong_shape_or_not_finite_are_refused():
     N[1, 1] = np.nan
     with pytest.raises(StructureError, match="node n2"):
         render_view(CAM, s, N)
+
+
+def test_a_board_seen_through_a_distorted_lens_has_its_corners_where_the_lens_puts_them():
+    from structures.vision.calibration import board_on_floor, find_board
+    from structures.vision.images import Board, board_points, render_board
+
+    dist = (-0.2, 0.05, 0.0005, -0.0005, 0.0)
+    intr = Intrinsics(1000.0, 1000.0, 639.5, 359.5, 1280, 720, dist)
+    cam = rig_above((0.0, 0.0, 0.0), 1.0, 0.25, intr).left
+    board = Board(9, 6, 0.05)
+    R_b, t_b = board_on_floor(board, (-0.05, 0.05, 0.0))
+    found = find_board(render_board(cam, board, R_b, t_b), board)
+    assert found is not None
+    expected, _ = cam.project(R_b @ board_points(board) + t_b[:, None])
+    err = np.linalg.norm(found.reshape(-1, 2) - expected, axis=1)
+    ideal, _ = Camera(Intrinsics.ideal(), cam.R, cam.t).project(R_b @ board_points(board) + t_b[:, None])
+    assert np.abs(ideal - expected).max() > 5  # the lens bends the board by pixels: the test can tell
+    assert err.max() < 0.2, err.max()

@@ -314,8 +314,8 @@ def _undistortion_maps(intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     v, u = np.mgrid[0:intr.height, 0:intr.width].astype(np.float64)
     pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-6)
-    ideal = cv2.undistortPointsIter(pts, intr.K, intr.distortion, None, intr.K, crit).reshape(intr.height,
-                                                                                              intr.width, 2)
+    ideal = cv2.undistortPoints(pts, intr.K, intr.distortion, None, None, intr.K, crit).reshape(intr.height,
+                                                                                                 intr.width, 2)
     return ideal[..., 0].astype(np.float32), ideal[..., 1].astype(np.float32)
 
 
