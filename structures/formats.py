@@ -44,6 +44,7 @@ from .model import (
 
 if TYPE_CHECKING:
     from .control import ControlSpec
+    from .vision.feedback import CameraSettings
 
 __all__ = [
     "STRUCTURE_FORMAT", "SCENARIO_FORMAT", "INTEGRATORS", "Scenario",
@@ -78,6 +79,7 @@ PRESET_FIELDS = ("preset", "params")
 SCENARIO_FIELDS = (
     "format", "name", "description", "structure", "initial_nodes", "initial_velocities", "gravity",
     "external_forces", "duration", "dt", "integrator", "rtol", "atol", "output_dt", "control", "clearance",
+    "camera",
 )
 CONTROL_FIELDS = ("objectives", "gains", "bounds", "cost", "gamma_ref", "feedforward", "mode", "epsilon",
                   "actuation", "robust", "avoidance")
@@ -797,6 +799,8 @@ class Scenario:
         structure_ref: where the structure came from: a path as written, ``"inline"`` or ``"preset NAME"``.
         clearance: how the run's member clearance is measured (and what ``control.avoidance`` keeps clear):
             the ``clearance`` section, :class:`~structures.collisions.ClearanceSettings`.
+        camera: camera feedback, the ``camera`` section (:class:`structures.vision.feedback.CameraSettings`:
+            the controller sees the stereo camera's estimate), or None: it reads the exact state.
     """
 
     structure: Structure
@@ -817,6 +821,7 @@ class Scenario:
     source: str = "<scenario>"
     structure_ref: str = "inline"
     clearance: ClearanceSettings = ClearanceSettings()
+    camera: "CameraSettings | None" = None
 
     def __post_init__(self) -> None:
         for f in ("initial_nodes", "initial_velocities", "gravity", "external_forces"):
@@ -862,6 +867,7 @@ class Scenario:
             "initial_velocities": self.initial_velocities, "gravity": self.gravity, "W": self.external_forces,
             "integrator": self.integrator, "rtol": self.rtol, "atol": self.atol, "output_dt": self.output_step,
             "control": self.control_spec, "clearance": self.clearance,
+            **({"camera": self.camera} if self.camera is not None else {}),
         }
 
 
@@ -907,8 +913,23 @@ def _check_run(sc: Scenario) -> None:
     _raw(sc.control, "control")
     if not isinstance(sc.clearance, ClearanceSettings):
         _fail("clearance", f"expected ClearanceSettings, got {type(sc.clearance).__name__}")
+    _check_camera(sc)
     _string(sc.name, "name")
     _string(sc.description, "description")
+
+
+def _check_camera(sc: Scenario) -> None:
+    """Camera feedback needs a closed loop (the controller is what sees the estimate) and a frame count
+    within the limits."""
+    if sc.camera is None:
+        return
+    from .vision.feedback import CameraSettings, check_camera_run
+
+    if not isinstance(sc.camera, CameraSettings):
+        _fail("camera", f"expected CameraSettings, got {type(sc.camera).__name__}")
+    if sc.control is None and sc.control_spec is None:
+        _fail("camera", "camera feedback needs a control section (the controller is what sees the estimate)")
+    check_camera_run(sc.camera, sc.duration)
 
 
 def _check_initial_state(sc: Scenario) -> None:
@@ -1011,6 +1032,10 @@ def scenario_from_dict(d: Any, base_dir: str | os.PathLike = ".", source: str = 
         fields["integrator"] = DEFAULT_INTEGRATOR if integrator is None else _string(integrator, "integrator")
         fields["control"] = _raw(obj.get("control"), "control")
         fields["clearance"] = clearance_from_dict(obj.get("clearance"))
+        if obj.get("camera") is not None:
+            from .vision.feedback import camera_from_dict
+
+            fields["camera"] = camera_from_dict(obj["camera"], "camera", Path(base_dir), structure_files is None)
         for key in ("name", "description"):
             fields[key] = "" if obj.get(key) is None else _string(obj[key], key)
     except StructureError as exc:
@@ -1037,6 +1062,8 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
         d["control"] = _raw(sc.control, "control")
     if sc.clearance != ClearanceSettings():
         d["clearance"] = sc.clearance.to_dict()
+    if sc.camera is not None:
+        d["camera"] = sc.camera.to_dict()
     return d
 
 

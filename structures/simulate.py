@@ -32,6 +32,7 @@ from .model import Structure, StructureError, node_ref
 if TYPE_CHECKING:
     from .control import ControlSpec, ControlStep, Controller
     from .fastloop import FastLoop
+    from .vision.feedback import CameraObserver, CameraSettings
 
 __all__ = ["Trajectory", "simulate", "INTEGRATORS", "LiveRun", "Pull"]
 
@@ -77,6 +78,9 @@ class Trajectory:
     gravity: np.ndarray | None = None  # (3,) m/s^2 the run had, None for none (summary.json: gravity_m_s2)
     #: how the clearance arrays of ``extra`` were measured (:meth:`record_clearance`); None: not measured
     clearance: ClearanceSettings | None = None
+    #: the camera feedback the run had (a scenario's ``camera`` section; the arrays of
+    #: :data:`_EVENT_ARRAYS` "camera" in ``extra``); None: the controller read the exact state
+    camera: "CameraSettings | None" = None
 
     @property
     def ok(self) -> bool:
@@ -153,6 +157,7 @@ class Trajectory:
             "realtime_factor": simulated / self.wall_time_s if self.wall_time_s > 0 else None,
             "warnings": list(self.warnings),
             **_clearance_summary(self),
+            **_camera_summary(self),
             "structure_sha256": structure_sha256(s),
             "arrays_sha256": arrays_sha256(self.arrays()),
         }
@@ -228,6 +233,10 @@ class Trajectory:
                 traj.clearance = clearance_from_dict(summary["clearance"]["settings"], "clearance.settings")
             except StructureError as exc:
                 raise StructureError(f"{d / 'summary.json'}: {exc}") from None
+        if "N_estimate" in traj.extra:  # camera feedback: its settings as the run had them
+            from .vision.feedback import camera_settings_from_summary
+
+            traj.camera = camera_settings_from_summary(summary.get("camera"), str(d / "summary.json"))
         return traj
 
 
@@ -252,6 +261,16 @@ def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
 #: at most this many pairs are listed by name in summary.json's clearance and avoidance objects (the counts
 #: are whole)
 _MAX_LISTED_PAIRS = 20
+
+
+def _camera_summary(traj: Trajectory) -> dict[str, Any]:
+    """summary.json's "camera" block (:func:`structures.vision.feedback.camera_summary`) of a run with camera
+    feedback; nothing for the others."""
+    if "N_estimate" not in traj.extra:
+        return {}
+    from .vision.feedback import camera_summary
+
+    return {"camera": camera_summary(traj)}
 
 
 def _pair_text(i: int, j: int, n_bars: int) -> str:
@@ -331,6 +350,12 @@ _EVENT_ARRAYS: dict[str, dict[str, tuple[tuple[str | int, ...], str]]] = {
                   "avoidance_frame": (("h",), "sample"),
                   "avoidance_pair": (("h", 2), "member"), "avoidance_h": (("h",), "finite"),
                   "avoidance_bound": (("h",), "flag")},
+    # camera feedback (structures.vision.feedback): per sample what the controller saw and the markers its
+    # estimate had matched; per frame fed to the estimator its exposure time (s), matched markers, sample
+    # and the filter's error there (m)
+    "camera": {"N_estimate": (("T", 3, "n"), "finite"), "Nd_estimate": (("T", 3, "n"), "finite"),
+               "seen": (("T", "n"), "flag"), "frame_times": (("h",), "finite"), "frame_seen": (("h", "n"), "flag"),
+               "frame_sample": (("h",), "sample"), "frame_error": (("h",), "finite")},
 }
 #: every array a run may hold
 _RUN_ARRAYS = [*_CORE_ARRAYS, *_CLOSED_LOOP_ARRAYS, *_PUSH_ARRAYS, *(k for g in _EVENT_ARRAYS.values() for k in g)]
@@ -351,7 +376,7 @@ def _check_event_arrays(arrays: dict[str, np.ndarray], s: Structure, T: int, lab
         h = len(events[0]) if events[0].ndim else -1
         for name, (dims, values) in spec.items():
             a = arrays[name]
-            shape = tuple({"T": T, "h": h}.get(x, x) for x in dims)
+            shape = tuple({"T": T, "h": h, "n": s.n}.get(x, x) for x in dims)
             if a.shape != shape:
                 raise StructureError(f"{label}: {name}: shape {a.shape} does not fit {T} samples and {h} "
                                      f"{group} records: expected {shape}")
@@ -600,7 +625,8 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
              gravity: np.ndarray | None = None, W: np.ndarray | None = None, integrator: str = "rk4",
              rtol: float = 1e-10, atol: float = 1e-12, output_dt: float | None = None,
              progress: Callable[[float, float], None] | None = None,
-             control: "ControlSpec | None" = None, clearance: ClearanceSettings | None = None) -> Trajectory:
+             control: "ControlSpec | None" = None, clearance: ClearanceSettings | None = None,
+             camera: "CameraSettings | None" = None) -> Trajectory:
     """Free response of ``structure`` (strings follow their elastic law, Eq. A.2), or with ``control`` the
     closed loop: every dt the controller solves Eq. 3.28 at the current state and its gamma is held over
     the RK4 step (zero-order hold), or converted to rest lengths (actuation "rest_length").
@@ -620,6 +646,10 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
             (T, 3, n): the position objectives' targets Ybar(t), NaN for coordinates no objective sets.
         clearance: how the members' clearance is measured at every stored sample (a scenario's
             ``clearance`` section; None: the defaults): see :meth:`Trajectory.record_clearance`.
+        camera: camera feedback (a scenario's ``camera`` section, needs ``control``): the controller sees
+            the stereo camera's estimate (:class:`structures.vision.feedback.CameraObserver`); the trajectory
+            then also holds ``N_estimate``, ``Nd_estimate``, ``seen`` and the frames' arrays, and
+            summary.json a ``camera`` block. The Python path (the compiled loop does not cover it).
     """
     s = structure
     if not (np.isfinite(duration) and duration > 0):
@@ -634,6 +664,8 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     out_every = max(1, int(round(min(output_dt / dt, float(limits.MAX_RUN_STEPS) + 1))))
     if control is not None and integrator != "rk4":
         raise StructureError("integrator: closed-loop runs use rk4 (the controller acts once per step)")
+    if camera is not None and control is None:
+        raise StructureError("camera: camera feedback needs a control section (the controller sees the estimate)")
     nsteps, _ = limits.check_run_size(duration, dt, out_every, s.n, s.alpha, control is not None,
                                       live=control is not None)
     if integrator == "rk4" and abs(out_every * dt - output_dt) > 1e-9 * output_dt:
@@ -656,7 +688,9 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     if control is not None:
         from .control import Controller
 
-        res, extra = _run_closed_loop(dyn, Controller(dyn, control), N0, Nd0, dt, nsteps, out_every, progress)
+        observer = _camera_observer(s, camera, N0, Nd0, dt, duration)
+        res, extra = _run_closed_loop(dyn, Controller(dyn, control), N0, Nd0, dt, nsteps, out_every, progress,
+                                      observer)
     elif integrator == "rk4":
         res = _run_rk4(dyn, N0, Nd0, dt, nsteps, out_every, progress)
     else:
@@ -675,9 +709,21 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     traj.steps, traj.evaluations, traj.wall_time_s, traj.warnings = res.steps, res.evaluations, wall, warnings
     traj = _cut_at_overflow(traj)
     traj.record_clearance(clearance)
+    traj.camera = camera if control is not None else None
     if progress is not None:
         progress(1.0, float(traj.t[-1]))
     return traj
+
+
+def _camera_observer(s: Structure, camera: "CameraSettings | None", N0: np.ndarray, Nd0: np.ndarray, dt: float,
+                     duration: float) -> "CameraObserver | None":
+    """The camera between the state and the controller (None without a camera section)."""
+    if camera is None:
+        return None
+    from .vision.feedback import CameraObserver, check_camera_run
+
+    check_camera_run(camera, duration)
+    return CameraObserver(s, camera, N0, Nd0, dt)
 
 
 def _figures_finite(traj: Trajectory) -> np.ndarray:
@@ -726,11 +772,11 @@ def _cut_extra(extra: dict[str, np.ndarray], k: int) -> dict[str, np.ndarray]:
 
 
 def _run_closed_loop(dyn: Dynamics, ctrl: "Controller", N0: np.ndarray, Nd0: np.ndarray, dt: float,
-                     nsteps: int, out_every: int, progress: Callable[[float, float], None] | None
-                     ) -> tuple[StepResult, dict[str, np.ndarray]]:
+                     nsteps: int, out_every: int, progress: Callable[[float, float], None] | None,
+                     observer: "CameraObserver | None" = None) -> tuple[StepResult, dict[str, np.ndarray]]:
     """Controller and RK4 step by step (a :class:`LiveRun`), keeping every out_every-th sample and the
     last state; the result's arrays start with sample 0 (t = 0)."""
-    run = LiveRun(dyn, ctrl, N0, Nd0, dt, horizon=nsteps, keep_every=out_every)
+    run = LiveRun(dyn, ctrl, N0, Nd0, dt, horizon=nsteps, keep_every=out_every, observer=observer)
     report = max(1, nsteps // 100) if progress is not None else nsteps  # 1 % steps for a progress bar
     while run.steps < nsteps and run.status == "ok":
         run.advance(min(report, nsteps - run.steps))
@@ -780,8 +826,18 @@ class LiveRun:
 
     def __init__(self, dyn: Dynamics, ctrl: "Controller | None", N0: np.ndarray, Nd0: np.ndarray, dt: float,
                  horizon: int | None = None, keep_every: int = 1, budget: int = limits.MAX_RUN_BYTES,
-                 forces: np.ndarray | None = None):
+                 forces: np.ndarray | None = None, observer: "CameraObserver | None" = None):
         self.dyn, self.ctrl, self.dt = dyn, ctrl, float(dt)
+        #: camera feedback (:class:`structures.vision.feedback.CameraObserver`): the controller sees its
+        #: estimate of the state, not the state; None: the exact state
+        if observer is not None and ctrl is None:
+            raise ValueError("LiveRun: camera feedback (an observer) needs a controller")
+        self.observer = observer
+        #: with an observer, per sample: the state the controller saw and the markers its estimate matched
+        self.N_estimate: list[np.ndarray] = []
+        self.Nd_estimate: list[np.ndarray] = []
+        self.seen: list[np.ndarray] = []
+        self._held: tuple[Any, np.ndarray | None] | None = None  # the controller's last (answer, rest lengths)
         #: (S, 3, n) N: a recorded push replayed, row i held over step i (a run's ``push_force``), or None
         self.forces = None if forces is None else push_schedule(forces, dyn.structure)
         #: the steps the replayed push acts over (its nonzero rows), increasing
@@ -838,22 +894,38 @@ class LiveRun:
             self._unrecorded = {"N_samples": N, "Nd_samples": Nd, "gamma": self.dyn.string_force_densities(N, Nd)}
             self._record(t)
             return None, None
-        ctrl = self.ctrl
-        cs = ctrl.step(t, N, Nd)
+        ctrl, obs = self.ctrl, self.observer
+        held = False
+        if obs is None:
+            Nc, Ndc = N, Nd
+            cs = ctrl.step(t, N, Nd)
+        else:  # camera feedback: the controller sees the estimate, at its rate; between updates its answer holds
+            Nc, Ndc = obs.observe(t, N, Nd)
+            held = not obs.control_due(t) and self._held is not None
+            cs = self._held[0] if held else ctrl.step(t, Nc, Ndc)
         if not (np.isfinite(cs.residual) and np.all(np.isfinite(cs.gamma))):  # gains or targets far too large
             why = f"the controller's answer at t = {t:.6g} s is not finite (residual {cs.residual:.3g} m/s^2)"
             if self.steps == 0:
                 raise StructureError(f"control: {why}; are the gains or targets sensible?")
             self.status = f"diverged: {why}"
             return None, None
-        # the rest lengths that deliver the command: needed now to drive the strings by them; otherwise only
-        # the motor schedule of the record, computed when the arrays are asked for (off the hot path)
-        rho = ctrl.rest_lengths(N, Nd, cs.gamma, self.dt) if self.by_rest else None
+        # the rest lengths that deliver the command (from the state the controller knows): needed now to
+        # drive the strings by them; otherwise only the motor schedule of the record, computed when the arrays
+        # are asked for (off the hot path)
+        if held:
+            rho = self._held[1]
+        else:
+            rho = ctrl.rest_lengths(Nc, Ndc, cs.gamma, self.dt) if self.by_rest else None
+            if obs is not None:
+                self._held = (cs, rho)
         self._unrecorded = {
             "N_samples": N, "Nd_samples": Nd, "gamma_command": cs.gamma, "rest_length_command": rho,
             "gamma": self.dyn.string_force_densities(N, Nd, rest_length=rho) if self.by_rest else cs.gamma,
-            "reference": ctrl.reference_nodes(t), "residual": cs.residual, "solve_ms": cs.solve_ms,
-            "assemble_ms": cs.assemble_ms, "control_status": self.CODES[cs.status]}
+            "reference": ctrl.reference_nodes(t), "residual": cs.residual,
+            "solve_ms": 0.0 if held else cs.solve_ms, "assemble_ms": 0.0 if held else cs.assemble_ms,
+            "control_status": self.CODES[cs.status]}
+        if obs is not None:
+            self._unrecorded.update(N_estimate=Nc, Nd_estimate=Ndc, seen=obs.seen.copy())
         if self.avoids:
             self._unrecorded.update(_avoidance_record(cs))
         if self.steps % self.keep_every == 0:
@@ -920,9 +992,23 @@ class LiveRun:
             from .fastloop import FastLoop, uncovered
 
             ctrl = self.ctrl
-            covered = len(ctrl.warm_start) == ctrl.m and uncovered(ctrl, self.dt) is None
+            covered = self.observer is None and len(ctrl.warm_start) == ctrl.m and uncovered(ctrl, self.dt) is None
             self._fast = FastLoop(self.dyn, ctrl, self.dt) if covered else None
         return self._fast
+
+    #: why a run with camera feedback takes the Python path (:meth:`python_path_reason`)
+    CAMERA_UNCOVERED = "camera feedback (frames, the estimator and held answers run in Python)"
+
+    def python_path_reason(self) -> str | None:
+        """Why this closed loop is not the compiled one, in one line (:func:`structures.fastloop.uncovered`,
+        or camera feedback: the kernel cannot take the camera's frames and estimator); None when covered."""
+        if self.ctrl is None:
+            return None
+        if self.observer is not None:
+            return self.CAMERA_UNCOVERED
+        from .fastloop import uncovered
+
+        return uncovered(self.ctrl, self.dt)
 
     def _advance_compiled(self, nsteps: int) -> int:
         """Up to nsteps unpushed closed-loop steps in one compiled batch, recorded as the Python path records
@@ -937,11 +1023,9 @@ class LiveRun:
         ms, keep = b.wall_s * 1e3 / b.steps, self.keep_every
         first = (self.steps // keep + 1) * keep  # the first kept step of the batch
         Ns, Nds, gs, rs = b.samples
-        rho = self.ctrl.rest_lengths(Ns, Nds, gs, self.dt)  # the motor schedule, the batch's samples at once
-        for w in range(len(rs)):
-            t = (first + w * keep) * self.dt
-            self._unrecorded = self._compiled_sample(t, Ns[w], Nds[w], gs[w], rho[w], float(rs[w]), ms)
-            self._record(t)
+        for name, values in self._compiled_entries(first + keep * np.arange(len(rs)), Ns, Nds, gs, rs, ms).items():
+            getattr(self, name).extend(values)
+        self.t.extend((first + w * keep) * self.dt for w in range(len(rs)))  # t last: readers count len(t)
         self.N, self.Nd, self.steps = b.N, b.Nd, self.steps + b.steps
         if b.code == LOOP_HANDBACK:
             if b.newton_exhausted:  # the same Newton from the same warm start would only fail again
@@ -950,17 +1034,23 @@ class LiveRun:
         else:
             self._pending = (b.gamma, None)
             if self.steps % keep:
-                self._unrecorded = self._compiled_sample(self.steps * self.dt, b.N, b.Nd, b.gamma, None,
-                                                         b.residual, ms)
+                one = self._compiled_entries(np.array([self.steps]), b.N[None], b.Nd[None], b.gamma[None],
+                                             np.array([b.residual]), ms)
+                self._unrecorded = {name: values[0] for name, values in one.items()}
         return b.steps
 
-    def _compiled_sample(self, t: float, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray, rho: np.ndarray | None,
-                         residual: float, ms: float) -> dict[str, Any]:
-        """A compiled step's sample, with the entries :meth:`_sample` gives a solved step (``rho``: its rest
-        lengths, m, already computed, or None: when the arrays are asked for)."""
-        return {"N_samples": N, "Nd_samples": Nd, "gamma_command": gamma, "rest_length_command": rho,
-                "gamma": gamma, "reference": self.ctrl.reference_nodes(t), "residual": residual, "solve_ms": ms,
-                "assemble_ms": 0.0, "control_status": self.CODES["solved"]}
+    def _compiled_entries(self, steps: np.ndarray, N: np.ndarray, Nd: np.ndarray, gamma: np.ndarray,
+                          residual: np.ndarray, ms: float) -> dict[str, list[Any]]:
+        """The sample lists' entries of the compiled steps ``steps`` (w,) from their states N, Nd (w, 3, n) m,
+        m/s, answers gamma (w, alpha) N/m and residuals (w,) m/s^2, as :meth:`_sample` records a solved step:
+        the references gathered from the packed tables for all w at once, the rest lengths left to
+        :meth:`arrays` (the motor schedule of the whole run in one call)."""
+        w = len(steps)
+        commands = list(gamma)
+        return {"N_samples": list(N), "Nd_samples": list(Nd), "gamma_command": commands,
+                "rest_length_command": [None] * w, "gamma": commands,
+                "reference": list(self._fast.reference_nodes(steps)), "residual": residual.tolist(),
+                "solve_ms": [ms] * w, "assemble_ms": [0.0] * w, "control_status": [self.CODES["solved"]] * w}
 
     # -- pushes (the studio's spring drag; a recorded push replayed) ----------------------------------------
     def set_pull(self, pull: "Pull | None") -> None:
@@ -1031,6 +1121,11 @@ class LiveRun:
             out.update(self._avoidance_arrays(T))
         if self.push_steps:
             out["push_force"] = self._push_samples(T)
+        if self.observer is not None:  # what the controller saw per sample, and the camera's frames
+            out.update(N_estimate=np.array(self.N_estimate[:T]).reshape(-1, 3, s.n),
+                       Nd_estimate=np.array(self.Nd_estimate[:T]).reshape(-1, 3, s.n),
+                       seen=np.array(self.seen[:T], dtype=bool).reshape(-1, s.n),
+                       **self.observer.frame_arrays(out["t"]))
         return out
 
     def _rest_length_schedule(self, T: int) -> np.ndarray:
@@ -1072,6 +1167,7 @@ class LiveRun:
         traj.status, traj.dt, traj.steps, traj.evaluations = self.status, self.dt, self.steps, 4 * self.steps
         traj.duration = self.steps * self.dt
         traj.record_clearance(clearance)
+        traj.camera = None if self.observer is None else self.observer.settings  # summary.json's camera block
         return traj
 
 

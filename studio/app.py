@@ -22,8 +22,8 @@ from structures import formats, limits, warmup
 from structures.model import Structure, StructureError
 
 from . import access, sweepboard
-from .panels import (Context, analysis, clearance, compose, diagnostics, edit, export, loads, nodes, objectives,
-                     plots, simulate, structure, sweep, view)
+from .panels import (Context, analysis, camera, clearance, compose, diagnostics, edit, export, loads, nodes,
+                     objectives, plots, simulate, structure, sweep, view)
 from .session import Autosaved, Session, read_autosaves, run_settings_of
 from .text import md_text
 
@@ -111,8 +111,8 @@ class Studio:
             sweep.build(ctx, self.sweep)
         # a newcomer's order: the design, its run and playback (Run within the first screen), what the run
         # does (objectives, loads), why it may fail (diagnostics), then editing, composing, analysing
-        for panel in (structure, simulate, plots, objectives, loads, diagnostics, clearance, edit, nodes, compose,
-                      analysis, export, view):
+        for panel in (structure, simulate, plots, objectives, loads, diagnostics, clearance, camera, edit, nodes,
+                      compose, analysis, export, view):
             panel.build(ctx)
         if self.restorable:
             self._offer_restore(ctx)

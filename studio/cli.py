@@ -5,7 +5,9 @@ holds, and whether it is in static equilibrium), ``simulate`` (run a scenario, o
 trajectory), ``check`` (whether a scenario's control objectives can be met, before running it) and
 ``export`` (a run or a structure to meshes, tables, video, a replay page, MJCF or its analysis) and
 ``analyse`` (modes, stability, strength and minimal-mass sizing of a design) and ``sweep`` (a design sweep's
-cases on Dask: structures.sweep). Room is kept for ``studio``.
+cases on Dask: structures.sweep) and ``calibrate`` (the stereo camera from checkerboard views:
+structures.vision.calibration) and ``track`` (node tracks from two recorded stereo videos:
+structures.vision.videos; ``simulate --camera-videos`` films a run for it). Room is kept for ``studio``.
 
 Exit status: 0 success; 1 a simulation that diverged (its trajectory up to that point is still written), or
 ``check`` finding the objectives infeasible; 2 a user mistake (bad file, bad option): one line
@@ -117,6 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the scenario's output spacing, s (a multiple of dt for rk4): fewer samples kept")
     p.add_argument("--integrator", choices=INTEGRATORS, help="override the scenario's integrator")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--camera-videos", metavar="VIDEO_DIR", dest="camera_videos",
+                   help="also film the run with the scenario's stereo camera (its camera section, else the "
+                        "defaults): VIDEO_DIR/left.mp4, right.mp4 and rig_true.json, for tensegrity track")
     p.set_defaults(run=_cmd_simulate)
 
     p = sub.add_parser("check", help="check a scenario's control objectives before running it",
@@ -132,6 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_analyse_parser(sub)
     _add_complexity_parser(sub)
     _add_sweep_parser(sub)
+    _add_calibrate_parser(sub)
+    _add_track_parser(sub)
 
     p = sub.add_parser("studio", help="serve the browser design studio",
                        description="Serve Tensegrity Studio (viser) and print its address, which carries this "
@@ -419,6 +426,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         return _error(f"--out {args.out}: exists and is not a folder")
+    if getattr(args, "camera_videos", None):  # before the run, not after it
+        _check_folder(Path(args.camera_videos), "--camera-videos")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -443,6 +452,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     for w in trajectory.warnings:
         _warn(w)
     print(_run_summary(scenario, summary, files))
+    if getattr(args, "camera_videos", None):
+        _camera_videos(trajectory, scenario, args.camera_videos, args.quiet)
     if trajectory.status != "ok":
         print(f"{PROG}: the simulation {trajectory.status} (the trajectory up to there was written)",
               file=sys.stderr)
@@ -518,6 +529,8 @@ def _run_summary(scenario: Scenario, summary: dict[str, Any], files: Sequence[Pa
         lines.append("  " + clearance_line(g("clearance")))
     if isinstance(g("avoidance"), dict):
         lines.append("  " + _avoidance_line(g("avoidance")))
+    if isinstance(g("camera"), dict):
+        lines.append("  " + camera_line(g("camera")))
     if isinstance(g("wall_time_s"), (int, float)):
         rt = g("realtime_factor")
         lines.append(f"  wall time {g('wall_time_s'):.3g} s" + (f" ({rt:.3g}x real time)" if rt else ""))
@@ -1370,4 +1383,277 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         print(f"{PROG}: {len(failed)} case{'s' if len(failed) > 1 else ''} failed (status 'failed', the reason "
               f"in 'message'), first: {failed[0].get('message', '')}", file=sys.stderr)
         return 1
+    return 0
+
+
+# ====================================================================== calibrate
+
+_CALIBRATE_EPILOG = """\
+The lab's procedure: 15-20 views of a printed checkerboard (one of COLS, ROWS even, the other odd; a white
+margin around it), held whole in both cameras' view at varied tilts and positions. Pairs are matched by
+sorted file name (PNG/JPG). The file's rig is in the left camera's frame (world "left-camera") unless a
+view of the board lying face up on the floor registers it to the lab's world (world "board"): --floor NAME
+(that pair, left out of the calibration views), the middle of its inner corners at --floor-at X,Y,Z, its
+COLS side along world x. --simulate renders that view too (the board centred below the rig, at 0,0,0;
+--save-images writes it as floor.png). The file format is tensegrity-calibration/1
+(structures.vision.calibration)."""
+
+
+def _add_calibrate_parser(sub) -> None:
+    from structures.vision.cameras import DEFAULT_BASELINE
+
+    p = sub.add_parser("calibrate", help="calibrate the stereo camera from checkerboard views",
+                       description="Calibrate a stereo rig as a lab does (cv2.calibrateCamera per camera, then "
+                                   "cv2.stereoCalibrate) from LEFT_DIR and RIGHT_DIR's image pairs, or, with "
+                                   "--simulate, from board views rendered by the default rig above the structure "
+                                   "(Fig. 5.2). Writes a tensegrity-calibration/1 file; prints the reprojection "
+                                   "RMS and the recovered baseline.",
+                       epilog=_CALIBRATE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("dirs", nargs="*", metavar="LEFT_DIR RIGHT_DIR", help="folders of the two cameras' images")
+    p.add_argument("--simulate", action="store_true", help="render the board views with the default rig")
+    p.add_argument("--board", metavar="COLSxROWS", help="inner corners of the board (--simulate: 9x6)")
+    p.add_argument("--square", type=_positive_number, metavar="M", help="side of a square, m (--simulate: 0.04)")
+    p.add_argument("--height", type=_positive_number, metavar="M", help="--simulate: rig height above the floor, "
+                                                                        "m (1)")
+    p.add_argument("--baseline", type=_positive_number, metavar="M",
+                   help=f"--simulate: distance between the lenses, m ({DEFAULT_BASELINE:g})")
+    p.add_argument("--views", type=_positive_int, metavar="K", help="--simulate: board views rendered (18)")
+    p.add_argument("--noise", type=float, metavar="GREY", help="--simulate: sensor noise, grey levels sigma (0)")
+    p.add_argument("--seed", type=int, metavar="S", help="--simulate: seed of the poses and the noise (0)")
+    p.add_argument("--save-images", metavar="DIR", dest="save_images",
+                   help="--simulate: also write the rendered pairs as DIR/left/*.png and DIR/right/*.png")
+    p.add_argument("--floor", metavar="NAME", help="the image pair (a file name in both folders) of the board on "
+                                                   "the floor: registers the rig to the world")
+    p.add_argument("--floor-at", metavar="X,Y,Z", dest="floor_at",
+                   help="with --floor: world position of the middle of the board's inner corners, m (0,0,0)")
+    p.add_argument("--out", required=True, metavar="FILE.json", help="the calibration file written")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(run=_cmd_calibrate)
+
+
+def _board_option(text: str | None, square: float | None) -> Any:
+    """The Board of --board COLSxROWS and --square M (both needed; either may be None only with defaults)."""
+    from structures.vision.calibration import DEFAULT_BOARD
+    from structures.vision.images import Board
+
+    if text is None and square is None:
+        return DEFAULT_BOARD
+    cols, _, rows = (text or f"{DEFAULT_BOARD.cols}x{DEFAULT_BOARD.rows}").lower().partition("x")
+    if not (cols.isdigit() and rows.isdigit()):
+        raise StructureError(f"--board {text}: expected COLSxROWS inner corners, e.g. 9x6")
+    try:
+        return Board(int(cols), int(rows), DEFAULT_BOARD.square if square is None else square)
+    except StructureError as exc:
+        field, _, why = str(exc).partition(": ")
+        flag = f"--square {square:g}" if field == "board.square" else f"--board {text or f'{cols}x{rows}'}"
+        raise StructureError(f"{flag}: {why}") from None
+
+
+def _simulated_pairs(args: argparse.Namespace, board: Any) -> tuple[Any, list, list, tuple]:
+    """--simulate: (the true rig, left images, right images, the floor view (L, R, R_wb, t_wb))."""
+    from structures.vision.calibration import floor_views, simulated_views
+    from structures.vision.cameras import DEFAULT_BASELINE, rig_above
+    from structures.vision.images import MarkerStyle
+
+    try:
+        rig = rig_above(height=args.height or 1.0, baseline=args.baseline or DEFAULT_BASELINE)
+    except ValueError as exc:
+        raise StructureError(str(exc)) from None
+    try:
+        style = MarkerStyle(noise=0.0 if args.noise is None else args.noise)
+    except StructureError as exc:
+        raise StructureError(f"--noise {args.noise}: {str(exc).partition(': ')[2]}") from None
+    seed = args.seed or 0
+    floor = floor_views(rig, board, 0.0, style, seed)  # first: a board too large for the floor view says so now
+    bar = _tqdm(args.views or 18, "render", args.quiet)
+    try:
+        lefts, rights = simulated_views(rig, board, args.views or 18, style, seed, progress=_bar_callback(bar))
+    finally:
+        if bar is not None:
+            bar.close()
+    return rig, lefts, rights, floor
+
+
+def _save_pairs(folder: str, lefts: list, rights: list, floor: tuple) -> None:
+    """Write the pairs as FOLDER/left/view_000.png ... and FOLDER/right/..., and the floor view as floor.png
+    in both, each file atomically."""
+    import cv2
+
+    root = Path(folder)
+    for side, images, extra in (("left", lefts, floor[0]), ("right", rights, floor[1])):
+        try:
+            (root / side).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            why = exc.strerror or exc
+            raise StructureError(f"--save-images {folder}: cannot create {root / side} ({why})") from None
+        names = [f"view_{k:03d}.png" for k in range(len(images))] + ["floor.png"]
+        for name, img in zip(names, images + [extra]):
+            target = root / side / name
+            with atomic_path(target, "--save-images") as tmp:
+                if not cv2.imwrite(str(tmp), img):
+                    raise StructureError(f"--save-images {target}: cannot write the image")
+
+
+def _lab_pairs(args: argparse.Namespace, board: Any) -> tuple[list, list, tuple | None]:
+    """The lab form: (left images, right images, the floor view (L, R, R_wb, t_wb) or None)."""
+    from structures.vision.calibration import board_on_floor, read_image_folder
+
+    if len(args.dirs) != 2:
+        raise StructureError(f"calibrate: give LEFT_DIR RIGHT_DIR (two folders), got {len(args.dirs)}; or --simulate")
+    if args.board is None or args.square is None:
+        raise StructureError("calibrate: a lab's images need --board COLSxROWS and --square M (the printed board)")
+    pairs = []
+    for folder in args.dirs:
+        bar = _tqdm(0, f"read {folder}", args.quiet)
+        try:
+            pairs.append(read_image_folder(folder, progress=_bar_callback(bar)))
+        finally:
+            if bar is not None:
+                bar.close()
+    (names_l, lefts), (names_r, rights) = pairs
+    if len(lefts) != len(rights):
+        raise StructureError(f"calibrate: {args.dirs[0]} holds {len(lefts)} images but {args.dirs[1]} holds "
+                             f"{len(rights)}; pairs are matched by sorted file name")
+    if lefts[0].shape != rights[0].shape:
+        raise StructureError(f"calibrate: the left images are {lefts[0].shape[1]}x{lefts[0].shape[0]} px, the right "
+                             f"{rights[0].shape[1]}x{rights[0].shape[0]} px")
+    if args.floor is None:
+        return lefts, rights, None
+    for folder, names in zip(args.dirs, (names_l, names_r)):
+        if args.floor not in names:
+            raise StructureError(f"--floor {args.floor}: no such image in {folder}")
+    L, R = lefts.pop(names_l.index(args.floor)), rights.pop(names_r.index(args.floor))
+    centre = _vector3(args.floor_at, "--floor-at") if args.floor_at is not None else np.zeros(3)
+    return lefts, rights, (L, R, *board_on_floor(board, centre))
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from structures.vision.calibration import calibrate_stereo, save_calibration, world_from_board
+
+    out = Path(args.out)
+    _check_target(out, "--out")
+    sim_only = [f"--{f.replace('_', '-')}" for f in ("height", "baseline", "views", "noise", "seed", "save_images")
+                if getattr(args, f) is not None]
+    if args.simulate and args.dirs:
+        raise StructureError("calibrate: give either --simulate or LEFT_DIR RIGHT_DIR, not both")
+    if not args.simulate and sim_only:
+        raise StructureError(f"{sim_only[0]}: only applies with --simulate")
+    if args.simulate and args.floor is not None:
+        raise StructureError("--floor: the lab form's; --simulate renders its own floor view")
+    if args.floor_at is not None and args.floor is None:
+        raise StructureError("--floor-at: only applies with --floor")
+    board = _board_option(args.board, args.square)
+    floor = None
+    if args.simulate:
+        _rig, lefts, rights, floor = _simulated_pairs(args, board)
+        if args.save_images:
+            _save_pairs(args.save_images, lefts, rights, floor)
+    else:
+        lefts, rights, floor = _lab_pairs(args, board)
+    size = (lefts[0].shape[1], lefts[0].shape[0])
+    bar = _tqdm(len(lefts), "calibrate", args.quiet)
+    try:
+        cal = calibrate_stereo(lefts, rights, board, size, progress=_bar_callback(bar))
+    finally:
+        if bar is not None:
+            bar.close()
+    if floor is not None:
+        cal = world_from_board(cal, *floor)
+    save_calibration(cal, out)
+    print(f"{out}: {cal.views_used} of {cal.views_used + cal.views_skipped} views used; RMS left {cal.rms_left:.3f} "
+          f"px, right {cal.rms_right:.3f} px, stereo {cal.rms_stereo:.3f} px; baseline {1e3 * cal.rig.baseline:.2f} "
+          f"mm; world {cal.world}")
+    return 0
+
+
+# ====================================================================== camera: videos of a run, track
+
+def camera_line(c: dict[str, Any]) -> str:
+    """One line on a run's camera feedback (summary.json's "camera" object): "camera: 300 frames at 60 Hz,
+    20 ms latency, estimate error rms 0.4 mm, max 1.3 mm" (and the marker-frames lost, nodes n1..)."""
+    line = (f"camera: {c['frames']} frames at {c['rate_hz']:g} Hz, {1e3 * c['latency_s']:g} ms latency, estimate "
+            f"error rms {_mm(c['estimate_error_rms_m'])}, max {_mm(c['estimate_error_max_m'])}")
+    if c.get("markers_lost"):
+        nodes = ", ".join(f"{k} {v}" for k, v in list(c.get("markers_lost_by_node", {}).items())[:6])
+        line += f"; {c['markers_lost']} marker-frames lost ({nodes})"
+    return line
+
+
+def _check_folder(path: Path, flag: str) -> None:
+    """A folder about to be created (with its parents, as simulate's --out) or written into: not a file."""
+    if path.exists() and not path.is_dir():
+        raise StructureError(f"{flag} {path}: exists and is not a folder")
+
+
+def _camera_videos(traj: Any, scenario: Scenario, folder: str, quiet: bool) -> None:
+    """``simulate --camera-videos DIR``: the run filmed by the scenario's rig (structures.vision.videos)."""
+    from structures.vision.videos import write_camera_videos
+
+    bar = _tqdm(0, "camera videos", quiet)
+    try:
+        v = write_camera_videos(traj, folder, scenario.camera, progress=_bar_callback(bar))
+    except StructureError as exc:
+        raise StructureError(f"--camera-videos {exc}") from None
+    finally:
+        if bar is not None:
+            bar.close()
+    print(f"  camera videos: {v.frames} frames at {v.rate_hz:g} Hz; wrote {v.left}, {v.right}, {v.rig_file}")
+
+
+def _add_track_parser(sub: Any) -> None:
+    p = sub.add_parser("track", help="track the markers of recorded stereo videos into node tracks",
+                       description="Decode LEFT and RIGHT (synchronised videos of the stereo camera), detect the "
+                                   "markers at the nodes in each frame, associate them (from the structure's "
+                                   "configuration at the first frame), triangulate with the calibration and "
+                                   "filter; write the node tracks as a run folder (tensegrity export replays it).")
+    p.add_argument("left", metavar="LEFT", help="the left camera's video")
+    p.add_argument("right", metavar="RIGHT", help="the right camera's video")
+    p.add_argument("--calibration", required=True, metavar="FILE.json",
+                   help="the rig, a tensegrity-calibration/1 file in the structure's world (tensegrity calibrate, "
+                        "with a board on the floor; or the rig_true.json of simulate --camera-videos)")
+    p.add_argument("--structure", required=True, metavar="FILE.json",
+                   help="the structure filmed (a structure file, or a scenario: its initial nodes start the "
+                        "tracks)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output run folder (created if missing)")
+    p.add_argument("--process-noise", type=_positive_number, metavar="Q", dest="process_noise",
+                   help="the filter's white-noise acceleration density, m^2/s^3 (default the tracker's, 1)")
+    p.add_argument("--sigma-px", type=_positive_number, metavar="PX", dest="sigma_px",
+                   help="the detections' pixel noise, px (default 0.5)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=_cmd_track)
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    from structures.vision.calibration import load_calibration
+    from structures.vision.tracking import TrackerSettings
+    from structures.vision.videos import track_videos
+
+    out = Path(args.out)
+    _check_folder(out, "--out")
+    try:
+        calibration = load_calibration(args.calibration)
+    except StructureError as exc:
+        raise StructureError(f"--calibration {exc}") from None
+    if not Path(args.structure).is_file():
+        raise StructureError(f"--structure {args.structure}: no such file")
+    obj = load_any(args.structure)
+    structure, N0 = (obj.structure, obj.start_nodes) if isinstance(obj, Scenario) else (obj, obj.N)
+    tuning = {k: getattr(args, k) for k in ("process_noise", "sigma_px") if getattr(args, k) is not None}
+    bar = _tqdm(0, "track", args.quiet)
+    try:
+        r = track_videos(args.left, args.right, calibration, structure, N0, TrackerSettings(**tuning),
+                         progress=_bar_callback(bar))
+    finally:
+        if bar is not None:
+            bar.close()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StructureError(f"--out {args.out}: cannot create the folder ({exc.strerror or exc})") from None
+    files = r.trajectory.save(out)
+    for w in r.trajectory.warnings:
+        _warn(w)
+    lost = int(r.lost.sum())
+    print(f"tracked {r.frames} frames ({r.rate_hz:g} Hz, {structure.n} markers): {lost} marker-frames lost; "
+          f"{r.fps:.0f} frames/s; wrote {', '.join(str(f) for f in files)}")
     return 0

@@ -66,9 +66,10 @@ Design = tuple[Structure, dict[str, Any] | None, dict[str, Any]]  # (structure, 
 
 #: A scenario's fields a Session keeps in its run settings besides duration, dt and closed_loop (the
 #: structure and the control section are kept apart). Absent (or None) means the format's default: at rest
-#: at the reference shape, no gravity, no loads, rk4, the default tolerances, no name or description.
+#: at the reference shape, no gravity, no loads, rk4, the default tolerances, no name or description, no
+#: camera feedback (the ``camera`` section, written only with the objectives: it acts through the controller).
 SCENARIO_FIELDS = ("initial_nodes", "initial_velocities", "gravity", "external_forces", "integrator", "rtol",
-                   "atol", "output_dt", "name", "description", "clearance")
+                   "atol", "output_dt", "name", "description", "clearance", "camera")
 _DEFAULTS = {"integrator": formats.DEFAULT_INTEGRATOR, "rtol": formats.DEFAULT_RTOL,
              "atol": formats.DEFAULT_ATOL, "name": "", "description": "", "clearance": ClearanceSettings()}
 #: The fields tied to the structure's nodes: dropped when an edit leaves them invalid for the new design.
@@ -133,6 +134,16 @@ def renumber_nodes(control: dict[str, Any] | None, run: dict[str, Any], perm: np
             arr[:, perm] = np.asarray(v, dtype=float)
             moved[f] = arr
     return out, moved
+
+
+def _camera_observer(sc: formats.Scenario, N0: np.ndarray, Nd0: np.ndarray):
+    """The stereo camera the run's controller sees the state through (the scenario's ``camera`` section,
+    :class:`structures.vision.feedback.CameraObserver`, as ``tensegrity simulate`` runs it), or None."""
+    if sc.camera is None or sc.control_spec is None:
+        return None
+    from structures.vision.feedback import CameraObserver
+
+    return CameraObserver(sc.structure, sc.camera, N0, Nd0, sc.dt)
 
 
 def _scenario_part(run: dict[str, Any]) -> dict[str, Any]:
@@ -647,6 +658,8 @@ class Session:
             r = self.run_settings if run is None else run
             control = copy.deepcopy(self.control) if self.control and r.get("closed_loop", True) else None
             fields = _scenario_part(r)
+            if control is None:  # camera feedback acts through the controller: kept, as the objectives are
+                fields.pop("camera", None)
             fields["name"] = fields.get("name") or self.structure.name or "studio design"
             return formats.Scenario(structure=self.structure, duration=float(r["duration"]), dt=float(r["dt"]),
                                     control=control, source="run", **fields)
@@ -822,7 +835,7 @@ class Session:
                 self.horizon = nsteps
                 self._keep_previous()
                 self.live = LiveRun(dyn, ctrl, N0, Nd0, sc.dt, horizon=self.horizon,
-                                    budget=limits.MAX_STUDIO_RUN_BYTES)
+                                    budget=limits.MAX_STUDIO_RUN_BYTES, observer=_camera_observer(sc, N0, Nd0))
             except StructureError as exc:
                 self.notify("run: refused", str(exc), True)
                 self.live = None

@@ -479,7 +479,7 @@ SCENARIO_ERRORS = [
     ("gravity NaN", run_dict(gravity=[0, float("nan"), 0]), "gravity[1]: must be a finite number, got NaN"),
     ("unknown top-level field", run_dict(steps=100),
      "unknown field 'steps' (known: format, name, description, structure, initial_nodes, initial_velocities, "
-     "gravity, external_forces, duration, dt, integrator, rtol, atol, output_dt, control, clearance)"),
+     "gravity, external_forces, duration, dt, integrator, rtol, atol, output_dt, control, clearance, camera)"),
     ("unknown format", run_dict(format="tensegrity-scenario/2"),
      "unknown format 'tensegrity-scenario/2' (expected tensegrity-scenario/1)"),
     ("control with NaN", run_dict(control={"gain": float("inf")}),

@@ -570,10 +570,10 @@ class VideoInfo:
     duration_s: float
 
 
-def _encoder(tmp: Path, target: Path, fps: float, width: int, height: int,
-             options: dict[str, str] | None = None) -> tuple[av.container.OutputContainer, av.video.stream.VideoStream]:
+def _encoder(tmp: Path, target: Path, fps: float, width: int, height: int, codec_options: dict[str, str] | None = None
+             ) -> tuple[av.container.OutputContainer, av.video.stream.VideoStream]:
     """Open the temporary file ``tmp`` of ``target`` for writing in the container and codec of the target's
-    suffix (:data:`ENCODINGS`): (container, stream); ``options``: the codec's options in place of
+    suffix (:data:`ENCODINGS`): (container, stream); ``codec_options``: the codec's options in place of
     :data:`CODEC_OPTIONS` (the lab cameras' near-lossless videos, structures.vision.videos). Raises
     StructureError naming ``path`` when FFmpeg refuses."""
     fmt, codec, options = ENCODINGS[target.suffix.lower()]
@@ -583,8 +583,8 @@ def _encoder(tmp: Path, target: Path, fps: float, width: int, height: int,
         raise StructureError(f"path: {target}: cannot open a {fmt} file for writing ({exc})") from None
     try:
         rate = fractions.Fraction(float(fps)).limit_denominator(1001)
-        stream = container.add_stream(codec, rate=rate, options=CODEC_OPTIONS.get(codec, {}) if options is None
-                                      else options)
+        stream = container.add_stream(codec, rate=rate, options=CODEC_OPTIONS.get(codec, {}) if codec_options is None
+                                      else codec_options)
         stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
         stream.codec_context.time_base = 1 / rate
     except (av.FFmpegError, ValueError) as exc:
