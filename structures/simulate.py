@@ -688,9 +688,9 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     if control is not None:
         from .control import Controller
 
-        observer = _camera_observer(s, camera, N0, Nd0, dt, duration)
-        res, extra = _run_closed_loop(dyn, Controller(dyn, control), N0, Nd0, dt, nsteps, out_every, progress,
-                                      observer)
+        ctrl = Controller(dyn, control)
+        observer = camera_observer(dyn, ctrl, camera, N0, Nd0, dt, duration)
+        res, extra = _run_closed_loop(dyn, ctrl, N0, Nd0, dt, nsteps, out_every, progress, observer)
     elif integrator == "rk4":
         res = _run_rk4(dyn, N0, Nd0, dt, nsteps, out_every, progress)
     else:
@@ -715,15 +715,19 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     return traj
 
 
-def _camera_observer(s: Structure, camera: "CameraSettings | None", N0: np.ndarray, Nd0: np.ndarray, dt: float,
-                     duration: float) -> "CameraObserver | None":
-    """The camera between the state and the controller (None without a camera section)."""
+def camera_observer(dyn: Dynamics, ctrl: "Controller", camera: "CameraSettings | None", N0: np.ndarray,
+                     Nd0: np.ndarray, dt: float, duration: float) -> "CameraObserver | None":
+    """The camera between the state and the controller (None without a camera section): its rig framed on
+    the manoeuvre (the start and where the objectives send the nodes), the plane held by the estimator when
+    the run cannot leave it (``structures.vision.feedback.stays_planar``). The studio builds its runs' the
+    same way (it calls this)."""
     if camera is None:
         return None
-    from .vision.feedback import CameraObserver, check_camera_run
+    from .vision.feedback import CameraObserver, check_camera_run, manoeuvre, stays_planar
 
     check_camera_run(camera, duration)
-    return CameraObserver(s, camera, N0, Nd0, dt)
+    return CameraObserver(dyn.structure, camera, N0, Nd0, dt, frame=manoeuvre(N0, ctrl.reference_nodes, duration),
+                          planar=stays_planar(dyn.structure, dyn.W, N0, Nd0))
 
 
 def _figures_finite(traj: Trajectory) -> np.ndarray:

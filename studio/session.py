@@ -88,6 +88,16 @@ def _length(x: float) -> str:
     return f"{x * 1e3:.3g} mm" if abs(x) < 1.0 else f"{x:.3g} m"
 
 
+def _observer(sc: formats.Scenario, dyn: Dynamics, ctrl, N0: np.ndarray, Nd0: np.ndarray):
+    """The stereo camera the run's controller sees the state through (the scenario's ``camera`` section,
+    built by ``structures.simulate.camera_observer`` as ``tensegrity simulate`` builds it), or None."""
+    if sc.camera is None or ctrl is None:
+        return None
+    from structures.simulate import camera_observer
+
+    return camera_observer(dyn, ctrl, sc.camera, N0, Nd0, sc.dt, sc.duration)
+
+
 def run_settings_of(sc: formats.Scenario) -> dict[str, Any]:
     """A scenario's run settings as a Session keeps them: duration (s), dt (s), closed_loop and every field of
     :data:`SCENARIO_FIELDS` that differs from the format's default (node matrices (3, n) read-only)."""
@@ -136,14 +146,6 @@ def renumber_nodes(control: dict[str, Any] | None, run: dict[str, Any], perm: np
     return out, moved
 
 
-def _camera_observer(sc: formats.Scenario, N0: np.ndarray, Nd0: np.ndarray):
-    """The stereo camera the run's controller sees the state through (the scenario's ``camera`` section,
-    :class:`structures.vision.feedback.CameraObserver`, as ``tensegrity simulate`` runs it), or None."""
-    if sc.camera is None or sc.control_spec is None:
-        return None
-    from structures.vision.feedback import CameraObserver
-
-    return CameraObserver(sc.structure, sc.camera, N0, Nd0, sc.dt)
 
 
 def _scenario_part(run: dict[str, Any]) -> dict[str, Any]:
@@ -835,7 +837,7 @@ class Session:
                 self.horizon = nsteps
                 self._keep_previous()
                 self.live = LiveRun(dyn, ctrl, N0, Nd0, sc.dt, horizon=self.horizon,
-                                    budget=limits.MAX_STUDIO_RUN_BYTES, observer=_camera_observer(sc, N0, Nd0))
+                                    budget=limits.MAX_STUDIO_RUN_BYTES, observer=_observer(sc, dyn, ctrl, N0, Nd0))
             except StructureError as exc:
                 self.notify("run: refused", str(exc), True)
                 self.live = None

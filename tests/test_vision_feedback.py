@@ -350,3 +350,43 @@ def test_the_observer_hook_with_an_exact_observer_is_the_perfect_run_to_round_of
     np.testing.assert_allclose(a["N"], perfect.N, rtol=0, atol=1e-12)
     np.testing.assert_allclose(a["gamma_command"], perfect.extra["gamma_command"], rtol=1e-10, atol=1e-10)
     np.testing.assert_array_equal(a["N_estimate"], a["N"])
+
+
+def test_a_framed_rig_sees_the_whole_manoeuvre_not_only_the_start():
+    """The T2D1 arm deploys from x = 1 to 7 m: a rig framed on its stowed start loses the tip; the run's rig
+    (camera_observer: framed on the start and the objectives' targets) keeps every node of the perfect-feedback
+    run inside both images at every sample."""
+    from structures.control import Controller
+    from structures.dynamics import Dynamics
+    from structures.simulate import camera_observer
+
+    sc = load_scenario(ASSETS / "t2d1_deploy.json")
+    traj = simulate(sc.structure, **sc.simulate_kwargs())  # the true motion, perfect feedback
+    dyn = Dynamics(sc.structure)
+    obs = camera_observer(dyn, Controller(dyn, sc.control_spec), CameraSettings(images=False), sc.structure.N,
+                          np.zeros((3, sc.structure.n)), sc.dt, sc.duration)
+    start_only = CameraSettings().rig_for(sc.structure.N)
+
+    def outside(rig) -> int:
+        return sum(int((~cam.visible(cam.project(N)[0])).sum()) for N in traj.N for cam in rig.cameras)
+
+    assert outside(start_only) > 100
+    assert outside(obs.rig) == 0
+
+
+def test_only_a_run_that_cannot_leave_the_plane_is_tracked_as_planar():
+    from structures import presets
+    from structures.vision.feedback import stays_planar
+
+    flat = presets.build("tbar", {"dim": 2})
+    n = flat.n
+    zero = np.zeros((3, n))
+    assert stays_planar(flat, zero, flat.N, zero)
+    pushed = zero.copy()
+    pushed[2, 1] = 0.1  # a load out of the plane
+    assert not stays_planar(flat, pushed, flat.N, zero)
+    moving = zero.copy()
+    moving[2, 1] = 0.01  # a start moving out of it
+    assert not stays_planar(flat, zero, flat.N, moving)
+    solid = presets.build("tbar", {"dim": 3})
+    assert not stays_planar(solid, np.zeros((3, solid.n)), solid.N, np.zeros((3, solid.n)))

@@ -393,3 +393,37 @@ def test_tracking_through_rendered_images(setup):
         errors.append(np.linalg.norm(e.N - N, axis=0))
     assert np.mean(seen) > 0.95
     assert rms(np.array(errors[10:])) < depth_sigma(1.0, 0.15, 1000.0, rig.baseline)
+
+
+def test_a_planar_run_holds_the_plane_and_keeps_the_depth_noise_out_of_the_plane():
+    """A 2D T-bar turning in its plane z = 0 about its pinned n1, seen from 1.5 m: with ``planar`` the
+    estimate's z and z' are 0 exactly and the in-plane error is well below the filter's without it (the
+    depth's noise, z^2 sigma / (f b) ~ 4 times the in-plane z sigma / f here, no longer leaks through the bars)."""
+    s = dataclasses.replace(presets.build("tbar", {"dim": 2}), pinned=(0,))
+    s = s.with_nodes(s.N * 0.15)
+    rig = rig_above(s.N.mean(axis=1), height=1.5)
+    p = s.N[:, :1]
+
+    def planar_motion(t: float) -> np.ndarray:  # turning about z through n1: stays in the plane
+        a = OMEGA * t
+        R = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        return R @ (s.N - p) + p
+
+    errors, z_error = {}, {}
+    for planar in (False, True):
+        rng = np.random.default_rng(5)
+        tracker = Tracker(s, rig, TrackerSettings(sigma_px=0.5, process_noise=0.1, planar=planar))
+        err = []
+        for k in range(150):
+            N = planar_motion(k / FPS)
+            est = tracker.update(k / FPS, *noisy_detections(rig, N, rng, 0.5))
+            if k >= 30:
+                err.append(np.linalg.norm((est.N - N)[:2, ~s.pinned_mask], axis=0))
+                z_error.setdefault(planar, []).append(est.N[2, ~s.pinned_mask])
+            if planar:
+                assert not est.N[2].any() and not est.Nd[2].any()
+        errors[planar] = rms(np.array(err))
+    assert rms(np.array(z_error[False])) > 2e-4  # the depth noise the plane removes (depth_sigma ~ 3 mm raw)
+    assert errors[True] < 0.8 * errors[False], errors  # measured 0.49 against 0.65 mm (the plane rows dropped: 0.56)
+    with pytest.raises(StructureError, match="tracker.planar: the structure is not planar"):
+        Tracker(pinned_tbar(), rig, TrackerSettings(planar=True))

@@ -51,7 +51,7 @@ if TYPE_CHECKING:
 
 __all__ = ["CameraSettings", "RigSettings", "camera_from_dict", "camera_settings_from_summary", "CAMERA_FIELDS",
            "RIG_FIELDS", "CameraObserver", "camera_summary", "check_camera_run", "hermite", "CAMERA_ARRAYS",
-           "FRAME_ARRAYS", "MAX_RATE_HZ", "MAX_LATENCY_S"]
+           "FRAME_ARRAYS", "MAX_RATE_HZ", "MAX_LATENCY_S", "stays_planar", "manoeuvre"]
 
 CAMERA_FIELDS = ("rate_hz", "latency_s", "control_hz", "noise_px", "images", "rig", "calibration", "style", "seed",
                  "process_noise", "gate_px")
@@ -339,15 +339,18 @@ class CameraObserver:
     """
 
     def __init__(self, structure: Structure, settings: CameraSettings, N0: np.ndarray, Nd0: np.ndarray,
-                 dt: float):
+                 dt: float, *, frame: np.ndarray | None = None, planar: bool = False):
         from .tracking import Tracker
 
         self.structure, self.settings, self.dt = structure, settings, float(dt)
-        self.rig = settings.rig_for(np.asarray(N0, float))
+        #: the true rig: framed on ``frame`` (3, m) m — the manoeuvre (:func:`manoeuvre`) — else on N0
+        self.rig = settings.rig_for(np.asarray(N0 if frame is None else frame, float))
+        #: whether the estimator holds the plane z = 0 (:func:`stays_planar`)
+        self.planar = bool(planar)
         #: the rig the estimator triangulates with: the lab's calibration, else the true one
         self.estimator_rig = self.rig if settings.calibration_file is None else \
             _calibrated_rig(_load_calibration(settings.calibration_file), self.rig)
-        self.tracker = Tracker(structure, self.estimator_rig, _tracker_settings(settings))
+        self.tracker = Tracker(structure, self.estimator_rig, _tracker_settings(settings, self.planar))
         self.tracker.reset(np.array(N0, float), 0.0, np.array(Nd0, float))  # a lab knows where it starts
         self.rng = np.random.default_rng(settings.seed)
         self.style = _marker_style(settings.style) if settings.images else None
@@ -439,13 +442,42 @@ class CameraObserver:
                 "frame_sample": sample.astype(np.int64), "frame_error": np.array(self.frame_error[:F], dtype=float)}
 
 
-def _tracker_settings(settings: CameraSettings) -> "TrackerSettings":
+def _tracker_settings(settings: CameraSettings, planar: bool = False) -> "TrackerSettings":
     """The estimator's settings: its defaults, with the camera's pixel noise as the measurement sigma (at
     least :data:`MIN_SIGMA_PX`: a noise-free camera is trusted all but exactly)."""
     from .tracking import TrackerSettings
 
     return TrackerSettings(sigma_px=max(settings.noise_px, MIN_SIGMA_PX), process_noise=settings.process_noise,
-                           gate_px=settings.gate_px)
+                           gate_px=settings.gate_px, planar=planar)
+
+
+def stays_planar(structure: Structure, W: np.ndarray, N0: np.ndarray, Nd0: np.ndarray) -> bool:
+    """Whether a run stays in the plane z = 0 whatever its controller does: a planar structure (every node at
+    z = 0) starting in the plane at rest out of it (N0, Nd0 (3, n) with zero z rows) under loads W (3, n) N
+    with no z component. String forces act along members lying in the plane and bar forces along bars (Eqs.
+    2.37-2.41), so z'' = 0 and the plane is invariant — what a lab's planar arm on an air table does."""
+    return bool(structure.planar and not np.any(np.asarray(W)[2]) and not np.any(np.asarray(N0)[2])
+                and not np.any(np.asarray(Nd0)[2]))
+
+
+#: how many times over a run :func:`manoeuvre` samples the position references
+MANOEUVRE_SAMPLES = 51
+
+
+def manoeuvre(N0: np.ndarray, reference_nodes: Any, duration: float) -> np.ndarray:
+    """(3, m) m the points a framed rig must see over a run: the start N0 (3, n) and, at MANOEUVRE_SAMPLES
+    times over [0, duration] s, the nodes where the position objectives send them (``reference_nodes(t)``:
+    (3, n) targets, NaN where no objective sets a coordinate — ``Controller.reference_nodes``; the other
+    coordinates kept at the start's). A rig framed on the start alone loses the T2D1 arm as it deploys."""
+    N0 = np.asarray(N0, float)
+    points = [N0]
+    for t in np.linspace(0.0, max(float(duration), 0.0), MANOEUVRE_SAMPLES):
+        Y = np.asarray(reference_nodes(float(t)), float)
+        set_ = np.isfinite(Y)
+        if set_.any():
+            cols = set_.any(axis=0)
+            points.append(np.where(set_, Y, N0)[:, cols])
+    return np.concatenate(points, axis=1)
 
 
 def check_camera_run(settings: CameraSettings, duration: float) -> int:

@@ -223,6 +223,10 @@ class TrackerSettings:
             m/s, given to :meth:`Tracker.reset`.
         project: use the model — the bar constraints as measurements in the filter, then every estimate
             projected onto the bar lengths; False: the filter alone (pins are held either way).
+        planar: the run stays in the plane z = 0 (a planar structure, Chs. 2-3, with no force out of its
+            plane: the dynamics keep z = z' = 0 exactly), so z = 0 and z' = 0 enter as exact measurements —
+            the model, as the bars are; the stereo depth's noise (z^2 sigma / (f b), the largest by far from
+            a rig high above a long arm) then never reaches the in-plane estimate through the bars.
     """
 
     gate_px: float = 30.0
@@ -232,13 +236,15 @@ class TrackerSettings:
     init_sigma_m: float = 0.005
     init_sigma_mps: float = 0.5
     project: bool = True
+    planar: bool = False
 
     def __post_init__(self) -> None:
         for name, unit in (("gate_px", "px"), ("gate_sigma", ""), ("process_noise", "m^2/s^3"), ("sigma_px", "px"),
                            ("init_sigma_m", "m"), ("init_sigma_mps", "m/s")):
             positive(getattr(self, name), f"tracker.{name}", unit)
-        if not isinstance(self.project, bool):
-            raise StructureError(f"tracker.project: expected true or false, got {self.project!r}")
+        for name in ("project", "planar"):
+            if not isinstance(getattr(self, name), bool):
+                raise StructureError(f"tracker.{name}: expected true or false, got {getattr(self, name)!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -330,6 +336,10 @@ class Tracker:
         self.structure = structure
         self.rig = rig
         self.settings = settings or TrackerSettings()
+        if self.settings.planar and not structure.planar:
+            i = int(np.argmax(np.abs(structure.N[2])))
+            raise StructureError(f"tracker.planar: the structure is not planar ({structure.labels[i]} at "
+                                 f"z = {structure.N[2, i]:.6g} m)")
         self._dyn = Dynamics(structure)
         self._free = ~structure.pinned_mask
         self._nodes = free  # state slot j holds node _nodes[j]
@@ -365,6 +375,9 @@ class Tracker:
     def _constrained(self, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Copies of (N, Nd) with the pins held (exact positions, zero velocity) and, if the settings say so,
         projected onto the bar lengths (Eqs. 2.16-2.17, :func:`structures.integrate.project_state`)."""
+        if self.settings.planar:  # the plane held exactly (the projection keeps a planar state planar)
+            N, Nd = np.array(N, dtype=float), np.array(Nd, dtype=float)
+            N[2], Nd[2] = 0.0, 0.0
         if self.settings.project:
             return project_state(self._dyn, N, Nd)
         N, Nd = np.array(N, dtype=float), np.array(Nd, dtype=float)
@@ -453,6 +466,8 @@ class Tracker:
         x = self._pack(N, Nd)
         if rows is not None:
             x, P = _kalman(x, P, *rows)
+        if self.settings.planar:
+            x, P = _kalman(x, P, *self._plane_rows(x))
         N, Nd = self._unpack(x, N, Nd)
         if self.settings.project and len(self._bars):
             x, P = _kalman(x, P, *self._constraints(N, Nd))
@@ -509,6 +524,15 @@ class Tracker:
         H = np.zeros((at, 6 * len(self._nodes)))
         H[np.concatenate(rows), np.concatenate(cols)] = np.concatenate(vals)
         return H
+
+    def _plane_rows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(H (2m, 6m), r (2m,), R) of the plane z = 0 as exact measurements of every free node's z and z'
+        (Simon 2010, perfect measurements, as :meth:`_constraints`), at the state x (6m,)."""
+        k = 3 * len(self._nodes)
+        cols = np.r_[3 * np.arange(len(self._nodes)) + 2, k + 3 * np.arange(len(self._nodes)) + 2]
+        H = np.zeros((len(cols), 2 * k))
+        H[np.arange(len(cols)), cols] = 1.0
+        return H, -x[cols], np.eye(len(cols)) * _CONSTRAINT_SIGMA**2
 
     def _constraints(self, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(H (2c, 6m), r (2c,), R) of the bar constraints as measurements (Simon 2010, perfect

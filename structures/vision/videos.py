@@ -31,7 +31,7 @@ import numpy as np
 from .. import limits
 from ..model import Structure, StructureError
 from .cameras import StereoRig
-from .feedback import CameraSettings, check_camera_run, hermite
+from .feedback import CameraSettings, check_camera_run, hermite, manoeuvre
 
 if TYPE_CHECKING:
     from ..simulate import Trajectory
@@ -86,6 +86,19 @@ def _rig_calibration(rig: StereoRig) -> "Calibration":
                        board=DEFAULT_BOARD, world="board")
 
 
+def run_frame(traj: "Trajectory") -> np.ndarray:
+    """(3, m) m what a framed rig films of a recorded run: its start and its position references over the run
+    (:func:`structures.vision.feedback.manoeuvre` on the run's recorded ``reference``, the same framing the run's
+    own camera had), else its start alone."""
+    ref = traj.extra.get("reference")
+    if ref is None or not len(ref):
+        return traj.N[0]
+    ref = np.asarray(ref, float)
+    t = np.asarray(traj.t, float)
+    nearest = lambda time: ref[min(int(np.searchsorted(t, time - 1e-12)), len(ref) - 1)]  # noqa: E731
+    return manoeuvre(traj.N[0], nearest, float(t[-1] - t[0]))
+
+
 def write_camera_videos(traj: "Trajectory", directory: str | os.PathLike, settings: CameraSettings | None = None,
                         progress: Callable[[int, int], None] | None = None) -> CameraVideos:
     """Render the run ``traj`` as the stereo rig of ``settings`` (default: the run's camera section, else
@@ -106,7 +119,7 @@ def write_camera_videos(traj: "Trajectory", directory: str | os.PathLike, settin
         raise StructureError(f"{d}: exists and is not a folder")
     check_camera_run(settings, float(traj.t[-1] - traj.t[0]))  # at most a video's frames
     times, frames = camera_frames(traj, settings.rate_hz)
-    rig = settings.rig_for(traj.N[0])
+    rig = settings.rig_for(run_frame(traj))
     style = MarkerStyle(**settings.style)
     rng = np.random.default_rng(settings.seed)
     try:

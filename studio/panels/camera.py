@@ -51,6 +51,38 @@ def start_nodes(structure: Structure, run: dict[str, Any]) -> np.ndarray:
     return np.asarray(structure.N if N0 is None else N0, dtype=float)
 
 
+def framed_points(structure: Structure, run: dict[str, Any], control: dict[str, Any] | None) -> np.ndarray:
+    """(3, m) m what a framed rig sees over the scenario's run: its start and where the objectives send the
+    nodes (:func:`structures.vision.feedback.manoeuvre`, as the run's own camera is framed by
+    ``structures.simulate.camera_observer``); the start alone without objectives or with objectives that do
+    not build (the run says why)."""
+    N0 = start_nodes(structure, run)
+    if not (control or {}).get("objectives"):
+        return N0
+    from structures import formats
+    from structures.control import Controller
+    from structures.dynamics import Dynamics
+    from structures.vision.feedback import manoeuvre
+
+    try:
+        spec = formats.control_from_dict(control, structure, initial_nodes=N0)
+        ctrl = Controller(Dynamics(structure), spec)
+    except StructureError:
+        return N0
+    return manoeuvre(N0, ctrl.reference_nodes, float(run.get("duration") or 0.0))
+
+
+def _framed(panel: "CameraPanel", session) -> np.ndarray:
+    """:func:`framed_points` of the session's scenario, made once per design, start, objectives and duration."""
+    with session.lock:
+        s, run, control = session.structure, session.run_settings, session.control
+        key = (s, run.get("initial_nodes"), control, float(run.get("duration") or 0.0))
+    if not _same_key(key, panel.frame_key):
+        panel.frame = framed_points(s, run, control)
+        panel.frame_key = key
+    return panel.frame
+
+
 def rig_height(rig: StereoRig, N0: np.ndarray) -> float:
     """m: the rig's height above the highest start node (the section's ``rig.height``)."""
     return float(rig.left.center[2] - np.max(N0[2]))
@@ -114,6 +146,8 @@ class CameraPanel:
     following: bool = False  # the panel is showing the session's settings: updates are not the user's
     rig_key: tuple[Any, ...] | None = None  # what the rig below was made for
     rig: StereoRig | None = None
+    frame_key: tuple[Any, ...] | None = None  # what the points below were made for
+    frame: np.ndarray | None = None  # (3, m) m: what a framed rig frames (framed_points)
     image_key: tuple[Any, ...] | None = None  # what the images shown were rendered from
     renders: int = 0  # how many times the images were rendered (tests read it)
     lock: threading.RLock = dataclasses.field(default_factory=threading.RLock)
@@ -177,8 +211,7 @@ def _attach(panel: CameraPanel, session) -> None:
             _write(panel, session, on=True)
             return
         try:  # feedback off: the draft places the cameras drawn and the images shown
-            panel.draft = edited_settings(panel.draft, _values(panel), start_nodes(session.structure,
-                                                                                   session.run_settings))
+            panel.draft = edited_settings(panel.draft, _values(panel), _framed(panel, session))
         except StructureError as exc:
             session.notify("camera: refused", str(exc), True)
         _follow(panel, session)
@@ -199,9 +232,9 @@ def _write(panel: CameraPanel, session, on: bool) -> None:
     step through the session; refused, with the reason, without objectives (the camera acts through the
     controller) or for a value the section refuses (naming its field): the fields go back to the session's."""
     with session.lock:
-        current, N0 = session.run_settings.get("camera"), start_nodes(session.structure, session.run_settings)
+        current = session.run_settings.get("camera")
         has_objectives = bool((session.control or {}).get("objectives"))
-    settings = None
+    settings, N0 = None, _framed(panel, session)
     if on:
         try:
             if not has_objectives:
@@ -233,18 +266,19 @@ def _settings(panel: CameraPanel, session) -> CameraSettings:
 
 
 def _rig(panel: CameraPanel, session) -> tuple[StereoRig, np.ndarray]:
-    """(the true rig, the start nodes (3, n) m it is framed on) of the frame shown: the run's own when a run
-    with camera feedback of the current design is shown, else the one the settings in force make over the
-    scenario's start (made once per design, start and settings)."""
+    """(the true rig, the points (3, m) m it is framed on: :func:`framed_points`) of the frame shown: the run's
+    own when a run with camera feedback of the current design is shown, else the one the settings in force
+    make over the scenario's manoeuvre (made once per design, start, objectives and settings)."""
     with session.lock:
-        s, live, run = session.structure, session.live, session.run_settings
+        s, live = session.structure, session.live
         observer = getattr(live, "observer", None) if live is not None and live.dyn.structure is s else None
-        N0 = start_nodes(s, run)
-        key = (s, _settings(panel, session), run.get("initial_nodes"), observer)
+        settings = _settings(panel, session)
+    frame = _framed(panel, session)
+    key = (s, settings, frame, observer)
     if not _same_key(key, panel.rig_key):
-        panel.rig = observer.rig if observer is not None else key[1].rig_for(N0)
+        panel.rig = observer.rig if observer is not None else settings.rig_for(frame)
         panel.rig_key = key
-    return panel.rig, N0
+    return panel.rig, frame
 
 
 def _follow(panel: CameraPanel, session) -> None:

@@ -75,11 +75,12 @@ def _in_design_frame(tab, name: str, points) -> np.ndarray:
 
 
 def _rig_now(tab):
-    """The rig the tab's Camera folder draws (the run's cameras as the scenario frames them)."""
-    from studio.panels.camera import start_nodes
+    """The rig the tab's Camera folder draws (the run's cameras as the scenario frames them: on its start and
+    where its objectives send the nodes)."""
+    from studio.panels.camera import framed_points
 
     s = tab.session
-    return s.run_settings["camera"].rig_for(start_nodes(s.structure, s.run_settings))
+    return s.run_settings["camera"].rig_for(framed_points(s.structure, s.run_settings, s.control))
 
 
 def _shown_images(tab) -> list[str]:
