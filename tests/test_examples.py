@@ -66,3 +66,11 @@ def test_collision_avoidance_keeps_the_bar_off_the_string(tmp_path):
     assert float(re.search(r"least clearance (-?[\d.]+) mm", plain).group(1)) < 0
     assert "dbar_cross_avoid.json (d_min 10 mm)" in kept and "no contact" in kept
     assert float(re.search(r"least clearance (-?[\d.]+) mm", kept).group(1)) >= 10.0 - 1e-3
+
+
+def test_camera_loop_tracks_the_triplex_within_twice_perfect_feedback(tmp_path):
+    out = run("09_camera_loop.py", cwd=tmp_path)
+    est = float(re.search(r"estimate: rms ([\d.]+) mm", out).group(1))
+    perfect, camera = (float(x) for x in re.search(r"perfect state ([\d.]+) mm, camera ([\d.]+) mm", out).groups())
+    assert 0 < est < 1.0  # sub-millimetre estimate of the lab model
+    assert perfect > 0.1 and camera < 2 * perfect  # the goal: within 2x perfect state feedback
