@@ -111,6 +111,54 @@ def table(name: str, title: str, camera: dict, quick: bool, seeds: int = 1) -> N
         print(f"60 Hz, 20 ms over seeds 0..{seeds - 1}: {min(ratios):.2f}x .. {max(ratios):.2f}x perfect")
 
 
+class _NoisyState:
+    """What the controller sees in :func:`tolerance`: the true state plus white Gaussian noise (sigma_p m on
+    positions, sigma_v m/s on velocities, each free node and axis, every step), projected onto the bars (as the
+    estimator projects its estimate) — no camera: an independent probe of how much state error the
+    controller itself tolerates (LiveRun's observer hook)."""
+
+    def __init__(self, dyn, sigma_p: float, sigma_v: float, seed: int = 0):
+        self.dyn, self.sigma = dyn, (sigma_p, sigma_v)
+        self.rng = np.random.default_rng(seed)
+        self.free = ~dyn.structure.pinned_mask
+        self.seen = np.ones(dyn.structure.n, dtype=bool)
+
+    def observe(self, t, N, Nd):
+        from structures.integrate import project_state
+
+        N, Nd = N.copy(), Nd.copy()
+        for A, sigma in zip((N, Nd), self.sigma):
+            A[:, self.free] += self.rng.normal(0.0, sigma, A[:, self.free].shape)
+        N, Nd, _ = project_state(self.dyn, N, Nd)
+        return N, Nd
+
+    def control_due(self, t) -> bool:
+        return True
+
+
+def tolerance(name: str, cases: tuple[tuple[float, float], ...]) -> None:
+    """The scenario's closed loop with the controller reading the state plus white noise (:class:`_NoisyState`):
+    outcome and tracking error per (sigma_p m, sigma_v m/s)."""
+    from structures.control import Controller
+    from structures.dynamics import Dynamics
+    from structures.simulate import LiveRun
+
+    sc = scenario(name, None)
+    steps = int(round(sc.duration / sc.dt))
+    print(f"\n{name}: the controller reading the state plus white noise (projected onto the bars), no camera")
+    print(f"{'sigma_p mm':>10} {'sigma_v mm/s':>12} {'track mm':>9} {'gamma max N/m':>13}  status")
+    for sp, sv in cases:
+        dyn = Dynamics(sc.structure, W=sc.external_forces, gravity=sc.gravity)
+        live = LiveRun(dyn, Controller(dyn, sc.control_spec), sc.start_nodes, np.zeros((3, sc.structure.n)), sc.dt,
+                       horizon=steps, observer=_NoisyState(dyn, sp, sv))
+        live.advance(steps)
+        ref, N = np.array(live.reference), np.array(live.N_samples)
+        err = np.where(np.isnan(ref), 0.0, N - np.nan_to_num(ref))
+        track = float(np.sqrt(np.mean(np.sum(err * err, axis=1)))) * 1e3
+        print(f"{sp * 1e3:10.3g} {sv * 1e3:12.3g} {track:9.4f} {np.nanmax(np.abs(live.gamma)):13.3g}  "
+              f"{live.status} at t = {live.steps * sc.dt:.2f} s")
+
+
 def main() -> None:
     quick = "--quick" in sys.argv[1:]
     simulate(scenario("triplex_height", None).structure, duration=0.02, dt=0.01)  # compile before the clock
@@ -124,6 +172,9 @@ def main() -> None:
     for noise_px in (0.0, 0.1):
         table("t2d1_deploy", f"T2D1 arm deployment, fast model: {noise_px} px Gaussian noise, rig 9 m above",
               {"images": False, "noise_px": noise_px, **ARM_RIG}, quick)
+    for name, probe in (("triplex_height", ((1e-4, 0.0), (1e-4, 1e-3), (1e-4, 1e-2), (1e-3, 0.0))),
+                        ("t2d1_deploy", ((1e-3, 0.0), (1e-3, 1e-3), (1e-3, 1e-2), (1e-3, 3e-2), (1e-3, 1e-1)))):
+        tolerance(name, probe[:2] if quick else probe)
 
 
 if __name__ == "__main__":
