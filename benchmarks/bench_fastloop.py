@@ -12,19 +12,26 @@ Run:  python benchmarks/bench_fastloop.py [--repeat R]
 3. Round-off on the arm (5 s): the largest difference of N (m), N' (m/s) and gamma (N/m) between the paths,
    next to the Python path against itself with its affine map's products in another order (all three axes
    assembled: the other branch of ``control.affine_map``) — the floor below which "the same answer" cannot go.
+4. Where the arm's ``simulate`` spends its wall time (the compiled path, the fastest of R runs): the kernel
+   batches, the Python controller's steps (step 0 and the hand-backs), the clearance record, the run's arrays
+   (the motor schedule), the Trajectory's figures, the references tabulated, and the rest.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import os
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from bench_control import python_step_parts
 from structures import fastloop
+from structures import simulate as simulate_module
 from structures.control import Controller
 from structures.dynamics import Dynamics
 from structures.formats import load_scenario
@@ -124,6 +131,58 @@ def roundoff() -> None:
         print(f"   {name:18s} " + "  ".join(f"{k} {np.abs(ref[k] - other[k]).max():.1e}" for k in ("N", "Nd", "gamma")))
 
 
+#: the parts of a run part 4 times: (owner, attribute, label)
+PARTS = ((fastloop.FastLoop, "run", "kernel batches"), (Controller, "step", "python controller steps"),
+         (simulate_module.Trajectory, "record_clearance", "clearance record"),
+         (simulate_module.LiveRun, "arrays", "run arrays (motor schedule)"),
+         (simulate_module, "_trajectory", "Trajectory figures"), (Controller, "precompute", "references tabulated"))
+
+
+@contextlib.contextmanager
+def _timing(totals: dict[str, float]) -> Iterator[None]:
+    """While inside, every call of the PARTS adds its wall time (s) to totals[label]; restored after."""
+    saved = [(owner, name, getattr(owner, name)) for owner, name, _ in PARTS]
+
+    def timed(f, label):
+        @functools.wraps(f)
+        def call(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                totals[label] = totals.get(label, 0.0) + time.perf_counter() - t0
+        return call
+
+    try:
+        for (owner, name, f), (_, _, label) in zip(saved, PARTS):
+            setattr(owner, name, timed(f, label))
+        yield
+    finally:
+        for owner, name, f in saved:
+            setattr(owner, name, f)
+
+
+def where(repeat: int) -> None:
+    sc = load_scenario(ASSETS / "t2d1_deploy.json")
+    kw = sc.simulate_kwargs()
+    _path(False)
+    simulate(sc.structure, **kw)  # warm
+    best: tuple[float, dict[str, float]] | None = None
+    for _ in range(repeat):
+        totals: dict[str, float] = {}
+        with _timing(totals):
+            t0 = time.perf_counter()
+            simulate(sc.structure, **kw)
+            wall = time.perf_counter() - t0
+        if best is None or wall < best[0]:
+            best = (wall, totals)
+    wall, totals = best
+    print(f"4. where the arm's simulate goes ({wall * 1e3:.1f} ms, {sc.duration / wall:.0f}x; fastest of {repeat})")
+    for label, s in totals.items():
+        print(f"   {label:30s} {s * 1e3:6.1f} ms")
+    print(f"   {'the rest':30s} {(wall - sum(totals.values())) * 1e3:6.1f} ms")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeat", type=int, default=3)
@@ -131,6 +190,7 @@ def main() -> None:
     real_time(args.repeat)
     breakdown(args.repeat)
     roundoff()
+    where(args.repeat)
 
 
 if __name__ == "__main__":

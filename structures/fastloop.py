@@ -12,6 +12,15 @@ tests/test_fastloop.py holds the T-bar and D-bar runs to 1e-12 at every sample (
 arm deployment to 1e-12 of each field's scale for 2 s and 1e-11 over its 5 s (4e-12: the Python path
 against itself, its products reordered, differs by 8e-12 — benchmarks/README.md).
 
+Speed (benchmarks/bench_fastloop.py): the arm's 5 s run 68-70x real time end to end, 92x for the loop alone
+(77 us a step: RK4 with projection 46 us, controller 31 us); a batch records its samples at once
+(:meth:`FastLoop.reference_nodes`). The kernels' linear algebra is reorganised for speed without changing a
+bit (blocked Cholesky and residual rows, contiguous F M^-1 and bar-force updates, the projection stopping at
+a fixed point): the RK4 kernel is the Python path's too, and the arm's hand-back steps (Newton runs out of
+iterations at t = 1.5 s or 3 s, depending on round-off) make its agreement hang on every bit — a projection
+stopped at the round-off floor instead (~25 us a step less) moved one hand-back and put a 1e-8 difference
+into one sample's gamma (benchmarks/README.md: why, and the warm-start fix that would lift this).
+
 Covered (:func:`uncovered` says why not): mode "exact", cost "l2", actuation "gamma", rows on x/y/z only,
 no avoidance, the references tabulated on the run's grid (``Controller.precompute``: a LiveRun with a
 horizon that fits), the warm start set (every step after the first), no push acting. Everything else is the
@@ -120,6 +129,16 @@ def _rows(ctrl: Controller) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(np.array([kind, dims, cols, node], dtype=np.int64)), gains
 
 
+def _target_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(row, coordinate, node) of each coordinate a position row of Gamma targets (rows as :func:`_rows`), the
+    last such row where two set the same coordinate (as ``Controller.reference_nodes`` writes them in turn)."""
+    last: dict[tuple[int, int], int] = {}
+    for r in np.flatnonzero(rows[0] == KINDS.index("position")):
+        last[(int(rows[1, r]), int(rows[3, r]))] = int(r)
+    picked = np.array(sorted(last.values()), dtype=np.int64)
+    return picked, rows[1, picked], rows[3, picked]
+
+
 def _tables(ctrl: Controller) -> np.ndarray:
     """(3, T, m) Ybar, Ybar', Ybar'' on the run's grid, row r as Gamma's row r."""
     _, cache = ctrl.tabulated_references()
@@ -151,6 +170,16 @@ class FastLoop:
         hi = np.full(len(ctrl.lo), np.inf) if ctrl.hi is None else ctrl.hi
         self._bounds = c(np.array([ctrl.lo, hi], dtype=float))
         self._alpha, self._n = dyn.structure.alpha, dyn.structure.n
+        self._targets = _target_rows(self._rows)
+
+    def reference_nodes(self, steps: np.ndarray) -> np.ndarray:
+        """(w, 3, n) the position objectives' targets Ybar at the grid steps ``steps`` (w,), m, NaN where no
+        position objective sets a coordinate: ``Controller.reference_nodes`` of those steps, gathered from the
+        packed tables for a batch's samples at once."""
+        rows, dims, nodes = self._targets
+        out = np.full((len(steps), 3, self._n), np.nan)
+        out[:, dims, nodes] = self._refs[0][np.asarray(steps, dtype=np.int64)][:, rows]
+        return out
 
     def assemble(self, step: int, N: np.ndarray, Nd: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """Gamma (m, alpha) and mu (m,) of Eq. 3.27 at step ``step`` and state (N, N'), m/s^2, by the kernels

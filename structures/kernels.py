@@ -19,6 +19,14 @@ array slice assignment (broadcasting checks with their messages, ~2.5 s). That t
 ~11.8 s to ~5.4 s on two cores, and the RK4 loop with it 30-50 % faster on multi-bar clusters (the arm,
 random Class-3), the same elsewhere (benchmarks/README.md, bench_coldstart.py).
 
+Speed without changing a bit (issue 14): the RK4 kernel is also the Python path's, and the closed loop's
+agreement between the two paths on the arm hangs on every bit (its Newton hand-backs move with round-off:
+structures.fastloop), so the hot loops were reorganised only in ways that keep each number's sequence of
+roundings: independent sums interleaved (four Cholesky rows, four residual rows at a time), loops interchanged
+where each entry still sums in increasing index (F M^-1, the bar-force updates on a gathered block), work
+arrays allocated once per cluster, and the projection ended at a fixed point. tests/test_fastloop.py checks
+the Cholesky, the substitutions and the residual against the plain sums, bit for bit.
+
 The numpy-facing forms live elsewhere: ``structures.strings`` (the string law and its inverse),
 ``structures.dynamics.Dynamics`` (accelerations) and ``structures.integrate`` (steppers).
 
@@ -108,39 +116,36 @@ def _string_switches(N, Nd, s0, s1, k, z, rho, gap, value, on):
 
 # ---------------------------------------------------------------------------------------------- accelerations
 @nb.njit(**_JIT)
-def _cluster_matrix(N, e0, e1, bars, g_blk, nb_c):
-    """A = (B^T B) o G for one cluster: the bar-multiplier matrix (beta_c, beta_c)."""
-    A = np.empty((nb_c, nb_c))
+def _cluster_matrix(N, e0, e1, bars, g_blk, B, A):
+    """A = (B^T B) o G for one cluster, the bar-multiplier matrix, into A (beta_c, beta_c); the bar vectors
+    into B (3, beta_c) on the way."""
+    nb_c = bars.shape[0]
     for p in range(nb_c):
-        ip = bars[p]
-        bpx = N[0, e1[ip]] - N[0, e0[ip]]
-        bpy = N[1, e1[ip]] - N[1, e0[ip]]
-        bpz = N[2, e1[ip]] - N[2, e0[ip]]
+        i = bars[p]
+        for d in range(3):
+            B[d, p] = N[d, e1[i]] - N[d, e0[i]]
+    for p in range(nb_c):
+        bpx, bpy, bpz = B[0, p], B[1, p], B[2, p]
         for q in range(p, nb_c):
-            iq = bars[q]
-            dot = (bpx * (N[0, e1[iq]] - N[0, e0[iq]]) + bpy * (N[1, e1[iq]] - N[1, e0[iq]])
-                   + bpz * (N[2, e1[iq]] - N[2, e0[iq]]))
-            A[p, q] = dot * g_blk[p * nb_c + q]
+            A[p, q] = (bpx * B[0, q] + bpy * B[1, q] + bpz * B[2, q]) * g_blk[p * nb_c + q]
             A[q, p] = A[p, q]
-    return A
 
 
 @nb.njit(**_JIT)
-def _solve(A, r):
+def _solve_into(A, r, L, x):
     """Solve the cluster system A x = r, A = (B^T B) o G symmetric positive definite (a Schur product of
     positive semidefinite matrices, regular as ``Dynamics._check_regular`` checks): closed form for a single
-    bar, else a Cholesky factorisation A = L L^T in a copy and two triangular solves (written out: numpy's
-    LAPACK-backed solve costs ~3 s of compile on first use, and is slower at these sizes: up to 69 bars).
+    bar, else a Cholesky factorisation A = L L^T into L and two triangular solves, the answer into x (written
+    out: numpy's LAPACK-backed solve costs ~3 s of compile on first use, and is slower at these sizes: up to 69
+    bars).
 
     Never raises: a singular, indefinite or non-finite system (a run blowing up) gives NaN, which the
     integrators' finiteness check turns into the status "diverged".
     """
     n = A.shape[0]
-    x = np.empty(n)
     if n == 1:
         x[0] = r[0] / A[0, 0]
         return x
-    L = np.empty((n, n))
     if not _cholesky(A, L):  # not positive definite (or NaN): no solution to give
         for q in range(n):
             x[q] = np.nan
@@ -159,8 +164,21 @@ def _solve(A, r):
 
 
 @nb.njit(**_JIT)
-def _apply_bar_forces(N, e0, e1, bars, lam, h_blk, nodes, nb_c, nn_c, out):
-    """out[:, nodes] += (B_c diag(lam)) H_c: the motion the bar forces lam cause (Eqs. 2.39a, 2.39c)."""
+def _solve(A, r):
+    """x with A x = r for one cluster system (:func:`_solve_into` with work arrays of its own)."""
+    n = A.shape[0]
+    return _solve_into(A, r, np.empty((n, n)), np.empty(n))
+
+
+@nb.njit(**_JIT)
+def _apply_bar_forces(N, e0, e1, bars, lam, h_blk, nodes, out, Y):
+    """out[:, nodes] += (B_c diag(lam)) H_c: the motion the bar forces lam cause (Eqs. 2.39a, 2.39c). The
+    cluster's columns are gathered into the contiguous block Y (3, n_c), updated bar by bar there and written
+    back: each entry the same sum in the same order as in place (the same bits), without scattered stores."""
+    nb_c, nn_c = bars.shape[0], nodes.shape[0]
+    for q in range(nn_c):
+        j = nodes[q]
+        Y[0, q], Y[1, q], Y[2, q] = out[0, j], out[1, j], out[2, j]
     for p in range(nb_c):
         ip = bars[p]
         if lam[p] == 0.0:
@@ -172,10 +190,12 @@ def _apply_bar_forces(N, e0, e1, bars, lam, h_blk, nodes, nb_c, nn_c, out):
         for q in range(nn_c):
             h = h_blk[row + q]
             if h != 0.0:
-                j = nodes[q]
-                out[0, j] += fx * h
-                out[1, j] += fy * h
-                out[2, j] += fz * h
+                Y[0, q] += fx * h
+                Y[1, q] += fy * h
+                Y[2, q] += fz * h
+    for q in range(nn_c):
+        j = nodes[q]
+        out[0, j], out[1, j], out[2, j] = Y[0, q], Y[1, q], Y[2, q]
 
 
 @nb.njit(**_JIT)
@@ -201,18 +221,27 @@ def _accel(N, Nd, gamma, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, 
         b0, nb_c = cbp[c], cbp[c + 1] - cbp[c]
         nodes = cn[n0:n0 + nn_c]
         minv = cm[cmp[c]:cmp[c + 1]]
-        # Y = F_f M_ff^-1 on this cluster (the motion without bar forces), written into Ndd
+        # work arrays, once per call and cluster: bar vectors, the matrix and its factor, multipliers, node block
+        B, A, L, lam, Y = np.empty((3, nb_c)), np.empty((nb_c, nb_c)), np.empty((nb_c, nb_c)), np.empty(nb_c), \
+            np.empty((3, nn_c))
+        # Y = F_f M_ff^-1 on this cluster (the motion without bar forces), row of M^-1 by row: contiguous
+        # updates the compiler vectorises, each entry the sum over p in increasing order (the same bits as
+        # the inner products)
+        for d in range(3):
+            for q in range(nn_c):
+                Y[d, q] = 0.0
+            for p in range(nn_c):
+                f = F[d, nodes[p]]
+                row = p * nn_c
+                for q in range(nn_c):
+                    Y[d, q] += f * minv[row + q]
         for q in range(nn_c):
-            jq = nodes[q]
             for d in range(3):
-                acc = 0.0
-                for p in range(nn_c):
-                    acc += F[d, nodes[p]] * minv[p * nn_c + q]
-                Ndd[d, jq] = acc
+                Ndd[d, nodes[q]] = Y[d, q]
         if nb_c == 0:
             continue
         bars = cb[b0:b0 + nb_c]
-        A = _cluster_matrix(N, e0, e1, bars, cg[cgp[c]:cgp[c + 1]], nb_c)
+        _cluster_matrix(N, e0, e1, bars, cg[cgp[c]:cgp[c + 1]], B, A)
         r = np.empty(nb_c)
         for p in range(nb_c):  # r_i = -|b_i'|^2 - b_i . (Y Cb^T)_i   (Eq. 2.17)
             i = bars[p]
@@ -222,10 +251,10 @@ def _accel(N, Nd, gamma, W, e0, e1, s0, s1, cnp, cn, cbp, cb, cmp, cm, cgp, cg, 
                 bd = Nd[d, b] - Nd[d, a]
                 acc -= bd * bd + (N[d, b] - N[d, a]) * (Ndd[d, b] - Ndd[d, a])
             r[p] = acc
-        lam = _solve(A, r)
+        _solve_into(A, r, L, lam)
         for p in range(nb_c):
             lam_out[bars[p]] = lam[p]
-        _apply_bar_forces(N, e0, e1, bars, lam, ch[chp[c]:chp[c + 1]], nodes, nb_c, nn_c, Ndd)
+        _apply_bar_forces(N, e0, e1, bars, lam, ch[chp[c]:chp[c + 1]], nodes, Ndd, Y)
 
 
 # ---------------------------------------------------------------------------------------------- integration
@@ -251,10 +280,15 @@ def _bar_error(N, e0, e1, lsq, bars, rhs):
 def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_iter):
     """Project positions onto |b_i| = l_i and velocities onto b_i . b_i' = 0, in the M metric.
 
-    Newton steps dN = (B diag(mu)) Cb_f M^-1 with [(B^T B) o G] mu = -c, c_i = (|b_i|^2 - l_i^2)/2; then the
-    velocity correction of the same form. Returns the largest relative bar-length error left, |b|/l - 1.
+    Newton steps dN = (B diag(mu)) Cb_f M^-1 with [(B^T B) o G] mu = -c, c_i = (|b_i|^2 - l_i^2)/2 (the
+    constraint |b_i|^2 = l_i^2 linearised); then the velocity correction of the same form (b_i . b_i' = 0).
+    The position steps end at tol or at a fixed point: a step that left N unchanged (its correction below
+    half an ulp of every coordinate: the round-off floor of |b_i|^2 / l_i^2, a few eps, may lie above tol)
+    would repeat itself to max_iter, so stopping there changes no bit of the answer. Returns the largest
+    relative bar-length error left, |b|/l - 1.
     """
     worst = 0.0
+    Nold = np.empty_like(N)
     for c in range(cnp.shape[0] - 1):
         n0, nn_c = cnp[c], cnp[c + 1] - cnp[c]
         b0, nb_c = cbp[c], cbp[c + 1] - cbp[c]
@@ -265,21 +299,31 @@ def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_it
         g_blk = cg[cgp[c]:cgp[c + 1]]
         h_blk = ch[chp[c]:chp[c + 1]]
         rhs = np.empty(nb_c)
+        # work arrays, once per call and cluster: bar vectors, the matrix and its factor, multipliers, node block
+        B, A, L, mu, Y = np.empty((3, nb_c)), np.empty((nb_c, nb_c)), np.empty((nb_c, nb_c)), np.empty(nb_c), \
+            np.empty((3, nn_c))
         for it in range(max_iter):
             if _bar_error(N, e0, e1, lsq, bars, rhs) <= tol:
                 break
-            A = _cluster_matrix(N, e0, e1, bars, g_blk, nb_c)
-            mu = _solve(A, rhs)
-            _apply_bar_forces(N.copy(), e0, e1, bars, mu, h_blk, nodes, nb_c, nn_c, N)
-        A = _cluster_matrix(N, e0, e1, bars, g_blk, nb_c)
+            _cluster_matrix(N, e0, e1, bars, g_blk, B, A)
+            _solve_into(A, rhs, L, mu)
+            _copy(N, Nold)
+            _apply_bar_forces(Nold, e0, e1, bars, mu, h_blk, nodes, N, Y)
+            moved = False  # a fixed point (N unchanged, bit for bit): the next steps would be this one again
+            for j in nodes:
+                for d in range(3):
+                    moved = moved or N[d, j] != Nold[d, j]
+            if not moved:
+                break
+        _cluster_matrix(N, e0, e1, bars, g_blk, B, A)
         for p in range(nb_c):
             i = bars[p]
             acc = 0.0
             for d in range(3):
                 acc += (N[d, e1[i]] - N[d, e0[i]]) * (Nd[d, e1[i]] - Nd[d, e0[i]])
             rhs[p] = -acc
-        nu = _solve(A, rhs)
-        _apply_bar_forces(N, e0, e1, bars, nu, h_blk, nodes, nb_c, nn_c, Nd)
+        _solve_into(A, rhs, L, mu)  # the velocity multipliers nu
+        _apply_bar_forces(N, e0, e1, bars, mu, h_blk, nodes, Nd, Y)
         e = np.sqrt(1.0 + _bar_error(N, e0, e1, lsq, bars, rhs)) - 1.0  # | |b|/l - 1 | to first order
         if e > worst:
             worst = e
@@ -745,23 +789,47 @@ _NEWTON_ITERATIONS = 30
 _NEWTON_BACKTRACKS = 40
 
 
+#: rows of the Cholesky factor computed together (their inner products are independent chains)
+_CHOLESKY_BLOCK = 4
+#: below this order the plain row-by-row form is the faster
+_CHOLESKY_BLOCKED_FROM = 12
+
+
 @nb.njit(**_JIT)
 def _cholesky(A, L):
     """A = L L^T for a symmetric (n, n) A into the lower triangle of L, row by row (column-oriented inner
     products over contiguous rows; :func:`_solve` and the compiled closed loop); False when A is not
-    positive definite (or NaN)."""
+    positive definite (or NaN). From order _CHOLESKY_BLOCKED_FROM on, four rows go together: their entries
+    left of the block are four independent inner products (the processor overlaps them; a single one waits
+    on each addition), each summed in the same order as alone — the same bits as row by row."""
     n = A.shape[0]
-    for j in range(n):
-        for i in range(j + 1):
-            v = A[j, i]
-            for p in range(i):
-                v -= L[j, p] * L[i, p]
-            if i < j:
-                L[j, i] = v / L[i, i]
-            elif v > 0.0:
-                L[j, j] = np.sqrt(v)
-            else:
-                return False
+    j = 0
+    while j < n:
+        rows = _CHOLESKY_BLOCK if n >= _CHOLESKY_BLOCKED_FROM and j + _CHOLESKY_BLOCK <= n else 1
+        start = j * (rows > 1)  # the row's entries the block has not computed (a product: no literal 0)
+        if rows > 1:
+            for i in range(j):
+                v0, v1, v2, v3 = A[j, i], A[j + 1, i], A[j + 2, i], A[j + 3, i]
+                for p in range(i):
+                    f = L[i, p]
+                    v0 -= L[j, p] * f
+                    v1 -= L[j + 1, p] * f
+                    v2 -= L[j + 2, p] * f
+                    v3 -= L[j + 3, p] * f
+                d = L[i, i]
+                L[j, i], L[j + 1, i], L[j + 2, i], L[j + 3, i] = v0 / d, v1 / d, v2 / d, v3 / d
+        for jj in range(j, j + rows):  # the rest row by row (the block's own triangle), inner products
+            for i in range(start, jj + 1):
+                v = A[jj, i]
+                for p in range(i):
+                    v -= L[jj, p] * L[i, p]
+                if i < jj:
+                    L[jj, i] = v / L[i, i]
+                elif v > 0.0:
+                    L[jj, jj] = np.sqrt(v)
+                else:
+                    return False
+        j += rows
     return True
 
 
@@ -895,14 +963,30 @@ def _newton_primal(C, y, bounds, v, x):
 
 @nb.njit(**_JIT)
 def _newton_residual(C, x, d, F):
-    """F = C x - d; returns ||F||_2."""
+    """F = C x - d; returns ||F||_2. Four rows at a time (independent sums the processor overlaps; one alone
+    waits on every addition), each row's sum and then ||F||^2 in the same order as row by row (the same
+    bits)."""
     m, n = C.shape
+    r = 0
+    while r < m:
+        if r + 4 <= m:
+            a0, a1, a2, a3 = 0.0, 0.0, 0.0, 0.0
+            for j in range(n):
+                xj = x[j]
+                a0 += C[r, j] * xj
+                a1 += C[r + 1, j] * xj
+                a2 += C[r + 2, j] * xj
+                a3 += C[r + 3, j] * xj
+            F[r], F[r + 1], F[r + 2], F[r + 3] = a0 - d[r], a1 - d[r + 1], a2 - d[r + 2], a3 - d[r + 3]
+            r += 4
+        else:
+            acc = 0.0
+            for j in range(n):
+                acc += C[r, j] * x[j]
+            F[r] = acc - d[r]
+            r += 1
     nF = 0.0
     for r in range(m):
-        acc = 0.0
-        for j in range(n):
-            acc += C[r, j] * x[j]
-        F[r] = acc - d[r]
         nF += F[r] * F[r]
     return np.sqrt(nF)
 
@@ -991,7 +1075,7 @@ def closed_loop_steps(N, Nd, gamma, step0, nsteps, keep_every, W, dt, project, p
     N1, Nd1 = np.empty((3, n)), np.empty((3, n))
     no_N, no_g = np.empty((0, 3, n)), np.empty((0, alpha))
     lam = np.zeros(e0.shape[0])
-    Gamma, a0, mu, g1 = np.empty((m, alpha)), np.empty(m), np.empty(m), np.empty(alpha)
+    Gamma, a0, mu, g1, F = np.empty((m, alpha)), np.empty(m), np.empty(m), np.empty(alpha), np.empty(m)
     # typed values, not literals (a literal is a type of its own): _rk4_steps compiled once
     one, no_out = np.int64(1), np.int64(0)
     iterations, backtracks = np.int64(_NEWTON_ITERATIONS), np.int64(_NEWTON_BACKTRACKS)
@@ -1021,13 +1105,7 @@ def closed_loop_steps(N, Nd, gamma, step0, nsteps, keep_every, W, dt, project, p
                 for r in range(m):
                     y[r] = yk[r]
             return i + 1, written, LOOP_HANDBACK
-        res = 0.0
-        for r in range(m):
-            acc = 0.0
-            for j in range(alpha):
-                acc += Gamma[r, j] * g1[j]
-            res += (acc - mu[r]) * (acc - mu[r])
-        res = np.sqrt(res)
+        res = _newton_residual(Gamma, g1, mu, F)  # ||Gamma gamma - mu||, the same sums
         if not np.isfinite(res):  # Python's finiteness check says what became of the run
             return i + 1, written, LOOP_HANDBACK
         for r in range(m):

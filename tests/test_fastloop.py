@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from structures import fastloop, formats
+from structures import fastloop, formats, kernels
 from structures.control import ControlSpec, Controller, Objective, with_twist_damping
 from structures.dynamics import Dynamics
 from structures.simulate import LiveRun, Pull, simulate
@@ -271,3 +272,79 @@ def test_the_compiled_newton_is_projection_l2(seed):
     assert ok and outcome == fastloop.NEWTON_CONVERGED
     assert np.sum(x2 <= 0.5) >= 1 and np.sum(x2 >= 80.0) >= 1
     assert np.abs(x2 - x).max() <= 1e-9
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_the_packed_reference_nodes_are_the_controllers(seed):
+    """A compiled batch records its samples' targets gathered from the packed tables at once
+    (FastLoop.reference_nodes): Controller.reference_nodes at every step, bit for bit — NaN where no position
+    objective sets a coordinate (the velocity and acceleration objectives' nodes), and where two position
+    objectives set the same coordinate, the later one's (as the controller writes them in turn)."""
+    ctrl, dt = _mixed_controller(seed)
+    s = ctrl.structure
+    tip = int(s.free[0])
+    later = Objective.make("position", [tip], "x", lambda t: tuple(np.full((1, 1), v) for v in (0.3 + t, 1.0, 0.0)))
+    spec = dataclasses.replace(ctrl.spec, objectives=(*ctrl.spec.objectives, later))
+    for c in (ctrl, Controller(ctrl.dyn, spec)):
+        c.precompute(dt * np.arange(20))
+        packed = fastloop.FastLoop(c.dyn, c, dt).reference_nodes(np.arange(20))
+        for k in range(20):
+            assert np.array_equal(packed[k], c.reference_nodes(k * dt), equal_nan=True), k
+    assert packed[3][0, tip] == 0.3 + 3 * dt  # the later objective's target
+    assert np.isnan(packed[0][:, int(s.free[3])]).all()  # an acceleration objective's node: no target
+
+
+def _inner_product_cholesky(A: np.ndarray) -> np.ndarray:
+    """L of A = L L^T in plain Python floats by the inner-product form, L[j, i] = (A[j, i] - sum_p<i L[j, p]
+    L[i, p]) / L[i, i] with p increasing: the order of operations the kernels' factorisation keeps."""
+    n = len(A)
+    L = [[0.0] * n for _ in range(n)]
+    for j in range(n):
+        for i in range(j + 1):
+            v = float(A[j, i])
+            for p in range(i):
+                v -= L[j][p] * L[i][p]
+            L[j][i] = v / L[i][i] if i < j else math.sqrt(v)
+    return np.array(L)
+
+
+def _substitution(L: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(L L^T)^-1 x in plain Python floats: forward, then back substitution, each sum in increasing index."""
+    n = len(x)
+    y = [0.0] * n
+    for i in range(n):
+        v = float(x[i])
+        for p in range(i):
+            v -= L[i, p] * y[p]
+        y[i] = v / L[i, i]
+    z = [0.0] * n
+    for i in range(n - 1, -1, -1):
+        v = y[i]
+        for p in range(i + 1, n):
+            v -= L[p, i] * z[p]
+        z[i] = v / L[i, i]
+    return np.array(z)
+
+
+@pytest.mark.parametrize("n", [1, 5, 11, 12, 13, 33, 46])
+def test_the_reorganised_linear_algebra_keeps_every_bit(n):
+    """The kernels' Cholesky takes four rows together from order 12 on: it, the substitutions and Newton's
+    residual must give the plain sums' numbers bit for bit (the RK4 kernel is the Python path's too, and the
+    compiled loop's agreement with it rests on that), and the factorisation must still refuse a matrix that is
+    not positive definite."""
+    rng = np.random.default_rng(n)
+    M = rng.normal(size=(n, n))
+    A = M @ M.T + 0.1 * np.eye(n)
+    L = np.empty((n, n))
+    assert kernels._cholesky(A, L)
+    assert np.array_equal(np.tril(L), _inner_product_cholesky(A))
+    X = rng.normal(size=(n, 7))
+    solved = X.copy()
+    kernels._cholesky_solve(L, solved)
+    assert np.array_equal(solved, np.stack([_substitution(L, X[:, c]) for c in range(7)], axis=1))
+    C, x, d, F = rng.normal(size=(n, 9)), rng.normal(size=9), rng.normal(size=n), np.empty(n)
+    rows = [sum((C[r, j] * x[j] for j in range(9)), 0.0) - d[r] for r in range(n)]
+    assert kernels._newton_residual(C, x, d, F) == math.sqrt(sum((v * v for v in rows), 0.0))
+    assert np.array_equal(F, rows)
+    A[n // 2, n // 2] = -1.0
+    assert not kernels._cholesky(A, L)
