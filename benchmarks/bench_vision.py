@@ -28,6 +28,7 @@ import dataclasses
 import math
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -39,6 +40,7 @@ from structures.vision.images import MarkerStyle, render_stereo
 from structures.vision.tracking import Tracker, TrackerSettings
 
 FPS = 60.0
+ASSETS = Path(__file__).resolve().parent.parent / "assets"
 NOISES = (0.1, 0.25, 0.5, 1.0, 2.0)
 
 
@@ -155,7 +157,59 @@ def table_b(passes: int = 3) -> None:
           f"{depth_sigma(4.0, 0.5, rig.left.intrinsics.fx, rig.baseline) * 1e3:.0f} mm)")
 
 
+
+# ---------------------------------------------------------------------------------------------- (c)
+def arm_estimation(sigma: float, q: float = 1.0) -> dict[str, float]:
+    """The T2D1 arm's deployment (assets/t2d1_deploy.json, perfect state feedback: the true motion) seen at 100
+    frames/s by the rig the camera loop frames on it (the start and the objectives' targets, ~9 m up), the fast
+    measurement model, tracked open loop: the same figures as (a), after the first 0.5 s."""
+    from structures.control import Controller
+    from structures.dynamics import Dynamics
+    from structures.simulate import simulate
+    from structures.vision.feedback import CameraSettings, manoeuvre
+
+    sc = load_scenario(ASSETS / "t2d1_deploy.json")
+    traj = simulate(sc.structure, **sc.simulate_kwargs())
+    s = sc.structure
+    ctrl = Controller(Dynamics(s), sc.control_spec)
+    rig = CameraSettings().rig_for(manoeuvre(s.N, ctrl.reference_nodes, sc.duration))
+    free = ~s.pinned_mask
+    tracker = Tracker(s, rig, TrackerSettings(sigma_px=sigma, process_noise=q, gate_px=30.0))
+    rng = np.random.default_rng(0)
+    raw, est, raw_z, vel, depth = [], [], [], [], []
+    for k, t in enumerate(traj.t):
+        N, Nd = traj.N[k], traj.Nd[k]
+        e = tracker.update(float(t), *[cam.project(N)[0] + rng.normal(0.0, sigma, (s.n, 2)) for cam in rig.cameras])
+        if t < 0.5:
+            continue
+        raw.append(np.linalg.norm(e.raw - N, axis=0)[free])
+        est.append(np.linalg.norm(e.N - N, axis=0)[free])
+        vel.append(np.linalg.norm(e.Nd - Nd, axis=0)[free])
+        raw_z.append((rig.left.to_camera(e.raw)[2] - rig.left.to_camera(N)[2])[free])
+        depth.append(rig.left.to_camera(N)[2][free])
+
+    def rms(x):
+        return float(np.sqrt(np.nanmean(np.concatenate(x) ** 2)))
+
+    z = float(np.mean(np.concatenate(depth)))
+    return {"law": float(depth_sigma(z, sigma, rig.left.intrinsics.fx, rig.baseline)), "raw_z": rms(raw_z),
+            "raw": rms(raw), "est": rms(est), "vel": rms(vel), "z": z}
+
+
+def table_c() -> None:
+    print("(c) T2D1 arm deploying (x 1 -> 7 m in 3 s, up to 3.1 m/s), the loop's framed rig, 100 frames/s, open loop")
+    print(f"{'sigma px':>8} {'q':>5} {'law mm':>7} {'raw z mm':>8} {'raw mm':>7} {'filtered mm':>11} "
+          f"{'vel mm/s':>8}")
+    for sigma in (0.1, 0.5, 1.0):
+        for q in (1.0, 100.0):
+            r = arm_estimation(sigma, q)
+            print(f"{sigma:8.2f} {q:5.0f} {r['law'] * 1e3:7.2f} {r['raw_z'] * 1e3:8.2f} {r['raw'] * 1e3:7.2f} "
+                  f"{r['est'] * 1e3:11.2f} {r['vel'] * 1e3:8.1f}")
+    print(f"(free nodes' mean depth {r['z']:.2f} m)")
+
 if __name__ == "__main__":
     table_a()
     print()
     table_b()
+    print()
+    table_c()
