@@ -155,14 +155,21 @@ def trajectory_sample_bytes(n: int, alpha: int, closed_loop: bool) -> int:
     return 8 * floats
 
 
+def camera_sample_bytes(n: int) -> int:
+    """Bytes camera feedback adds to one sample, in a LiveRun's lists and again in its Trajectory: what the
+    controller saw, float64 N_estimate and Nd_estimate (3 n each), and the markers matched (n bools)."""
+    return 2 * (8 * 6 * n + n)
+
+
 def check_run_size(duration: float, dt: float, every: int, n: int, alpha: int, closed_loop: bool,
                    budget: int = MAX_RUN_BYTES, live: bool = False,
-                   hint: str = "use a larger output_dt/--output-dt or a shorter run") -> tuple[int, int]:
+                   hint: str = "use a larger output_dt/--output-dt or a shorter run",
+                   camera: bool = False) -> tuple[int, int]:
     """(steps, samples kept) of a run of ``duration`` s at step ``dt`` s keeping every ``every``-th step
     (plus t = 0), refused with a StructureError naming the figures before anything is allocated: more than
     :data:`MAX_RUN_STEPS` steps, or samples that would take more than ``budget`` bytes
     (:func:`trajectory_sample_bytes`; with ``live`` also the sample lists of a LiveRun,
-    :func:`run_sample_bytes`)."""
+    :func:`run_sample_bytes`; with ``camera`` what camera feedback records, :func:`camera_sample_bytes`)."""
     steps = duration / dt
     if not math.isfinite(steps) or steps > MAX_RUN_STEPS:
         shown = f"{steps:.3g}" if math.isfinite(steps) else "more than 1e308"
@@ -172,6 +179,7 @@ def check_run_size(duration: float, dt: float, every: int, n: int, alpha: int, c
     every = max(1, every)
     samples = nsteps // every + 1 + (nsteps % every != 0)  # t = 0, and a closed loop's final state off the grid
     each = trajectory_sample_bytes(n, alpha, closed_loop) + (run_sample_bytes(n, alpha, closed_loop) if live else 0)
+    each += camera_sample_bytes(n) if camera else 0
     if samples * each > budget:
         raise StructureError(f"duration: a {duration:g} s run at dt {dt:g} s would keep {samples:,} samples "
                              f"({format_bytes(samples * each)}); the limit is {format_bytes(budget)} "

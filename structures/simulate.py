@@ -667,7 +667,7 @@ def simulate(structure: Structure, *, duration: float, dt: float = 1e-3,
     if camera is not None and control is None:
         raise StructureError("camera: camera feedback needs a control section (the controller sees the estimate)")
     nsteps, _ = limits.check_run_size(duration, dt, out_every, s.n, s.alpha, control is not None,
-                                      live=control is not None)
+                                      live=control is not None, camera=camera is not None)
     if integrator == "rk4" and abs(out_every * dt - output_dt) > 1e-9 * output_dt:
         raise StructureError(f"output_dt: must be a multiple of dt ({dt} s) for rk4, got {output_dt}")
     W = _node_matrix(W, s.n, "external_forces")
@@ -858,7 +858,7 @@ class LiveRun:
         if horizon is not None:
             s = dyn.structure
             limits.check_run_size(horizon * self.dt, self.dt, self.keep_every, s.n, s.alpha, ctrl is not None,
-                                  budget=budget, live=True)
+                                  budget=budget, live=True, camera=observer is not None)
         self.N, self.Nd = np.array(N0, dtype=float), np.array(Nd0, dtype=float)
         self.status = "ok"
         self.steps = 0
