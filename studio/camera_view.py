@@ -23,7 +23,7 @@ import trimesh
 import viser.transforms as vtf
 
 from structures.model import Structure
-from structures.vision.cameras import Camera, Intrinsics, StereoRig
+from structures.vision.cameras import Camera, Intrinsics, StereoRig, depth_sigma
 from structures.vision.detection import detect_markers
 from structures.vision.images import MarkerStyle, render_stereo
 
@@ -31,7 +31,7 @@ from .scene import viser_rgb
 
 __all__ = ["frustum_pose", "frustum_shape", "frustum_size", "camera_views", "camera_thumbnail", "FrameError",
            "frame_error", "error_text", "estimate_radius", "CameraOverlay", "FRUSTUM", "ESTIMATE", "DETECTED",
-           "ESTIMATED", "THUMB_WIDTH", "CAMERA_NAMES"]
+           "ESTIMATED", "THUMB_WIDTH", "CAMERA_NAMES", "length_text", "depth_text"]
 
 FRUSTUM = (40, 90, 200)  # sRGB: the cameras' frusta, a steel blue
 ESTIMATE = np.array([20, 110, 255], dtype=np.uint8)  # sRGB: the estimated nodes, blue wireframe ("hollow")
@@ -137,14 +137,41 @@ def frame_error(N_true: np.ndarray, N_est: np.ndarray, seen: np.ndarray | None =
                       seen=n_seen)
 
 
+def length_text(x: float, upto: float | None = None) -> str:
+    """A length x m for people, or the span x-upto m: mm below a metre (of the larger), m above, 3 significant
+    figures ("0.0475 mm", "1.34 m", "0.699-1.49 mm"; a span of one value is that value)."""
+    unit, scale = ("mm", MM) if abs(x if upto is None else max(x, upto)) < 1.0 else ("m", 1.0)
+    text = [f"{v / scale:#.3g}".rstrip(".") for v in ((x,) if upto is None else (x, upto))]
+    return f"{'-'.join(dict.fromkeys(text))} {unit}"
+
+
+def depth_text(rig: StereoRig, N: np.ndarray, sigma_px: float) -> str:
+    """What one frame's triangulated depth is worth on ``rig`` for nodes N (3, m) m with ``sigma_px`` px of
+    noise on each detection: the stereo depth-error law sigma_z = z^2 sqrt(2) sigma_px / (f b)
+    (:func:`structures.vision.cameras.depth_sigma`; z the depth along the left camera's axis, f its focal
+    length, b the baseline) at the nearest and farthest node, e.g. "one frame's depth error (z^2 sqrt2 sigma /
+    f b): 0.699-1.49 mm at z 0.497-0.726 m (0.5 px, f 1000 px, b 0.250 m); the filter averages frames"."""
+    z = rig.left.to_camera(N)[2]
+    z = z[np.isfinite(z) & (z > 0)]
+    if not z.size:
+        return "one frame's depth error: no node in front of the cameras"
+    f, b = float(rig.left.intrinsics.fx), rig.baseline
+    near, far = float(z.min()), float(z.max())
+    lo, hi = (float(depth_sigma(v, sigma_px, f, b)) for v in (near, far))
+    return (f"one frame's depth error (z^2 sqrt2 sigma / f b): {length_text(lo, hi)} at z "
+            f"{length_text(near, far)} ({sigma_px:g} px, f {f:.0f} px, b {length_text(b)}); the filter "
+            f"averages frames")
+
+
 def error_text(err: FrameError | None, labels: tuple[str, ...] | list[str], t: float | None = None) -> str:
     """The panel's line for one frame (labels 1-based, as the design's n1..): "estimate at t = 1.20 s: error
-    rms 0.41 mm, max 1.20 mm (n3) · 8 of 9 markers seen"; why there is none when ``err`` is None."""
+    rms 0.410 mm, max 1.20 mm (n3) · 8 of 9 markers seen" (3 significant figures: a tens-of-um error reads
+    "0.0475 mm", as ``tensegrity simulate`` prints it); why there is none when ``err`` is None."""
     if err is None:
         return "estimate: none at this frame (run with camera feedback to see it)"
     when = "" if t is None else f" at t = {t:.2f} s"
     seen = "" if err.seen is None else f" · {err.seen} of {err.n} markers seen"
-    return (f"estimate{when}: error rms {err.rms / MM:.2f} mm, max {err.max / MM:.2f} mm "
+    return (f"estimate{when}: error rms {length_text(err.rms)}, max {length_text(err.max)} "
             f"({labels[err.worst]}){seen}")
 
 

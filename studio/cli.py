@@ -1563,6 +1563,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     print(f"{out}: {cal.views_used} of {cal.views_used + cal.views_skipped} views used; RMS left {cal.rms_left:.3f} "
           f"px, right {cal.rms_right:.3f} px, stereo {cal.rms_stereo:.3f} px; baseline {1e3 * cal.rig.baseline:.2f} "
           f"mm; world {cal.world}")
+    if cal.world != "board":  # what the file is good for, said now rather than by the loop's refusal later
+        _warn(f"{out}: the rig is in the left camera's frame; camera feedback and tensegrity track need it "
+              f"registered to the world: add --floor NAME (a pair of the board lying on the floor)")
     return 0
 
 

@@ -92,6 +92,24 @@ def test_the_fields_write_the_section_in_its_units(server, triplex, tmp_path):
     assert len(triplex.history) == 7  # one undoable step per change
 
 
+def test_the_folder_states_the_depth_error_law_of_the_rig_and_follows_its_height(server, triplex):
+    """The rig framed on the triplex height scenario: one frame's depth error by the law at its nodes' depths;
+    raised 1 m higher, the figure grows as z^2 (about 5x at z 1.5 m against 0.7 m)."""
+    from structures.vision.cameras import depth_sigma
+
+    p = _panel(server, triplex)
+    p.feedback.value = True
+    rig, frame = panel._rig(p, triplex)
+    z = rig.left.to_camera(frame)[2]
+    far = depth_sigma(z.max(), 0.5, 1000.0, 0.25)
+    shown = (lambda text: panel.md_text(text) in p.depth.content)  # the folder's markdown escapes the text
+    assert shown("one frame's depth error") and shown(f"{far * 1e3:#.3g} mm at z")
+    p.height.value = float(p.height.value) + 1.0
+    rig, frame = panel._rig(p, triplex)
+    far_high = depth_sigma(rig.left.to_camera(frame)[2].max(), 0.5, 1000.0, 0.25)
+    assert far_high > 3 * far and shown(f"{far_high * 1e3:#.3g} mm at z")
+
+
 def test_a_value_the_section_refuses_is_named_and_changes_nothing(server, triplex):
     p = _panel(server, triplex)
     p.feedback.value = True
@@ -162,11 +180,42 @@ def test_the_estimate_is_drawn_beside_the_truth_with_the_frames_error(server, tr
     panel._refresh(p, triplex)
     d = np.sqrt(((E - T) ** 2).sum(axis=0))[3:]  # the free nodes n4-n6
     worst = 3 + int(np.argmax(d))
-    want = (f"estimate at t = {live.t[k]:.2f} s: error rms {math.sqrt(np.mean(d ** 2)) * 1e3:.2f} mm, max "
-            f"{d.max() * 1e3:.2f} mm (n{worst + 1}) · {int(np.sum(live.seen[k]))} of 6 markers seen")
+    want = (f"estimate at t = {live.t[k]:.2f} s: error rms {math.sqrt(np.mean(d ** 2)) * 1e3:#.3g} mm, max "
+            f"{d.max() * 1e3:#.3g} mm (n{worst + 1}) · {int(np.sum(live.seen[k]))} of 6 markers seen")
     assert p.error.content == panel.md_text(want)
     triplex.stop()  # at rest: no estimate drawn
     assert not p.overlay.estimate.visible
+
+
+def test_a_lost_camera_loop_is_said_in_words_once_and_a_good_run_says_nothing(server, tmp_path):
+    """A camera too slow and too late for the triplex (10 Hz, 300 ms, 20 px): the run diverges at 1.10 s. The
+    folder says the camera loop was lost, with the estimate's error at the end, and notifies once; a run with
+    the default camera does neither."""
+    sc = formats.load_any(ASSET)
+    camera = CameraSettings(rate_hz=10.0, latency_s=0.3, noise_px=20.0, images=False, process_noise=100.0)
+    sess = recording_session(server, tmp_path, sc.structure, sc.control,
+                             run_settings_of(sc) | {"duration": 2.0, "camera": camera})
+    try:
+        p = _panel(server, sess)
+        assert sess.start()
+        wait_until(lambda: not sess.computing, what="the run to end")
+        assert sess.live.status.startswith("diverged")
+        panel._refresh(p, sess)
+        panel._refresh(p, sess)  # the refresher runs 5 times a second: one notification a run
+        lost = [m for m in sess.messages if m[0] == "camera loop lost"]
+        assert len(lost) == 1 and lost[0][2]
+        assert lost[0][1].startswith("camera loop lost: the run diverged at t = 1.10 s while the controller acted on "
+                                     "an estimate ") and "markers seen" in lost[0][1]
+        assert panel.md_text("camera loop lost: the run diverged at t = 1.10 s") in p.error.content
+        sess.set_run_fields({"camera": CameraSettings(images=False)}, "camera feedback")  # a camera that keeps it
+        assert sess.start()
+        wait_until(lambda: not sess.computing, what="the second run to end")
+        assert sess.live.status == "ok"
+        panel._refresh(p, sess)
+        assert panel.md_text("camera loop lost") not in p.error.content
+        assert [m for m in sess.messages if m[0] == "camera loop lost"] == lost  # no new notification
+    finally:
+        sess.close()
 
 
 def test_the_frusta_are_the_runs_cameras(server, triplex):

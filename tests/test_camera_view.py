@@ -110,3 +110,25 @@ def test_the_frames_error_counts_the_free_nodes_and_names_the_worst():
     assert line == "estimate at t = 1.20 s: error rms 2.89 mm, max 4.00 mm (n4) · 3 of 4 markers seen"
     assert cv.frame_error(T, np.full((3, 4), np.nan)) is None
     assert "none" in cv.error_text(None, ())
+
+
+def test_a_sub_millimetre_frame_error_keeps_three_significant_figures():
+    """The testbed's errors are tens of um: 47.5 and 41.2 um must not both read "0.04 mm"."""
+    line = cv.error_text(cv.FrameError(rms=4.12e-5, max=4.75e-5, worst=4, n=6, seen=6), ("n1", "n2", "n3", "n4",
+                                                                                            "n5", "n6"), t=5.0)
+    assert line == "estimate at t = 5.00 s: error rms 0.0412 mm, max 0.0475 mm (n5) · 6 of 6 markers seen"
+
+
+def test_the_depth_error_law_is_stated_for_the_rig_at_the_nearest_and_farthest_node():
+    """By hand: sigma_z = z^2 sqrt(2) sigma / (f b); 0.497 m: 0.497^2 * 1.41421 * 0.5 / (1000 * 0.25) = 0.699 mm,
+    0.726 m: 1.49 mm (the triplex under its framed rig); 8 m up, as the arm's deployment frames it: 181 mm."""
+    from structures.vision.cameras import rig_above
+
+    rig = rig_above((0.0, 0.0, 0.2288), 0.497)  # cameras at z 0.7258 m
+    N = np.array([[0.1, 0.0, 0.0], [0.0, 0.05, 0.2288]]).T  # a bottom node and a top one
+    assert cv.depth_text(rig, N, 0.5) == ("one frame's depth error (z^2 sqrt2 sigma / f b): 0.699-1.49 mm at z "
+                                          "497-726 mm (0.5 px, f 1000 px, b 250 mm); the filter averages frames")
+    high = cv.depth_text(rig_above((0.0, 0.0, 0.0), 8.0), np.zeros((3, 1)), 0.5)
+    assert "181 mm at z 8.00 m" in high
+    assert cv.length_text(1.33725) == "1.34 m" and cv.length_text(4e-3) == "4.00 mm"
+

@@ -62,6 +62,9 @@ def test_without_a_floor_view_the_rig_is_in_the_left_cameras_frame(simulated, ca
                             "--out", tmp_path / "lab.json", "--quiet")
     assert code == 0, err
     assert "11 of 11 views used" in stdout and "world left-camera" in stdout  # floor.png is one more board view
+    assert err.strip() == (f"tensegrity: warning: {tmp_path / 'lab.json'}: the rig is in the left camera's frame; "
+                           "camera feedback and tensegrity track need it registered to the world: add --floor NAME "
+                           "(a pair of the board lying on the floor)")  # said now, not by the loop's refusal later
     cal = load_calibration(tmp_path / "lab.json")
     assert np.array_equal(cal.rig.left.R, np.eye(3)) and abs(cal.rig.baseline - 0.25) < 1e-3
 

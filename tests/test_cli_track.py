@@ -93,6 +93,24 @@ def test_track_refuses_what_it_cannot_use_in_one_line(filmed, capsys, tmp_path):
     assert not (tmp_path / "o").exists()  # nothing written by a refused track
 
 
+def test_track_refuses_videos_in_which_no_marker_is_ever_matched(filmed, capsys, tmp_path):
+    """A calibration of another rig (calibrate --simulate's, 1 m above the origin), or LEFT given twice: not a
+    marker matched in a frame, so the 'tracks' would be the start held; refused, nothing written."""
+    from structures.vision.cameras import rig_above
+
+    vid = filmed / "vid"
+    save_calibration(Calibration(rig_above((0.0, 0.0, 0.0), 1.0), 0, 0, 0, 0, 0, DEFAULT_BOARD, "board"),
+                     tmp_path / "other.json")
+    tail = ["--structure", filmed / "s.json", "--out", tmp_path / "o", "--quiet"]
+    code, _, err = run(capsys, "track", vid / "left.mp4", vid / "right.mp4", "--calibration", tmp_path / "other.json",
+                       *tail)
+    assert_user_error(code, err, "no marker matched in any of the 31 frame pairs", "--calibration")
+    code, _, err = run(capsys, "track", vid / "left.mp4", vid / "left.mp4", "--calibration", vid / "rig_true.json",
+                       *tail)
+    assert_user_error(code, err, "no marker matched in any of the 31 frame pairs of left.mp4 and left.mp4")
+    assert not (tmp_path / "o").exists()
+
+
 def test_camera_videos_refuses_a_folder_that_is_a_file(filmed, capsys, tmp_path):
     (tmp_path / "taken").write_text("x")
     code, _, err = run(capsys, "simulate", filmed / "s.json", "--out", tmp_path / "run", "--camera-videos",

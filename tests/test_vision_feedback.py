@@ -151,6 +151,25 @@ def test_a_calibration_in_the_left_cameras_frame_is_refused_for_the_loop(tmp_pat
         simulate(sc.structure, **sc.simulate_kwargs())  # ... but not in the structure's world
 
 
+def test_a_calibration_of_another_rig_than_the_simulated_one_is_refused(tmp_path):
+    """calibrate --simulate's rig (1 m above the origin) against the rig framed on the triplex (about 0.5 m
+    above its top): every marker would fall outside the gate and the loop would run blind, saying ok."""
+    from structures.vision.calibration import DEFAULT_BOARD, Calibration, save_calibration
+    from structures.vision.cameras import rig_above
+
+    save_calibration(Calibration(rig_above((0.0, 0.0, 0.0), 1.0), 0.1, 0.1, 0.1, 18, 0, DEFAULT_BOARD, "board"),
+                     tmp_path / "cal.json")
+    framed = scenario_from_dict(_triplex(duration=0.1, camera={"images": False, "calibration": "cal.json"}),
+                                tmp_path)
+    with pytest.raises(StructureError, match=r"camera.calibration: not of the simulated rig .* set camera.rig"):
+        simulate(framed.structure, **framed.simulate_kwargs())
+    placed = scenario_from_dict(_triplex(duration=0.1, camera={"images": False, "calibration": "cal.json",
+                                                               "rig": {"height": 1.0, "target": [0, 0, 0]}}),
+                                tmp_path)
+    traj = simulate(placed.structure, **placed.simulate_kwargs())  # the rig that was calibrated: it sees
+    assert traj.extra["frame_seen"][-1].sum() >= 4
+
+
 # ---------------------------------------------------------------------------------------------- the schedule
 def _hand_fed(sc, latency: float, rate: float, t: float, traj: Trajectory) -> np.ndarray:
     """What the controller must see at t: a fresh estimator fed, in order, the exact projections of the true

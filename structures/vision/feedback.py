@@ -287,9 +287,11 @@ def _load_calibration(path: Path, where: str = "camera.calibration") -> Any:
         raise StructureError(f"{where}: {exc}") from None
 
 
-def _calibrated_rig(calibration: Any, rig: StereoRig) -> StereoRig:
+def _calibrated_rig(calibration: Any, rig: StereoRig, points: np.ndarray, gate_px: float) -> StereoRig:
     """The calibration's rig, when it can stand in for the simulated ``rig``: in the structure's world (a
-    board on the floor registered it, world "board") and of the same image size; else a StructureError."""
+    board on the floor registered it, world "board"), of the same image size, and of the same cameras: points
+    (3, m) m (the manoeuvre framed) projected by both rigs within ``gate_px`` px of each other (else every
+    marker would fall outside the association gate and the loop would run blind); else a StructureError."""
     if calibration.world != "board":
         raise StructureError(f"camera.calibration: its world is the {calibration.world!r} frame; the controller "
                              f"needs the estimate in the structure's world: register the rig with a board on "
@@ -298,7 +300,22 @@ def _calibrated_rig(calibration: Any, rig: StereoRig) -> StereoRig:
     if tuple(calibration.image_size) != size:
         raise StructureError(f"camera.calibration: calibrated for {calibration.image_size[0]} x "
                              f"{calibration.image_size[1]} px images, the rig's are {size[0]} x {size[1]} px")
+    apart = _rig_disagreement(calibration.rig, rig, points)
+    if not apart <= gate_px:
+        centre = ", ".join(f"{v:.3g}" for v in rig.left.center)
+        raise StructureError(f"camera.calibration: not of the simulated rig (left camera at {centre} m): the "
+                             f"structure's nodes project {apart:.0f} px from where its cameras see them (gate "
+                             f"{gate_px:g} px); set camera.rig to the rig calibrated (calibrate --simulate's: "
+                             f'{{"height": 1, "target": [0, 0, 0]}})')
     return calibration.rig
+
+
+def _rig_disagreement(a: StereoRig, b: StereoRig, points: np.ndarray) -> float:
+    """The largest distance between the pixels of points (3, m) m in rig a's and rig b's images (left with
+    left, right with right), px; inf where a camera of either does not have a point in front of it."""
+    gap = np.concatenate([np.linalg.norm(ca.project(points)[0] - cb.project(points)[0], axis=1)
+                          for ca, cb in zip(a.cameras, b.cameras)])
+    return float(np.inf) if np.isnan(gap).any() else float(gap.max(initial=0.0))
 
 
 # ---------------------------------------------------------------------------------------------- the loop
@@ -344,12 +361,13 @@ class CameraObserver:
 
         self.structure, self.settings, self.dt = structure, settings, float(dt)
         #: the true rig: framed on ``frame`` (3, m) m — the manoeuvre (:func:`manoeuvre`) — else on N0
-        self.rig = settings.rig_for(np.asarray(N0 if frame is None else frame, float))
+        framed = np.asarray(N0 if frame is None else frame, float)
+        self.rig = settings.rig_for(framed)
         #: whether the estimator holds the plane z = 0 (:func:`stays_planar`)
         self.planar = bool(planar)
         #: the rig the estimator triangulates with: the lab's calibration, else the true one
         self.estimator_rig = self.rig if settings.calibration_file is None else \
-            _calibrated_rig(_load_calibration(settings.calibration_file), self.rig)
+            _calibrated_rig(_load_calibration(settings.calibration_file), self.rig, framed, settings.gate_px)
         self.tracker = Tracker(structure, self.estimator_rig, _tracker_settings(settings, self.planar))
         self.tracker.reset(np.array(N0, float), 0.0, np.array(Nd0, float))  # a lab knows where it starts
         self.rng = np.random.default_rng(settings.seed)

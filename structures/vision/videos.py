@@ -260,6 +260,10 @@ def track_videos(left: str | os.PathLike, right: str | os.PathLike, calibration:
         cr.close()
     if not times:
         raise StructureError(f"LEFT {lpath}: holds no frames")
+    if not np.any(seen):  # the tracks would be the start held, not a measurement
+        raise StructureError(f"no marker matched in any of the {len(times)} frame pairs of {lpath.name} and "
+                             f"{rpath.name}: is --calibration the rig that filmed them (LEFT its left camera), "
+                             f"and --structure where the structure stood at the first frame?")
     t = np.array(times) - times[0]
     N, Nd = np.array(Ns), np.array(Nds)
     dyn = Dynamics(structure)

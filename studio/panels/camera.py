@@ -4,15 +4,16 @@ the nodes the controller sees instead of the exact state.
 - "camera feedback": the scenario's ``camera`` section (:class:`structures.vision.feedback.CameraSettings`)
   on or off, written through the session as one undoable step, exactly as a file holds it (what the studio
   saves, ``tensegrity simulate`` runs the same); the rig's settings: frame rate (Hz), latency (ms), pixel
-  noise (px), baseline and height above the design (m). While feedback is off the fields still place the
-  cameras drawn and the images shown (a draft the box then writes).
+  noise (px), baseline and height above the design (m), with what one frame's depth is worth on that rig
+  (the stereo depth-error law at the nearest and farthest node). While feedback is off the fields still place
+  the cameras drawn and the images shown (a draft the box then writes).
 - The cameras as frusta in the scene (:class:`studio.camera_view.CameraOverlay`), and "show camera images":
   what each camera sees of the frame shown (the TRUE state, rendered by :mod:`structures.vision.images`)
   with the markers :mod:`structures.vision.detection` finds there circled, redrawn from the refresher (a few
   times a second, never from the simulation or playback threads) when the frame changes.
 - The run's estimate (its ``N_estimate``, what the controller saw) as hollow blue spheres around the true
   nodes during playback, and the frame's estimation error as a line ("estimate at t = 1.20 s: error rms
-  0.41 mm, max 1.20 mm (n3) · 9 of 9 markers seen").
+  0.410 mm, max 1.20 mm (n3) · 9 of 9 markers seen").
 
 Every label a person reads is 1-based (n1..); the section's fields are SI (s, m, px) as the file holds them.
 """
@@ -135,6 +136,7 @@ class CameraPanel:
     render: viser.GuiCheckboxHandle
     baseline: viser.GuiNumberHandle
     height: viser.GuiNumberHandle
+    depth: viser.GuiMarkdownHandle
     show_cameras: viser.GuiCheckboxHandle
     show_images: viser.GuiCheckboxHandle
     images: tuple[viser.GuiImageHandle, viser.GuiImageHandle]
@@ -150,6 +152,7 @@ class CameraPanel:
     frame: np.ndarray | None = None  # (3, m) m: what a framed rig frames (framed_points)
     image_key: tuple[Any, ...] | None = None  # what the images shown were rendered from
     renders: int = 0  # how many times the images were rendered (tests read it)
+    lost_for: Any = None  # the run whose lost camera loop was notified (once a run)
     lock: threading.RLock = dataclasses.field(default_factory=threading.RLock)
 
 
@@ -186,6 +189,7 @@ def _make_controls(gui, overlay: CameraOverlay) -> CameraPanel:
                                     hint="between the two lenses"),
             height=gui.add_number("height above the design (m)", 1.0, min=1e-3, step=0.1,
                                   hint="the cameras above the design's highest node at the start"),
+            depth=gui.add_markdown(""),  # the depth-error law's figure for this rig (camera_view.depth_text)
             show_cameras=gui.add_checkbox("show cameras without feedback", False,
                                           hint="the two frusta in the scene (always drawn while feedback is on, "
                                                "and while the images are shown)"),
@@ -295,6 +299,7 @@ def _follow(panel: CameraPanel, session) -> None:
             panel.render.value = settings.images
         finally:
             panel.following = False
+        panel.depth.content = md_text(camera_view.depth_text(rig, N0, settings.noise_px))
         shown = on or bool(panel.show_cameras.value) or bool(panel.show_images.value)
         panel.overlay.show_rig(rig if shown else None, camera_view.frustum_size(rig, N0))
         for image in panel.images:
@@ -337,10 +342,34 @@ def estimate_line(session, s: Structure, N: np.ndarray, k: int, live: Any) -> st
     return camera_view.error_text(None, s.labels)
 
 
+def lost_text(s: Structure, live: Any) -> str | None:
+    """Why a run with camera feedback ended early, in words ("camera loop lost: the run diverged at t = 0.73 s
+    while the controller acted on an estimate 2.47 m off (n16), 0 of 29 markers seen ..."), from its last
+    sample; None for a run without camera feedback or one that did not diverge."""
+    if live is None or getattr(live, "observer", None) is None or live.dyn.structure is not s or \
+            not str(live.status).startswith("diverged"):
+        return None
+    k = min(len(live.t), len(live.N_samples), len(live.N_estimate), len(live.seen)) - 1
+    err = None if k < 0 else camera_view.frame_error(live.N_samples[k], live.N_estimate[k], live.seen[k],
+                                                     free=~np.asarray(s.pinned_mask))
+    if err is None:
+        return None
+    return (f"camera loop lost: the run diverged at t = {float(live.t[k]):.2f} s while the controller acted on "
+            f"an estimate {camera_view.length_text(err.max)} off ({s.labels[err.worst]}), {err.seen} of {err.n} "
+            f"markers seen: the camera's error (one frame's depth error above; the filter's lag on a fast "
+            f"manoeuvre) is more than this controller tolerates")
+
+
 def _refresh(panel: CameraPanel, session) -> None:
-    """Read-outs: the frame's estimation error, and the camera images when shown and the frame changed."""
+    """Read-outs: the frame's estimation error (and, once, a notification when the camera loop was lost), and
+    the camera images when shown and the frame changed."""
     s, N, k, live = _shown_frame(session)
-    panel.error.content = md_text(estimate_line(session, s, N, k, live))
+    lost = lost_text(s, live)
+    line = md_text(estimate_line(session, s, N, k, live))
+    panel.error.content = line if lost is None else f"{line}\n\n{md_text(lost)}"  # two inert paragraphs
+    if lost is not None and panel.lost_for is not live:
+        panel.lost_for = live
+        session.notify("camera loop lost", lost, True)
     if panel.show_images.value:
         _refresh_images(panel, session, s, N, k, live)
 

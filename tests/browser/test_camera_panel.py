@@ -104,6 +104,15 @@ def test_camera_feedback_writes_the_section_draws_the_cameras_and_undo_removes_b
     path.write_text(json.dumps(session.scenario_dict()))
     assert formats.load_any(path).camera == session.run_settings["camera"]  # what tensegrity simulate reads
     wait_until(lambda: all(tab.mounted(f) for f in FRUSTA), what="the two frusta in the page's scene")
+    # the rig's depth-error law read in the folder, at the depth of the farthest node framed (by hand from the rig)
+    from structures.vision.cameras import depth_sigma
+    from studio.panels.camera import framed_points
+
+    framed = framed_points(session.structure, session.run_settings, session.control)
+    far = depth_sigma(_rig_now(tab).left.to_camera(framed)[2].max(), 0.5, 1000.0, 0.25)
+    depth = tab.page.get_by_text("one frame's depth error", exact=False)
+    wait_until(lambda: depth.count() > 0 and f"{far * 1e3:#.3g} mm at z" in depth.first.inner_text(),
+               what="the depth-error law's figure in the folder")
     # the frusta stand at the cameras above the triplex, looking down: the page maps each frustum's origin and
     # its +z (the camera's forward) to the design's frame at the camera's centre and 1 m straight below it
     for name, cam in zip(FRUSTA, _rig_now(tab).cameras):
