@@ -129,7 +129,7 @@ def test_feedback_without_objectives_is_refused(server, tmp_path):
         p.feedback.value = True
         assert "camera" not in sess.run_settings and not p.feedback.value
         title, body, error = sess.messages[-1]
-        assert error and "add an objective first" in body
+        assert error and "add an objective first" in body and "assets/triplex_height.json" in body
     finally:
         sess.close()
 

@@ -243,7 +243,8 @@ def _write(panel: CameraPanel, session, on: bool) -> None:
         try:
             if not has_objectives:
                 raise StructureError("camera feedback acts through the controller: add an objective first (a run "
-                                     "without one is a free response)")
+                                     "without one is a free response), or load a scenario that has one — the "
+                                     "triplex's: assets/triplex_height.json, assets/triplex_twist.json")
             settings = edited_settings(current or panel.draft, _values(panel), N0)
         except StructureError as exc:
             session.notify("camera feedback: refused", str(exc), True)
