@@ -363,7 +363,7 @@ def test_the_form_follows_the_kind_and_the_selection_survives_an_edit(open_tab):
     o = session.control["objectives"][1]
     assert (o["kind"], o["nodes"], o["target"]) == ("velocity", [24], [[0.0, 0.0]]) and "theta" not in o
     entry = "2: velocity xy of n25 (minjerk)"
-    assert _text(tab, "objective") == entry
+    wait_until(lambda: _text(tab, "objective") == entry, what="the new objective selected in the list")
     N = session.structure.N
     assert session.move_node(2, N[:, 2] + np.array([0.0, 0.01, 0.0]))  # n3, no node of the objectives
     wait_until(lambda: session.structure.N[1, 2] == N[1, 2] + 0.01, what="the edit")
