@@ -326,6 +326,23 @@ def _measure(N: np.ndarray, model: MemberPairs, threshold: float,
     return best_pair, best_val, hit_pair[:count], hit_val[:count]
 
 
+def _measure_frames(Ns: np.ndarray, model: MemberPairs, threshold: float,
+                    room: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_measure` of every frame of Ns ((T, 3, n), m) in one kernel call: best pair (T, 2) and least
+    clearance (T,) per frame, m, and the hits of all frames: frame (h,), pair (h, 2), (s, t, clearance)
+    (h, 3). ``room``: hits to make room for (default :func:`_measure`'s for one frame: a second call only when
+    more pairs than that are close over the whole run)."""
+    T = len(Ns)
+    room = room or max(_HIT_ROOM, model.count)
+    best_pair, best_val = np.empty((T, 2), np.int64), np.empty((T, 3))
+    hit_frame, hit_pair, hit_val = np.empty(room, np.int64), np.empty((room, 2), np.int64), np.empty((room, 3))
+    count = kernels.member_clearance_frames(Ns, model.ends, model.radius, model.exempt, threshold, best_pair,
+                                            best_val, hit_frame, hit_pair, hit_val)
+    if count > room:
+        return _measure_frames(Ns, model, threshold, room=count)
+    return best_pair, best_val[:, 2].copy(), hit_frame[:count], hit_pair[:count], hit_val[:count]
+
+
 # ---------------------------------------------------------------------------------------------- a run
 @dataclasses.dataclass(frozen=True)
 class RunClearance:
@@ -397,14 +414,8 @@ def run_clearance(structure: Structure, N_samples: Any, t: Any = None, threshold
     times = np.arange(T, dtype=float) if t is None else _f64(np.reshape(t, (-1, 1)), (1,), "t")[:, 0]
     if len(times) != T:
         raise StructureError(f"t: {len(times)} times for {T} frames")
-    minimum, pair = np.full(T, np.inf), np.full((T, 2), -1, np.int64)
-    frames, close_pairs, close_c = [], [], []
-    for f in range(T):
-        bp, bv, hp, hv = _measure(Ns[f], model, th)
-        minimum[f], pair[f] = bv[2], bp
-        frames.append(np.full(len(hp), f, np.int64))
-        close_pairs.append(hp.copy())  # copies: views would keep each frame's whole hit buffer alive
-        close_c.append(hv[:, 2].copy())
+    pair, minimum, hit_frame, hit_pair, hit_val = _measure_frames(Ns, model, th)
+    frames, close_pairs, close_c = [hit_frame], [hit_pair], [hit_val[:, 2]]
     if ground is not None:
         gc, _ = _ground(Ns, model, _finite(ground, "ground"))  # (T, m)
         if gc.shape[1]:

@@ -12,8 +12,8 @@ tests/test_fastloop.py holds the T-bar and D-bar runs to 1e-12 at every sample (
 arm deployment to 1e-12 of each field's scale for 2 s and 1e-11 over its 5 s (4e-12: the Python path
 against itself, its products reordered, differs by 8e-12 — benchmarks/README.md).
 
-Speed (benchmarks/bench_fastloop.py): the arm's 5 s run 68-70x real time end to end, 92x for the loop alone
-(77 us a step: RK4 with projection 46 us, controller 31 us); a batch records its samples at once
+Speed (benchmarks/bench_fastloop.py): the arm's 5 s run 71-73x real time end to end, 92-98x for the loop
+alone (77 us a step: RK4 with projection 46 us, controller 31 us); a batch records its samples at once
 (:meth:`FastLoop.reference_nodes`). The kernels' linear algebra is reorganised for speed without changing a
 bit (blocked Cholesky and residual rows, contiguous F M^-1 and bar-force updates, the projection stopping at
 a fixed point): the RK4 kernel is the Python path's too, and the arm's hand-back steps (Newton runs out of

@@ -1,8 +1,8 @@
 """Every compiled kernel of the package, in this one module: the string law (App. A), the accelerations
 (Eqs. 2.37-2.41, merged nodes), the constraint projection, the RK4 loop, member clearance (segment
-distance and the sort-and-sweep of ``structures.collisions``; not part of a run, so not warmed up) and the
-closed loop in batches (``structures.fastloop``: the controller's affine map, error dynamics and Eq. 3.28 by
-semismooth Newton, between RK4 steps of the RK4 loop above).
+distance and the sort-and-sweep of ``structures.collisions``, one shape or every frame of a run in one call)
+and the closed loop in batches (``structures.fastloop``: the controller's affine map, error dynamics and
+Eq. 3.28 by semismooth Newton, between RK4 steps of the RK4 loop above).
 
 Why one module: with ``cache=True`` numba keeps each kernel's machine code on disk and discards it only when
 the source file of THAT kernel changes; a kernel that calls a kernel of another module keeps the callee's old
@@ -630,33 +630,51 @@ def _line_gap(N, ends, i, j):
 
 
 @nb.njit(**_JIT)
-def member_clearance(N, ends, radius, exempt, threshold, best_pair, best_val, hit_pair, hit_val):
-    """Clearance of every pair of members that share no node, by sort-and-sweep on their axis-aligned boxes
-    (each inflated by its radius) along x: a pair is measured exactly only when its boxes are closer than
-    max(threshold, the least clearance found so far) on all three axes (the box gap is a lower bound of the
-    clearance), so the cost grows about linearly with the member count for a spread-out structure.
-
-    N (3, n) m; ends (m, 2) int64 node indices; radius (m,) m; exempt (e,) int64 sorted keys i * m + j (i < j)
-    of pairs not to measure (the design's own crossings); threshold m. Writes the least clearance's
-    pair (i < j) into best_pair (2,) (-1, -1 when no pair exists) and (s, t, clearance) into best_val (3,);
-    every pair with clearance < threshold into hit_pair (cap, 2), hit_val (cap, 3) as far as they hold.
-    Returns how many pairs are below the threshold (more than cap: call again with room for them)."""
+def _member_boxes(N, ends, radius, lo, hi, order, rank):
+    """The members' axis-aligned boxes, each inflated by its radius, into lo, hi (m, 3), m; ``order`` (m,) the
+    members by lo x (the sweep's order), rank (m,) each member's place in it."""
     m = ends.shape[0]
-    lo = np.empty((m, 3))
-    hi = np.empty((m, 3))
     for i in range(m):
         for d in range(3):
             x0 = N[d, ends[i, 0]]
             x1 = N[d, ends[i, 1]]
             lo[i, d] = min(x0, x1) - radius[i]
             hi[i, d] = max(x0, x1) + radius[i]
-    order = np.argsort(lo[:, 0])
+    sorted_x = np.argsort(lo[:, 0])
+    for oi in range(m):  # written out: slice assignment compiles its broadcasting checks (module doc)
+        order[oi] = sorted_x[oi]
+        rank[sorted_x[oi]] = oi
+
+
+@nb.njit(**_JIT)
+def _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, seed, best_pair, best_val, hit_pair, hit_val,
+           offset):
+    """The sort-and-sweep of :func:`member_clearance` on boxes from :func:`_member_boxes`, hits written from
+    row ``offset`` of hit_pair, hit_val (as far as they hold); returns this shape's hit count.
+
+    seed (2,): a pair (i < j; -1, -1 for none) whose clearance bounds the sweep from the start (the previous
+    frame's least, :func:`member_clearance_frames`). The answer is the seedless one bit for bit: the least
+    clearance, on a tie the pair first in sweep order (what a sweep without seed keeps, its update being
+    strict), each pair measured in the same orientation (the member first in sweep order first); boxes are
+    pruned only when strictly farther than the bound, so a pair tying with the seed is still measured. The
+    hits (clearance < threshold <= the bound) are measured either way, in sweep order."""
+    m = ends.shape[0]
     best = np.inf
     best_pair[0] = -1
     best_pair[1] = -1
     best_val[0] = 0.0
     best_val[1] = 0.0
     best_val[2] = np.inf
+    at_i, at_j = -1, -1  # the sweep position (ranks) of the best pair; -1: none before every pair
+    if seed[0] >= 0:
+        i, j = (seed[0], seed[1]) if rank[seed[0]] < rank[seed[1]] else (seed[1], seed[0])
+        s, t, c = _member_pair_clearance(N, ends, radius, i, j)
+        if i > j:
+            s, t = t, s
+        best = c
+        best_pair[0], best_pair[1] = seed[0], seed[1]
+        best_val[0], best_val[1], best_val[2] = s, t, c
+        at_i, at_j = rank[i], rank[j]
     count = 0
     cap = hit_pair.shape[0]
     for oi in range(m):
@@ -664,15 +682,15 @@ def member_clearance(N, ends, radius, exempt, threshold, best_pair, best_val, hi
         for oj in range(oi + 1, m):
             j = order[oj]
             reach = max(threshold, best)
-            if lo[j, 0] - hi[i, 0] >= reach:
+            if lo[j, 0] - hi[i, 0] > reach:
                 break  # sorted by lo x: every later box is at least as far along x
             if (ends[i, 0] == ends[j, 0] or ends[i, 0] == ends[j, 1] or ends[i, 1] == ends[j, 0]
                     or ends[i, 1] == ends[j, 1]):
                 continue  # members sharing a node touch by construction
-            if (lo[j, 1] - hi[i, 1] >= reach or lo[i, 1] - hi[j, 1] >= reach or lo[j, 2] - hi[i, 2] >= reach
-                    or lo[i, 2] - hi[j, 2] >= reach):
+            if (lo[j, 1] - hi[i, 1] > reach or lo[i, 1] - hi[j, 1] > reach or lo[j, 2] - hi[i, 2] > reach
+                    or lo[i, 2] - hi[j, 2] > reach):
                 continue
-            if _line_gap(N, ends, i, j) - radius[i] - radius[j] >= reach:
+            if _line_gap(N, ends, i, j) - radius[i] - radius[j] > reach:
                 continue  # the lines that carry them are that far apart already
             i2, j2 = (j, i) if i > j else (i, j)
             if len(exempt):
@@ -684,20 +702,69 @@ def member_clearance(N, ends, radius, exempt, threshold, best_pair, best_val, hi
             if i > j:
                 s, t = t, s
             if c < threshold:
-                if count < cap:
-                    hit_pair[count, 0] = i2
-                    hit_pair[count, 1] = j2
-                    hit_val[count, 0] = s
-                    hit_val[count, 1] = t
-                    hit_val[count, 2] = c
+                if offset + count < cap:
+                    hit_pair[offset + count, 0] = i2
+                    hit_pair[offset + count, 1] = j2
+                    hit_val[offset + count, 0] = s
+                    hit_val[offset + count, 1] = t
+                    hit_val[offset + count, 2] = c
                 count += 1
-            if c < best:
+            if c < best or (c == best and (oi < at_i or (oi == at_i and oj < at_j))):
                 best = c
                 best_pair[0] = i2
                 best_pair[1] = j2
                 best_val[0] = s
                 best_val[1] = t
                 best_val[2] = c
+                at_i, at_j = oi, oj
+    return count
+
+
+@nb.njit(**_JIT)
+def member_clearance(N, ends, radius, exempt, threshold, best_pair, best_val, hit_pair, hit_val):
+    """Clearance of every pair of members that share no node, by sort-and-sweep on their axis-aligned boxes
+    (each inflated by its radius) along x: a pair is measured exactly only when its boxes are not farther
+    apart than max(threshold, the least clearance found so far) on all three axes (the box gap is a lower
+    bound of the clearance), so the cost grows about linearly with the member count for a spread-out
+    structure.
+
+    N (3, n) m; ends (m, 2) int64 node indices; radius (m,) m; exempt (e,) int64 sorted keys i * m + j (i < j)
+    of pairs not to measure (the design's own crossings); threshold m. Writes the least clearance's
+    pair (i < j) into best_pair (2,) (-1, -1 when no pair exists) and (s, t, clearance) into best_val (3,);
+    every pair with clearance < threshold into hit_pair (cap, 2), hit_val (cap, 3) as far as they hold.
+    Returns how many pairs are below the threshold (more than cap: call again with room for them)."""
+    m = ends.shape[0]
+    lo, hi = np.empty((m, 3)), np.empty((m, 3))
+    order, rank = np.empty(m, np.int64), np.empty(m, np.int64)
+    _member_boxes(N, ends, radius, lo, hi, order, rank)
+    no_seed = np.full(2, -1, np.int64)
+    return _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, no_seed, best_pair, best_val,
+                  hit_pair, hit_val, np.int64(0))  # a typed 0, not a literal: one _sweep compiled
+
+
+@nb.njit(**_JIT)
+def member_clearance_frames(Ns, ends, radius, exempt, threshold, best_pair, best_val, hit_frame, hit_pair,
+                            hit_val):
+    """:func:`member_clearance` of every frame of Ns (T, 3, n), m, in one call: best_pair (T, 2) and best_val
+    (T, 3) per frame; the hits of all frames in frame order (each frame's in its sweep order) into hit_frame
+    (cap,), hit_pair (cap, 2), hit_val (cap, 3) as far as they hold. Each frame's sweep starts bounded by the
+    previous frame's least pair (:func:`_sweep`'s seed: the same answers, found with fewer pairs measured).
+    Returns the hit count of all frames (more than cap: call again with room for them)."""
+    T, m = Ns.shape[0], ends.shape[0]
+    lo, hi = np.empty((m, 3)), np.empty((m, 3))
+    order, rank = np.empty(m, np.int64), np.empty(m, np.int64)
+    seed = np.full(2, -1, np.int64)
+    cap = hit_frame.shape[0]
+    count = np.int64(0)  # typed, not a literal: one _sweep compiled
+    for f in range(T):
+        N = Ns[f]
+        _member_boxes(N, ends, radius, lo, hi, order, rank)
+        got = _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, seed, best_pair[f], best_val[f],
+                     hit_pair, hit_val, count)
+        for h in range(count, min(count + got, cap)):
+            hit_frame[h] = f
+        count += got
+        seed[0], seed[1] = best_pair[f, 0], best_pair[f, 1]
     return count
 
 

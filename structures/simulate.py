@@ -1115,11 +1115,11 @@ class LiveRun:
                "Nd": np.array(self.Nd_samples[:T]).reshape(-1, 3, s.n),
                "gamma": np.array(self.gamma[:T]).reshape(T, s.alpha)}
         if self.ctrl is not None:
+            command = np.array(self.gamma_command[:T]).reshape(T, s.alpha)
             out.update(residual=np.array(self.residual[:T]), solve_ms=np.array(self.solve_ms[:T]),
                        assemble_ms=np.array(self.assemble_ms[:T]),
-                       control_status=np.array(self.control_status[:T], dtype=np.int8),
-                       gamma_command=np.array(self.gamma_command[:T]).reshape(T, s.alpha),
-                       rest_length_command=self._rest_length_schedule(T),
+                       control_status=np.array(self.control_status[:T], dtype=np.int8), gamma_command=command,
+                       rest_length_command=self._rest_length_schedule(out["N"], out["Nd"], command),
                        reference=np.array(self.reference[:T]).reshape(-1, 3, s.n))
         if self.avoids:
             out.update(self._avoidance_arrays(T))
@@ -1132,20 +1132,21 @@ class LiveRun:
                        **self.observer.frame_arrays(out["t"]))
         return out
 
-    def _rest_length_schedule(self, T: int) -> np.ndarray:
-        """(T, alpha) the rest lengths that deliver each sample's command, m: those the strings were driven by
+    def _rest_length_schedule(self, N: np.ndarray, Nd: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """(T, alpha) the rest lengths that deliver each sample's command, m, from the samples' arrays N, Nd
+        (T, 3, n) m, m/s and commands (T, alpha) N/m (:meth:`arrays`): those the strings were driven by
         (actuation "rest_length"), else the motor schedule computed for all samples in one call
         (``Controller.rest_lengths`` over samples: each row what the sample alone gives)."""
-        s = self.dyn.structure
-        out = np.empty((T, s.alpha))
-        todo = [m for m, rho in enumerate(self.rest_length_command[:T]) if rho is None]
+        T = len(command)
+        out = np.empty((T, self.dyn.structure.alpha))
+        todo = []
         for m, rho in enumerate(self.rest_length_command[:T]):
-            if rho is not None:
+            if rho is None:
+                todo.append(m)
+            else:
                 out[m] = rho
         if todo:
-            pick = lambda seq: np.array([seq[m] for m in todo]).reshape(len(todo), *np.shape(seq[todo[0]]))
-            out[todo] = self.ctrl.rest_lengths(pick(self.N_samples), pick(self.Nd_samples),
-                                               pick(self.gamma_command), self.dt)
+            out[todo] = self.ctrl.rest_lengths(N[todo], Nd[todo], command[todo], self.dt)
         return out
 
     def _avoidance_arrays(self, T: int) -> dict[str, np.ndarray]:

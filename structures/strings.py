@@ -124,17 +124,35 @@ def _rest_lengths_over_step(g: np.ndarray, L: np.ndarray, k: np.ndarray, z: np.n
         gp = g[part]
         xmin = lo[part] / hi[part]
         x = np.maximum(1.0 - np.sqrt(2.0 * gp / a), xmin)  # phi(x) > (1 - x)^2 / 2: left of the root
-        for _ in range(_NEWTON_ITERATIONS):
-            lx = np.log(x)
-            slope = a * lx - b / x
-            step = np.divide(a * (1.0 - x + x * lx) - b * lx - gp, slope, out=np.zeros_like(x), where=slope < 0)
-            x = np.clip(x - step, xmin, 1.0)
+        x = _newton_fraction(x, a, b, gp, xmin)
         rho[part] = np.where(lengthening, x * hi[part], x * hi[part] + shift[part])
     return rho
 
 
 #: Newton iterations of the step-averaged inversion (monotone convergence; 8 reach round-off)
 _NEWTON_ITERATIONS = 8
+
+
+def _newton_fraction(x: np.ndarray, a: np.ndarray, b: np.ndarray, g: np.ndarray, xmin: np.ndarray) -> np.ndarray:
+    """:data:`_NEWTON_ITERATIONS` Newton steps on a phi(x) - b ln x = g (Eq. A.2 averaged over the step, see
+    :func:`rest_lengths`), x clipped to [xmin, 1], from x (updated in place and returned; all arrays alike
+    shaped, element by element). An element whose step left it unchanged is at a fixed point (the next steps
+    would repeat this one), so only the others go on: the same bits as every element taking every step, at a
+    fraction of the work (the arm's 5 s schedule: of 8082 elements 556 move at all, 200 alternate by an ulp
+    to the end)."""
+    live = np.arange(len(x))
+    for _ in range(_NEWTON_ITERATIONS):
+        xl, al, bl = x[live], a[live], b[live]
+        lx = np.log(xl)
+        slope = al * lx - bl / xl
+        step = np.divide(al * (1.0 - xl + xl * lx) - bl * lx - g[live], slope, out=np.zeros_like(xl),
+                         where=slope < 0)
+        xn = np.clip(xl - step, xmin[live], 1.0)
+        x[live] = xn
+        live = live[xn != xl]
+        if not len(live):
+            break
+    return x
 
 
 def _check_deliverable(gamma: np.ndarray, k: np.ndarray) -> None:

@@ -26,7 +26,8 @@ from collections.abc import Sequence
 __all__ = ["ENTRY_POINTS", "COLD_COMPILE_S", "cache_is_cold", "warm_up", "Warmup", "start", "current"]
 
 #: the kernels Python calls (their callees compile with them)
-ENTRY_POINTS = ("_rk4_steps", "_project", "_accel", "string_gammas", "member_clearance", "closed_loop_steps")
+ENTRY_POINTS = ("_rk4_steps", "_project", "_accel", "string_gammas", "member_clearance", "member_clearance_frames",
+                "closed_loop_steps")
 #: s: what a cold compile of :data:`ENTRY_POINTS` takes on the project's machine (2 cores), for messages
 #: (benchmarks/bench_coldstart.py measures it; the compiled closed loop added about 3 s of it)
 COLD_COMPILE_S = 9
@@ -84,7 +85,8 @@ def warm_up() -> float:
     N, Nd, _ = project_state(dyn, s.N, np.zeros((3, s.n)))  # _project
     dyn.accelerations(N, Nd)  # string_gammas, _accel
     rk4(dyn, N, Nd, 1e-3, 1)  # _rk4_steps (its elastic-law and held-gamma paths are one specialisation)
-    collisions.clearance(s, N)  # member_clearance (every run records its clearance)
+    collisions.clearance(s, N)  # member_clearance
+    collisions.run_clearance(s, N[None])  # member_clearance_frames (every run records its clearance)
     Y, zero = N[:2, :1], np.zeros((2, 1))
     ctrl = Controller(dyn, ControlSpec((Objective.make("position", [0], "xy", lambda t: (Y, zero, zero)),)))
     ctrl.precompute(1e-3 * np.arange(3))

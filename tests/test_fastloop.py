@@ -348,3 +348,41 @@ def test_the_reorganised_linear_algebra_keeps_every_bit(n):
     assert np.array_equal(F, rows)
     A[n // 2, n // 2] = -1.0
     assert not kernels._cholesky(A, L)
+
+
+# ---------------------------------------------------------------------------------------------- the motor schedule
+def _every_element_every_step(x, a, b, g, xmin, iterations):
+    """The step-averaged inversion's Newton as written before it skipped fixed points: every element takes
+    every step (strings.rest_lengths); also how many elements each step moved."""
+    moved = []
+    for _ in range(iterations):
+        lx = np.log(x)
+        slope = a * lx - b / x
+        step = np.divide(a * (1.0 - x + x * lx) - b * lx - g, slope, out=np.zeros_like(x), where=slope < 0)
+        new = np.clip(x - step, xmin, 1.0)
+        moved.append(int((new != x).sum()))
+        x = new
+    return x, moved
+
+
+def test_the_schedule_newton_stopping_elements_at_their_fixed_points_keeps_every_bit():
+    """Strings slack for part of a step over a wide range of stiffness, damping and length change: the
+    inversion that iterates only the elements still moving gives every element's 8th iterate bit for bit.
+    The data make it matter: elements settle at every step, a third still alternate by an ulp at the last
+    (dropping an element one step early, or one that moved, changes bits)."""
+    from structures import strings
+
+    rng = np.random.default_rng(11)
+    size = 20000
+    k = 10.0 ** rng.uniform(1, 5, size)
+    hi = rng.uniform(0.1, 2.0, size)
+    lo = hi * (1.0 - 10.0 ** rng.uniform(-6, -1, size))
+    a = k * hi / (hi - lo)
+    b = np.where(rng.random(size) < 0.5, 10.0 ** rng.uniform(-1, 3, size), 0.0)
+    g = k * rng.uniform(0.0, 0.2, size) * (hi - lo) / hi
+    xmin = lo / hi
+    x0 = np.maximum(1.0 - np.sqrt(2.0 * g / a), xmin)
+    want, moved = _every_element_every_step(x0.copy(), a, b, g, xmin, strings._NEWTON_ITERATIONS)
+    assert moved[0] > moved[3] > moved[-1] > 0  # elements settling at different steps, some never
+    got = strings._newton_fraction(x0.copy(), a, b, g, xmin)
+    assert np.array_equal(got, want)

@@ -395,3 +395,94 @@ def test_the_video_names_the_close_pair_and_its_depth_under_the_time(fall_run, m
     drawn.clear()
     V.render_frame(traj, int(close[0]) - 1, "iso", W, H)
     assert drawn and not any("b1-s1" in text for text in drawn)  # the time stamp only: nothing close
+
+
+# ---------------------------------------------------------------------------------------------- one kernel call
+def _per_frame(Ns, ends, radius, exempt, threshold):
+    """The single-shape kernel frame by frame: (best pairs (T, 2), best values (T, 3), hits as
+    (frame, i, j, s, t, clearance) rows in frame order)."""
+    from structures import kernels
+
+    pairs, vals, hits = [], [], []
+    for f, N in enumerate(Ns):
+        bp, bv = np.empty(2, np.int64), np.empty(3)
+        hp, hv = np.empty((500, 2), np.int64), np.empty((500, 3))
+        count = kernels.member_clearance(np.ascontiguousarray(N), ends, radius, exempt, threshold, bp, bv, hp, hv)
+        assert count <= 500
+        pairs.append(bp)
+        vals.append(bv)
+        hits += [(f, *hp[h], *hv[h]) for h in range(count)]
+    return np.array(pairs), np.array(vals), np.array(hits).reshape(-1, 6)
+
+
+def _all_frames(Ns, ends, radius, exempt, threshold, room):
+    from structures import kernels
+
+    T = len(Ns)
+    bp, bv = np.empty((T, 2), np.int64), np.empty((T, 3))
+    hf, hp, hv = np.empty(room, np.int64), np.empty((room, 2), np.int64), np.empty((room, 3))
+    count = kernels.member_clearance_frames(np.ascontiguousarray(Ns), ends, radius, exempt, threshold, bp, bv,
+                                            hf, hp, hv)
+    return count, bp, bv, np.column_stack([hf, hp, hv])[:min(count, room)]
+
+
+def _three_parallel(y_c: float, y_b: float = 1.0) -> np.ndarray:
+    """(3, 6) members a, b, c of unit length along x: a on the x axis, b at height y_b, c at -y_c."""
+    return np.array([[0.0, 1.0, 0.0, 1.0, 0.0, 1.0], [0.0, 0.0, y_b, y_b, -y_c, -y_c], [0.0] * 6])
+
+
+@pytest.mark.parametrize("near", ["b", "c"])
+def test_each_frame_bounded_by_the_last_gives_the_single_frame_answer_even_on_an_exact_tie(near):
+    """Frame 0: one pair strictly least (a-c at 0.9 m, or a-b); frame 1: a-b and a-c both exactly 1 m apart
+    (parallel unit segments: the box gap equals the clearance). The single-shape sweep keeps the tie's pair
+    first in its sweep order; the run's sweep, which starts frame 1 bounded by frame 0's pair, must keep the
+    same pair, whichever of the two that is (a bound that pruned boxes at exactly its value, or kept its own
+    pair on a tie, reports the other one for one of the two parametrisations)."""
+    ends = np.array([[0, 1], [2, 3], [4, 5]], np.int64)
+    radius, exempt = np.zeros(3), np.zeros(0, np.int64)
+    first = _three_parallel(0.9) if near == "c" else _three_parallel(1.0, 0.9)
+    Ns = np.stack([first, _three_parallel(1.0)])
+    pairs, vals, _ = _per_frame(Ns, ends, radius, exempt, 0.0)
+    assert vals[1, 2] == 1.0 and vals[0, 2] == pytest.approx(0.9)  # the tie, in closed form
+    count, bp, bv, _ = _all_frames(Ns, ends, radius, exempt, 0.0, 4)
+    assert count == 0
+    assert np.array_equal(bp, pairs) and np.array_equal(bv, vals)
+
+
+def test_the_run_kernel_gives_every_frames_answer_bit_for_bit():
+    """A random tangle of members moving over 40 frames, with a threshold that makes hits and exempt pairs:
+    the one-call kernel's least pairs, values and hits (frame order, each frame's sweep order) are the
+    single-shape kernel's frame by frame, exactly; too little room reports the count without writing past."""
+    rng = np.random.default_rng(7)
+    n, m, T = 30, 40, 40
+    ends = np.array([rng.choice(n, 2, replace=False) for _ in range(m)], np.int64)
+    radius = rng.uniform(0.0, 0.05, m)
+    exempt = np.array(sorted({int(min(i, j) * m + max(i, j)) for i, j in rng.integers(0, m, (6, 2)) if i != j}),
+                      np.int64)
+    N0, V = rng.normal(size=(3, n)), rng.normal(size=(3, n))
+    Ns = np.stack([N0 + 0.02 * f * V for f in range(T)])
+    pairs, vals, hits = _per_frame(Ns, ends, radius, exempt, 0.3)
+    assert len(hits) > 2 * T  # hits in most frames: the threshold does its work
+    count, bp, bv, got = _all_frames(Ns, ends, radius, exempt, 0.3, len(hits) + 3)
+    assert count == len(hits)
+    assert np.array_equal(bp, pairs) and np.array_equal(bv, vals) and np.array_equal(got, hits)
+    count, _, _, few = _all_frames(Ns, ends, radius, exempt, 0.3, 5)
+    assert count == len(hits) and np.array_equal(few, hits[:5])
+
+
+def test_run_clearance_makes_room_for_every_hit_of_a_crowded_run():
+    """More close pairs over the run than the first call has room for: the second call gets them all, in
+    frame order, as the single-shape measurement finds them."""
+    from structures import collisions
+
+    rng = np.random.default_rng(3)
+    n, m, T = 12, 30, 25
+    ends = np.array([rng.choice(n, 2, replace=False) for _ in range(m)], np.int64)
+    model = collisions.MemberPairs(ends=ends, radius=np.zeros(m), n_bars=m, n_nodes=n, exempt=np.zeros(0, np.int64))
+    Ns = np.ascontiguousarray(rng.normal(size=(T, 3, n)))
+    pair, minimum, frame, close_pair, close = collisions._measure_frames(Ns, model, 1.0)
+    assert len(frame) > collisions._HIT_ROOM
+    for f in range(T):
+        bp, bv, hp, hv = collisions._measure(Ns[f], model, 1.0)
+        assert np.array_equal(pair[f], bp) and minimum[f] == bv[2]
+        assert np.array_equal(close_pair[frame == f], hp) and np.array_equal(close[frame == f], hv)
