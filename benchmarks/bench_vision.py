@@ -61,21 +61,17 @@ def triplex_twist(s, t: float, amplitude: float = math.radians(10.0), freq: floa
     return N
 
 
-def estimation_error(sigma: float, q: float, seconds: float = 4.0, seed: int = 0) -> dict[str, float]:
-    s = presets.build("triplex")
+def tracked_errors(s, rig, tracker: Tracker, motion, sigma: float, seed: int = 0, after: float = 0.5
+                   ) -> dict[str, float]:
+    """Track ``motion`` (an iterable of (t s, N (3, n) m, Nd (3, n) m/s)) seen by ``rig`` through the fast
+    measurement model (true projections + Gaussian noise ``sigma`` px): the RMS figures of the free nodes after
+    ``after`` s — law (at their mean depth), raw depth, raw 3D, filtered 3D (m) and velocity (m/s)."""
     free = ~s.pinned_mask
-    rig = rig_above(s.N.mean(axis=1), height=1.0)
-    tracker = Tracker(s, rig, TrackerSettings(sigma_px=sigma, process_noise=q))
     rng = np.random.default_rng(seed)
     raw, est, raw_z, vel, depth = [], [], [], [], []
-    dt = 1e-6
-    for k in range(int(seconds * FPS)):
-        t = k / FPS
-        N = triplex_twist(s, t)
-        Nd = (triplex_twist(s, t + dt) - triplex_twist(s, t - dt)) / (2 * dt)
-        dets = [cam.project(N)[0] + rng.normal(0.0, sigma, (s.n, 2)) for cam in rig.cameras]
-        e = tracker.update(t, *dets)
-        if t < 0.5:
+    for t, N, Nd in motion:
+        e = tracker.update(float(t), *[cam.project(N)[0] + rng.normal(0.0, sigma, (s.n, 2)) for cam in rig.cameras])
+        if t < after:
             continue
         raw.append(np.linalg.norm(e.raw - N, axis=0)[free])
         est.append(np.linalg.norm(e.N - N, axis=0)[free])
@@ -89,6 +85,20 @@ def estimation_error(sigma: float, q: float, seconds: float = 4.0, seed: int = 0
     z = float(np.mean(np.concatenate(depth)))
     return {"law": float(depth_sigma(z, sigma, rig.left.intrinsics.fx, rig.baseline)), "raw_z": rms(raw_z),
             "raw": rms(raw), "est": rms(est), "vel": rms(vel), "z": z}
+
+
+def estimation_error(sigma: float, q: float, seconds: float = 4.0, seed: int = 0) -> dict[str, float]:
+    s = presets.build("triplex")
+    rig = rig_above(s.N.mean(axis=1), height=1.0)
+    tracker = Tracker(s, rig, TrackerSettings(sigma_px=sigma, process_noise=q))
+    dt = 1e-6
+
+    def motion():
+        for k in range(int(seconds * FPS)):
+            t = k / FPS
+            yield t, triplex_twist(s, t), (triplex_twist(s, t + dt) - triplex_twist(s, t - dt)) / (2 * dt)
+
+    return tracked_errors(s, rig, tracker, motion(), sigma, seed)
 
 
 def table_a() -> None:
@@ -173,27 +183,8 @@ def arm_estimation(sigma: float, q: float = 1.0) -> dict[str, float]:
     s = sc.structure
     ctrl = Controller(Dynamics(s), sc.control_spec)
     rig = CameraSettings().rig_for(manoeuvre(s.N, ctrl.reference_nodes, sc.duration))
-    free = ~s.pinned_mask
     tracker = Tracker(s, rig, TrackerSettings(sigma_px=sigma, process_noise=q, gate_px=30.0))
-    rng = np.random.default_rng(0)
-    raw, est, raw_z, vel, depth = [], [], [], [], []
-    for k, t in enumerate(traj.t):
-        N, Nd = traj.N[k], traj.Nd[k]
-        e = tracker.update(float(t), *[cam.project(N)[0] + rng.normal(0.0, sigma, (s.n, 2)) for cam in rig.cameras])
-        if t < 0.5:
-            continue
-        raw.append(np.linalg.norm(e.raw - N, axis=0)[free])
-        est.append(np.linalg.norm(e.N - N, axis=0)[free])
-        vel.append(np.linalg.norm(e.Nd - Nd, axis=0)[free])
-        raw_z.append((rig.left.to_camera(e.raw)[2] - rig.left.to_camera(N)[2])[free])
-        depth.append(rig.left.to_camera(N)[2][free])
-
-    def rms(x):
-        return float(np.sqrt(np.nanmean(np.concatenate(x) ** 2)))
-
-    z = float(np.mean(np.concatenate(depth)))
-    return {"law": float(depth_sigma(z, sigma, rig.left.intrinsics.fx, rig.baseline)), "raw_z": rms(raw_z),
-            "raw": rms(raw), "est": rms(est), "vel": rms(vel), "z": z}
+    return tracked_errors(s, rig, tracker, zip(traj.t, traj.N, traj.Nd), sigma)
 
 
 def table_c() -> None:
