@@ -41,7 +41,9 @@ CONTACT = np.array([255, 0, 0], dtype=np.uint8)
 NODE_FRACTION = 0.015  # node radius, as a fraction of the design's bounding-box diagonal
 MIN_NODE_RADIUS = 0.01  # m
 BAR_FRACTION = 0.005  # the bars' visible minimum radius, as a fraction of the diagonal
-MIN_BAR_RADIUS = 0.015  # m, the visible minimum
+MIN_BAR_RADIUS = 0.015  # m, the visible minimum (on designs of 1.5 m and more: below, SMALL_BAR_FRACTION d)
+SMALL_BAR_FRACTION = 0.01  # a lab model's visible minimum, as a fraction of the diagonal
+SMALL_NODE_FRACTION = 0.03  # ... and its nodes' (so a 0.3 m triplex is not drawn in 5 cm balls)
 NODE_OVER_BAR = 2.0  # a node's radius is at least this many times the thickest drawn bar's
 PINNED_SCALE = 1.8  # pinned nodes are drawn (and picked) this much larger
 STRING_WIDTH = 2.5  # px
@@ -95,12 +97,16 @@ class Sizes:
 
 def member_sizes(s: Structure) -> Sizes:
     """Radii sized to the design (its reference shape's bounding-box diagonal d): bars at least
-    max(:data:`MIN_BAR_RADIUS`, :data:`BAR_FRACTION` d) (their own radius when larger), nodes
-    max(:data:`NODE_FRACTION` d, :data:`NODE_OVER_BAR` x the thickest bar), pinned ones :data:`PINNED_SCALE`
-    larger, so a node is always the larger target where it meets its bars."""
+    max(min(:data:`MIN_BAR_RADIUS`, :data:`SMALL_BAR_FRACTION` d), :data:`BAR_FRACTION` d) (their own radius
+    when larger), nodes max(:data:`NODE_FRACTION` d, min(:data:`MIN_NODE_RADIUS`, :data:`SMALL_NODE_FRACTION`
+    d), :data:`NODE_OVER_BAR` x the thickest bar), pinned ones :data:`PINNED_SCALE` larger, so a node is always
+    the larger target where it meets its bars. The absolute minima hold on designs of a metre or more; a lab
+    model (the 0.3 m triplex) keeps the proportions of a large one."""
     d = float(np.linalg.norm(np.ptp(s.N, axis=1))) if s.n else 1.0
-    bar = np.maximum(np.asarray(s.bar_radius, dtype=float), max(MIN_BAR_RADIUS, BAR_FRACTION * d))
-    r = max(NODE_FRACTION * d, MIN_NODE_RADIUS, NODE_OVER_BAR * float(bar.max(initial=0.0)))
+    least_bar = max(min(MIN_BAR_RADIUS, SMALL_BAR_FRACTION * d), BAR_FRACTION * d)
+    bar = np.maximum(np.asarray(s.bar_radius, dtype=float), least_bar)
+    r = max(NODE_FRACTION * d, min(MIN_NODE_RADIUS, SMALL_NODE_FRACTION * d),
+            NODE_OVER_BAR * float(bar.max(initial=0.0)))
     node = np.where(s.pinned_mask, PINNED_SCALE * r, r)
     return Sizes(node=node, bar=bar)
 

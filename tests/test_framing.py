@@ -199,3 +199,17 @@ def test_scene_click_event_resolves_through_the_ray_and_survives_a_camera_not_kn
         assert session.selected_nodes == []
     finally:
         session.close()
+
+
+def test_a_lab_model_keeps_the_proportions_of_a_large_design():
+    """The 0.3 m triplex is drawn with its own 4 mm bars and nodes a few percent of a bar long (it had 15 mm
+    bars and 54 mm pinned balls: the metre-scale minima); designs of a metre or more keep those minima."""
+    from structures import presets
+
+    tri = presets.build("triplex")
+    z = member_sizes(tri)
+    L = float(tri.bar_lengths.min())
+    assert np.allclose(z.bar, tri.bar_radius)  # its own radius: the visible minimum is below it
+    assert z.node[~tri.pinned_mask].max() < 0.04 * L and z.node.max() < 0.07 * L
+    big = member_sizes(presets.build("tbar", {"dim": 2}))
+    assert np.all(big.bar == 0.015) and np.all(big.node >= 0.01)
