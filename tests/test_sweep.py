@@ -390,10 +390,16 @@ def test_sweep_page_marks_a_front_of_one_point_and_drops_a_stale_tip(browser, tm
         red = page.eval_on_selector_all("#plot circle", "cs => cs.filter(c => c.getAttribute('fill') === "
                                                         "'#d62728').map(c => +c.dataset.case)")
         assert red == [0]  # drawn red, though a polyline of one point shows nothing
-        page.hover('#plot circle[data-case="2"]')
+        box = page.locator('#plot circle[data-case="2"]').bounding_box()
+        x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        page.mouse.move(x, y)
         assert page.locator("#tip").is_visible()
         page.select_option("#x", "psi")  # the hovered circle is redrawn elsewhere: its tip goes
-        assert not page.locator("#tip").is_visible()
+        if page.locator("#tip").is_visible():  # then only a circle drawn under the pointer may show its own
+            under = page.evaluate("([x, y]) => { const e = document.elementFromPoint(x, y); "
+                                  "return e && e.dataset && e.dataset.case !== undefined ? e.dataset.case : null; }",
+                                  [x, y])
+            assert under is not None and f"case: {under}" in page.locator("#tip").text_content()
     finally:
         page.close()
 

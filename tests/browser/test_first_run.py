@@ -57,9 +57,9 @@ def test_a_cold_studio_prepares_the_solver_then_runs(browser, tmp_path):
         moved = wait_until(lambda: np.abs(tab.node_positions() - before).max() > 1e-3,
                            what="the run to move the structure")
         assert moved
-        text = _status(page)
+        # the status line follows at its refresh rate: the run's own line ("t = ..."), never a crash
+        text = wait_until(lambda: (lambda t: t if "t = " in t else None)(_status(page)), what="the run's status")
         assert "idle: press Run" not in text and "crashed" not in text, text
-        assert "t = " in text  # the run's own status line
     finally:
         context.close()
         proc.stdin.close()
