@@ -219,7 +219,20 @@ def test_follow_mode_moves_the_camera_with_the_design_and_a_run_is_framed(open_t
 
     apply_pose(tab.client, Pose(np.array([300.0, -300.0, 200.0]), np.zeros(3), np.array([0, 0, 1.0])))
     wait_until(lambda: max(spread(tab)) < 50, what="the design a speck far away")
-    tab.button("Run (restart)").click()
+    before = session.live
+
+    def run_started() -> bool:  # a click the page lost (a loaded machine) is tried again; one that arrived is not
+        if session.live is not before and session.live is not None:
+            return True
+        tab.button("Run (restart)").click()
+        try:
+            wait_until(lambda: session.live is not before and session.live is not None, timeout=10.0,
+                       what="the run to start")
+        except AssertionError:
+            return False
+        return True
+
+    wait_until(run_started, what="the run started by the click")
     # framed again (the camera glides back, then follows the drifting design: compare the framing, not a pose)
     framed(tab, "the run")
     wait_until(lambda: session.play_t > 0.3, what="the run playing")
