@@ -28,6 +28,7 @@ from structures.vision.detection import detect_markers
 from structures.vision.images import MarkerStyle, render_stereo
 
 from .scene import viser_rgb
+from .text import length_text
 
 __all__ = ["frustum_pose", "frustum_shape", "frustum_size", "camera_views", "camera_thumbnail", "FrameError",
            "frame_error", "error_text", "estimate_radius", "CameraOverlay", "FRUSTUM", "ESTIMATE", "DETECTED",
@@ -43,7 +44,6 @@ DETECTION_RADIUS_PX = 6  # px in the thumbnail: the circle around a detection
 FRUSTUM_FRACTION = 0.25  # a frustum's depth, as a fraction of the camera's distance to the design's centre
 ESTIMATE_SCALE = 1.35  # an estimated node's sphere, in node radii: around the true node, not hidden by it
 CAMERA_NAMES = ("left", "right")
-MM = 1e-3  # m per mm
 
 
 # ============================================================================ pure parts
@@ -135,14 +135,6 @@ def frame_error(N_true: np.ndarray, N_est: np.ndarray, seen: np.ndarray | None =
     n_seen = None if seen is None else int(np.count_nonzero(np.asarray(seen, dtype=bool)))
     return FrameError(rms=float(np.sqrt(np.mean(d[idx] ** 2))), max=float(d[worst]), worst=worst, n=T.shape[1],
                       seen=n_seen)
-
-
-def length_text(x: float, upto: float | None = None) -> str:
-    """A length x m for people, or the span x-upto m: mm below a metre (of the larger), m above, 3 significant
-    figures ("0.0475 mm", "1.34 m", "0.699-1.49 mm"; a span of one value is that value)."""
-    unit, scale = ("mm", MM) if abs(x if upto is None else max(x, upto)) < 1.0 else ("m", 1.0)
-    text = [f"{v / scale:#.3g}".rstrip(".") for v in ((x,) if upto is None else (x, upto))]
-    return f"{'-'.join(dict.fromkeys(text))} {unit}"
 
 
 def depth_text(rig: StereoRig, N: np.ndarray, sigma_px: float) -> str:

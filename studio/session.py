@@ -32,6 +32,7 @@ from structures.simulate import LiveRun, Trajectory, initial_state
 from .contacts import ContactEvent, ContactLog
 from .overlays import ContactMarks, ContactOverlay, contact_marks
 from .scene import MemberColors, StructureView
+from .text import length_text
 
 __all__ = ["Session", "Autosaved", "default_design", "read_autosaves", "prune_autosaves", "run_settings_of",
            "AUTOSAVE", "AUTOSAVE_DIR", "SCENARIO_FIELDS"]
@@ -81,11 +82,6 @@ def tracking_error(N: np.ndarray, reference: np.ndarray) -> float:
     0 when it sets none (the studio's "tracking error" of a frame: the plot's and the status line's)."""
     m = np.isfinite(reference)
     return float(np.abs(N[m] - reference[m]).max()) if m.any() else 0.0
-
-
-def _length(x: float) -> str:
-    """A length for people: mm below a metre, 3 significant figures."""
-    return f"{x * 1e3:.3g} mm" if abs(x) < 1.0 else f"{x:.3g} m"
 
 
 def _observer(sc: formats.Scenario, dyn: Dynamics, ctrl, N0: np.ndarray, Nd0: np.ndarray):
@@ -1126,7 +1122,7 @@ class Session:
             if 0 <= k < len(live.residual):
                 flag += f" · residual {live.residual[k]:.1e}"
             if 0 <= k < min(len(live.reference), len(live.N_samples)):
-                flag += f" · tracking error {_length(tracking_error(live.N_samples[k], live.reference[k]))}"
+                flag += f" · tracking error {length_text(tracking_error(live.N_samples[k], live.reference[k]))}"
         return (f"t = {self.play_t:.2f} s / computed {self.computed_t():.2f} s of "
                 f"{self.horizon * live.dt:.2f} s · {self.speed:g}x · sim {self._wall_rate:.1f}x real time · "
                 f"{self.sim_status}{flag}")

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import string
 
-__all__ = ["md_text"]
+__all__ = ["md_text", "length_text"]
 
 MAX_CHARS = 1000  # longer texts are cut (with an ellipsis): a 1 MB name must not fill the panel
 
@@ -28,3 +28,11 @@ def md_text(value: object, max_chars: int = MAX_CHARS) -> str:
     if len(text) > max_chars:
         text = text[: max_chars - 1] + "\u2026"
     return text.translate(_TABLE)
+
+
+def length_text(x: float, upto: float | None = None) -> str:
+    """A length x m for people, or the span x-upto m: mm below a metre (of the larger), m above, 3 significant
+    figures ("0.0475 mm", "1.34 m", "0.699-1.49 mm"; a span of one value is that value)."""
+    unit, scale = ("mm", 1e-3) if abs(x if upto is None else max(x, upto)) < 1.0 else ("m", 1.0)
+    text = [f"{v / scale:#.3g}".rstrip(".") for v in ((x,) if upto is None else (x, upto))]
+    return f"{'-'.join(dict.fromkeys(text))} {unit}"
