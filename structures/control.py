@@ -34,6 +34,7 @@ from scipy import sparse
 
 from .avoidance import Avoidance, Barrier, barrier, near
 from .dynamics import Dynamics
+from .kernels import NEWTON_FAST, NEWTON_LM
 from .model import Structure, StructureError, node_ref, out_of_range
 from .strings import rest_lengths as string_rest_lengths
 
@@ -458,24 +459,30 @@ class _ClarabelQP:
 
 def projection_l2(C: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray | None, y: np.ndarray,
                   tol: float = 1e-10, max_iter: int = 30) -> tuple[np.ndarray, np.ndarray, bool]:
-    """min 1/2 ||x||^2 s.t. C x = d, lo <= x <= hi (Eq. 3.28) by a semismooth Newton method on its dual.
+    """min 1/2 ||x||^2 s.t. C x = d, lo <= x <= hi (Eq. 3.28) by a regularised semismooth Newton method on
+    its dual.
 
-    The minimiser is x = clip(C^T y, lo, hi) for the multiplier y (m,) that solves F(y) = C x(y) - d = 0;
-    that x meets the KKT conditions exactly (its bound multipliers x - C^T y have the right signs by
-    construction), so F(y) = 0 certifies optimality. Newton steps use J = C_F C_F^T over the strings
-    strictly inside their bounds (lightly regularised: Gamma may be rank deficient), with backtracking on
-    ||F||. Warm-started from the previous step's y it takes one step or two. Returns (x, y, converged).
-    """
+    The minimiser is x = clip(C^T y, lo, hi) for the multiplier y (m,) that minimises the convex dual
+    objective theta(y) = v.x - 1/2 ||x||^2 - d.y (v = C^T y), whose gradient is F(y) = C x(y) - d; that x
+    meets the KKT conditions exactly (its bound multipliers x - C^T y have the right signs by construction),
+    so F(y) = 0 certifies optimality. Newton steps use J = C_F C_F^T over the strings strictly inside their
+    bounds plus a Levenberg-Marquardt term (tr J / m) min(1, ||F|| / scale) NEWTON_LM I that vanishes as F
+    does (J + that is positive definite, so the step descends theta). Without it a free set whose columns
+    lose rank (the arm's first step: rank 15 of Gamma's 21) gives steps of 1e13 along J's null directions,
+    and the method cycles between two free sets until it runs out of iterations. A step is taken whole
+    when it cuts ||F|| by NEWTON_FAST; otherwise it backtracks to Armijo's decrease of theta (||F|| is no
+    merit function for a piecewise-linear F: it may rise along every descent direction of theta). Warm-
+    started from the previous step's y it takes one step or two. Returns (x, y, converged)."""
     scale = max(1.0, float(np.abs(d).max(initial=0.0)))
     m = len(d)
     eye = np.eye(m)
 
-    def primal(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         v = C.T @ y
-        return v, (np.maximum(v, lo) if hi is None else np.clip(v, lo, hi))
+        x = np.maximum(v, lo) if hi is None else np.clip(v, lo, hi)
+        return v, x, C @ x - d, float(v @ x - 0.5 * (x @ x) - d @ y)
 
-    v, x = primal(y)
-    F = C @ x - d
+    v, x, F, theta = evaluate(y)
     nF = float(np.linalg.norm(F))
     for _ in range(max_iter):
         if nF <= tol * scale:
@@ -483,17 +490,17 @@ def projection_l2(C: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray |
         free = (v > lo) if hi is None else ((v > lo) & (v < hi))
         CF = C[:, free]
         J = CF @ CF.T
-        J += (1e-13 * max(1.0, float(np.trace(J)) / m)) * eye
+        J += ((1e-13 + NEWTON_LM * min(1.0, nF / scale)) * max(1.0, float(np.trace(J)) / m)) * eye
         step = np.linalg.solve(J, -F)
+        slope = float(F @ step)  # < 0: J is positive definite
         t = 1.0
         for _ in range(40):
-            vn, xn = primal(y + t * step)
-            Fn = C @ xn - d
+            vn, xn, Fn, theta_n = evaluate(y + t * step)
             nFn = float(np.linalg.norm(Fn))
-            if nFn < (1.0 - 1e-4 * t) * nF:
+            if (t == 1.0 and nFn <= NEWTON_FAST * nF) or theta_n <= theta + 1e-4 * t * slope:
                 break
             t *= 0.5
-        y, v, x, F, nF = y + t * step, vn, xn, Fn, nFn
+        y, v, x, F, theta, nF = y + t * step, vn, xn, Fn, theta_n, nFn
     return x, y, nF <= tol * scale
 
 

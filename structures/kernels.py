@@ -854,6 +854,10 @@ NEWTON_CONVERGED, NEWTON_EXHAUSTED, NEWTON_SINGULAR = 0, 1, 2
 #: semismooth Newton iterations and backtracking halvings (``control.projection_l2``'s defaults)
 _NEWTON_ITERATIONS = 30
 _NEWTON_BACKTRACKS = 40
+#: Levenberg-Marquardt weight of Newton's matrix: J + (1e-13 + NEWTON_LM min(1, ||F|| / scale)) (tr J / m) I
+NEWTON_LM = 1e-6
+#: a Newton step is taken whole when it cuts ||F|| by this factor; otherwise Armijo on the dual objective
+NEWTON_FAST = 0.5
 
 
 #: rows of the Cholesky factor computed together (their inner products are independent chains)
@@ -1059,13 +1063,27 @@ def _newton_residual(C, x, d, F):
 
 
 @nb.njit(**_JIT)
+def _dual_objective(v, x, d, y):
+    """theta(y) = v.x - 1/2 ||x||^2 - d.y: Eq. 3.28's dual objective at the multiplier y (v = C^T y,
+    x = clip(v)), whose gradient is F = C x - d."""
+    theta = 0.0
+    for j in range(v.shape[0]):
+        theta += v[j] * x[j] - 0.5 * x[j] * x[j]
+    for r in range(d.shape[0]):
+        theta -= d[r] * y[r]
+    return theta
+
+
+@nb.njit(**_JIT)
 def _projection_l2(C, d, bounds, y, x, tol, max_iter, backtracks):
-    """min 1/2 ||x||^2 s.t. C x = d, lo <= x <= hi (Eq. 3.28) by semismooth Newton on its dual, y (m,)
-    the warm start updated in place, x (n,) the answer: ``control.projection_l2`` (bounds (2, n): lo, and
-    hi +inf for no upper bound). Newton matrix J = C_F C_F^T + 1e-13 max(1, tr J / m) I over the strings
-    strictly inside their bounds, backtracking on ||F||. Returns NEWTON_CONVERGED when ||C x - d|| <= tol
-    max(1, max |d|), NEWTON_EXHAUSTED when max_iter steps did not get there, NEWTON_SINGULAR when J was not
-    positive definite to a Cholesky (numpy's LU may still solve it: the Python path's to try)."""
+    """min 1/2 ||x||^2 s.t. C x = d, lo <= x <= hi (Eq. 3.28) by regularised semismooth Newton on its dual,
+    y (m,) the warm start updated in place, x (n,) the answer: ``control.projection_l2`` (bounds (2, n): lo,
+    and hi +inf for no upper bound). Newton matrix J = C_F C_F^T + (1e-13 + NEWTON_LM min(1, ||F|| / scale))
+    max(1, tr J / m) I over the strings strictly inside their bounds; a step is taken whole when it cuts
+    ||F|| by NEWTON_FAST, else it backtracks to Armijo's decrease of the dual objective. Returns
+    NEWTON_CONVERGED when ||C x - d|| <= tol scale (scale = max(1, max |d|)), NEWTON_EXHAUSTED when max_iter
+    steps did not get there, NEWTON_SINGULAR when J was not positive definite to a Cholesky (numpy's LU may
+    still solve it: the Python path's to try)."""
     m, n = C.shape
     scale = 1.0
     for r in range(m):
@@ -1078,6 +1096,7 @@ def _projection_l2(C, d, bounds, y, x, tol, max_iter, backtracks):
             CT[j, r] = C[r, j]
     _newton_primal(C, y, bounds, v, x)
     nF = _newton_residual(C, x, d, F)
+    theta = _dual_objective(v, x, d, y)
     for _ in range(max_iter):
         if nF <= tol * scale:
             return NEWTON_CONVERGED
@@ -1093,21 +1112,25 @@ def _projection_l2(C, d, bounds, y, x, tol, max_iter, backtracks):
         trace = 0.0
         for r in range(m):
             trace += J[r, r]
-        reg = 1e-13 * max(1.0, trace / m)
+        reg = (1e-13 + NEWTON_LM * min(1.0, nF / scale)) * max(1.0, trace / m)
         for r in range(m):
             J[r, r] += reg
             step[r, 0] = -F[r]
         if not _cholesky(J, L):
             return NEWTON_SINGULAR
         _cholesky_solve(L, step)
+        slope = 0.0
+        for r in range(m):
+            slope += F[r] * step[r, 0]
         t = 1.0
-        nFn = nF
+        nFn, theta_n = nF, theta
         for _ in range(backtracks):
             for r in range(m):
                 yn[r] = y[r] + t * step[r, 0]
             _newton_primal(C, yn, bounds, vn, xn)
             nFn = _newton_residual(C, xn, d, Fn)
-            if nFn < (1.0 - 1e-4 * t) * nF:
+            theta_n = _dual_objective(vn, xn, d, yn)
+            if (t == 1.0 and nFn <= NEWTON_FAST * nF) or theta_n <= theta + 1e-4 * t * slope:
                 break
             t *= 0.5
         for r in range(m):
@@ -1116,7 +1139,7 @@ def _projection_l2(C, d, bounds, y, x, tol, max_iter, backtracks):
         for j in range(n):
             v[j] = vn[j]
             x[j] = xn[j]
-        nF = nFn
+        nF, theta = nFn, theta_n
     return NEWTON_CONVERGED if nF <= tol * scale else NEWTON_EXHAUSTED
 
 

@@ -12,7 +12,7 @@ from structures.diagnostics import diagnose
 from structures.dynamics import Dynamics
 from structures.generators import random_structure
 from structures.integrate import project_state
-from structures.simulate import simulate
+from structures.simulate import LiveRun, simulate
 from structures.thesis import class1_gamma_mu
 
 
@@ -207,15 +207,18 @@ def test_rest_length_actuation_tracks_the_ideal_run():
 
 def test_rest_length_actuation_with_damped_strings_and_thick_bars():
     """The same with damped strings (z = 1 N s/m: Eq. A.2's damping term is inverted along with the rest)
-    and thick bars (r = 0.05 m): 4.6 mm off the ideal run at worst, and at the target as closely as the
-    ideal run (12.8 mm at t = 10 s). Inverting the law without its damping term is 0.14 m off the ideal
-    run, with it negated 0.46 m."""
+    and thick bars (r = 0.05 m): about a centimetre off the ideal run at worst, and at the target as closely
+    as the ideal run (12.8 mm at t = 10 s). Inverting the law without its damping term is 0.14 m off the
+    ideal run, with it negated 0.46 m. The worst gap is not a sharp figure: the run has a discrete event
+    near t = 0.3 s that round-off decides (a 1e-14 N/m change of the first answer leaves the runs 2e-16 m
+    apart for 20 steps, then 3e-5 m), and equally valid answers of Eq. 3.28 (within Newton's certificate)
+    give 4.6 to 16.5 mm."""
     s = presets.build("tbar", {"numbering": "rotated"})
     s = s.replace(damping=np.full(s.alpha, 1.0), bar_radius=np.full(s.beta, 0.05))
     ideal = simulate(s, duration=10.0, dt=0.01, control=tbar_spec())
     real = simulate(s, duration=10.0, dt=0.01, control=tbar_spec(actuation="rest_length"))
     assert ideal.ok and real.ok
-    assert np.abs(real.N - ideal.N).max() <= 0.01
+    assert np.abs(real.N - ideal.N).max() <= 0.025
     assert np.abs(real.N[-1][:2, :2] - 0.5).max() <= 0.015
 
 
@@ -351,6 +354,54 @@ def _kkt_violation(C: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray,
              (-z[~inside & (x <= lo + tol)]).max(initial=0.0), z[~inside & (x >= hi - tol)].max(initial=0.0),
              (lo - x).max(), (x - hi).max()]
     return float(max(worst))
+
+
+def test_newton_converges_where_the_free_strings_lose_rank():
+    """The arm's first answer, cold-started (Sec. 4.3, the stowed shape): the bound-free least-norm start
+    leaves 21 strings free whose columns of Gamma have rank 15 of 21, and unregularised Newton steps of 1e13
+    along J's null directions cycle between two free sets until the iterations run out. The regularised
+    method converges, to the minimiser an independent OSQP solve finds (KKT met)."""
+    import cvxpy as cp
+
+    from structures.control import projection_l2
+
+    s, spec = arm_case()
+    ctrl = Controller(Dynamics(s), spec)
+    Gamma, mu = ctrl.assemble(0.0, s.N, np.zeros((3, s.n)))
+    y0 = np.linalg.lstsq(Gamma @ Gamma.T, mu, rcond=1e-12)[0]
+    free = Gamma.T @ y0 > ctrl.lo
+    assert np.linalg.matrix_rank(Gamma[:, free]) < np.linalg.matrix_rank(Gamma) == 21  # the hard start
+    x, y, ok = projection_l2(Gamma, mu, ctrl.lo, ctrl.hi, y0)
+    assert ok and np.linalg.norm(Gamma @ x - mu) <= 1e-10 * max(1.0, np.abs(mu).max())
+    hi = np.full(s.alpha, np.inf)
+    assert _kkt_violation(Gamma, mu, ctrl.lo, hi, x) <= 1e-8
+    ref = cp.Variable(s.alpha)
+    cp.Problem(cp.Minimize(cp.sum_squares(ref)), [Gamma @ ref == mu, ref >= ctrl.lo]).solve(
+        solver="OSQP", eps_abs=1e-11, eps_rel=1e-11, max_iter=200000, polishing=True)
+    assert np.abs(x - ref.value).max() <= 1e-6 * max(1.0, np.abs(x).max())
+
+
+def test_the_arm_runs_on_newton_at_every_step(monkeypatch):
+    """The deployment under the Python path: every step's answer is Newton's (none goes to Clarabel or the
+    fallback), also in the thesis's form without feed-forward, whose answers ran out of Newton iterations
+    at 205 of 501 steps before the regularisation."""
+    monkeypatch.setenv("TENSEGRITY_PYTHON_LOOP", "1")
+    for feedforward in (True, False):
+        s, spec = arm_case(feedforward)
+        dyn = Dynamics(s)
+        ctrl = Controller(dyn, spec)
+        solvers = []
+        original = ctrl.solve
+
+        def solve(Gamma, mu, original=original, solvers=solvers):
+            g, status, solver = original(Gamma, mu)
+            solvers.append(solver)
+            return g, status, solver
+
+        ctrl.solve = solve
+        live = LiveRun(dyn, ctrl, s.N, np.zeros((3, s.n)), 0.01, horizon=500)
+        live.advance(500)
+        assert len(solvers) == 501 and set(solvers) == {"newton"}
 
 
 def test_clarabel_answers_when_newton_fails(monkeypatch):

@@ -4,11 +4,11 @@ Each run is made twice: with ``TENSEGRITY_PYTHON_LOOP=1`` (Controller.step and r
 as it was) and compiled. Every sample's N, N', gamma and residual must agree; the compiled samples are told
 apart by their assemble_ms of 0 (the kernel times the batch, not its parts), so each test also checks which
 path ran. Round-off: the kernels sum products in another order than BLAS/LAPACK, which agrees to 1e-15 on
-the T-bar and the D-bar; on the arm the hold phase starts at a step where Newton converges on one side of its
-tolerance and not on the other (Clarabel answers there), and the arm's neutral modes then carry that 1e-11
-on: 4e-12 of the positions' scale (7 m) at 5 s. The Python path against itself with its affine map's
-products reordered differs by more, 8e-12 (benchmarks/README.md), so the whole arm run is held to 1e-11 of
-each field's scale and its first 2 s to 1e-12.
+the T-bar and the D-bar. The arm's run is ill-conditioned for round-off itself: one node displaced by 1e-15
+m at t = 0 (about an ulp of its 7 m coordinates) ends 1e-10 m away at 5 s, under either path, and the Python
+path against itself with its affine map's products reordered differs by 5e-11 m (benchmarks/README.md). So
+the arm is held to 1e-12 of each field's scale for its first 2 s and, over its 5 s, to no more than that
+displacement makes of the Python path.
 """
 
 from __future__ import annotations
@@ -80,17 +80,26 @@ def test_every_kth_sample_kept_is_the_same_sample(monkeypatch):
 
 
 def test_the_arm_deployment_agrees_with_the_python_path(monkeypatch):
-    """T2D1, 5 s at dt 0.01: the first 2 s to 1e-12 of each field's scale (3e-13 here), the whole run to 1e-11
-    (4e-12 here; see the module doc); the compiled loop answers all but the hand-backs."""
+    """T2D1, 5 s at dt 0.01: the compiled loop answers every step (Newton converges at each, as it does on
+    the Python path); the first 2 s agree to 1e-12 of each field's scale (3e-13 here), and the whole run lies
+    within twice as far from the Python path's as the Python path's own runs from starts with one node
+    displaced by 1e-15 m (see the module doc)."""
     sc = scenario("t2d1_deploy.json")
     py, fast = run(sc, monkeypatch, True), run(sc, monkeypatch, False)
     assert py.status == fast.status == "ok" and len(py.t) == len(fast.t) == 501
-    assert compiled_share(fast) >= 0.99
+    assert compiled_share(fast) == 1.0
     a, b = fields(py), fields(fast)
     assert {k: v for k, v in worst(a, b, upto=201).items() if v > 1e-12} == {}
-    assert {k: v for k, v in worst(a, b).items() if k != "residual" and v > 1e-11} == {}
-    # the residual is the solver's to its tolerance, 1e-10 max(1, |mu|): at the hand-back, Clarabel's
-    assert np.abs(a["residual"] - b["residual"]).max() <= fastloop.NEWTON_TOL
+    floor = {k: 0.0 for k in a}
+    for axis, node in ((1, 5), (2, 10)):  # y of n6, z of n11
+        N0 = sc.structure.N.copy()
+        N0[axis, node] += 1e-15
+        for k, v in worst(a, fields(run(sc, monkeypatch, True, initial_nodes=N0))).items():
+            floor[k] = max(floor[k], v)
+    assert floor["N"] > 1e-12  # the nudge is felt: the floor is not zero
+    # within twice the floor (one sample of round-off each: 6e-12 of N's scale against 1.5e-11 here)
+    assert {k: v for k, v in worst(a, b).items() if k != "residual" and v > 2.0 * floor[k]} == {}
+    assert np.abs(a["residual"] - b["residual"]).max() <= fastloop.NEWTON_TOL  # each Newton's certificate
     assert not fast.extra["control_status"].any()
 
 

@@ -114,8 +114,10 @@ def test_closed_loop_blow_up_ends_diverged(no_warnings):
 
 
 def test_a_controller_answer_that_overflows_at_the_start_is_refused(no_warnings):
+    """Gains whose answer overflows: refused before the run. (With Theta = 1e250 the answer is finite, 5e249
+    N/m, and the run diverges in its first step, as the test above.)"""
     d = _json("tbar_control.json")
-    d["duration"], d["control"]["objectives"][0]["psi"], d["control"]["objectives"][0]["theta"] = 0.3, 1e200, 1e250
+    d["duration"], d["control"]["objectives"][0]["psi"], d["control"]["objectives"][0]["theta"] = 0.3, 1e300, 1e305
     sc = scenario_from_dict(d)
     with pytest.raises(StructureError, match=r"^control: the controller's answer at t = 0 s is not finite"):
         simulate(sc.structure, **sc.simulate_kwargs())
@@ -424,7 +426,8 @@ HOSTILE = [  # (name, scenario dict, extra argv, fragments of the one error line
     ("stiff 1e308", _stiff_tbar(1.7e308), [], ["initial state: its energy", "string stiffness up to 1.7e+308 N/m"]),
     ("stiff dop853", _stiff_tbar(1e300), ["--integrator", "dop853"], None),
     ("gains 1e150", _ctl(OBJ + ("theta",), 1e150), [], None),
-    ("gains 1e250", _ctl(OBJ + ("theta",), 1e250), [], ["control: the controller's answer at t = 0 s"]),
+    ("gains 1e250", _ctl(OBJ + ("theta",), 1e250), [], None),  # a finite answer (5e249 N/m): diverged
+    ("gains 1e305", _ctl(OBJ + ("theta",), 1e305), [], ["control: the controller's answer at t = 0 s"]),
     ("duration 1e12", _scenario(), ["--duration", "1e12"], ["duration: a 1e+12 s run", "1e+15 steps"]),
     ("1e5 s at 1 ms", _scenario(), ["--duration", "1e5", "--dt", "1e-3"], ["100,000,001 samples", "--output-dt"]),
     ("dt 1e-300", _scenario(), ["--dt", "1e-300"], ["would take 5e+298 steps", "limit is 1e+09"]),
