@@ -41,7 +41,7 @@ import numpy as np
 
 from .control import KINDS, Controller
 from .dynamics import Dynamics
-from .integrate import DIVERGED_BAR_ERROR
+from .integrate import DIVERGED_BAR_ERROR, PROJECT_TOL
 from .kernels import (_NEWTON_BACKTRACKS, _NEWTON_ITERATIONS, LOOP_DONE, LOOP_HANDBACK, LOOP_RK4_FAILED,
                       NEWTON_CONVERGED, NEWTON_EXHAUSTED, _affine_rows, _desired_rows, _projection_l2,
                       closed_loop_steps)
@@ -51,8 +51,6 @@ __all__ = ["PYTHON_LOOP_ENV", "uncovered", "FastLoop", "Batch", "LOOP_DONE", "LO
 
 #: environment variable: "1" forces the Python path for every run
 PYTHON_LOOP_ENV = "TENSEGRITY_PYTHON_LOOP"
-#: the projection after each RK4 step (``integrate.rk4``'s defaults: the same step as the Python path)
-PROJECT_TOL = 1e-15
 #: Eq. 3.28's dual solved to ||Gamma gamma - mu|| <= tol max(1, max |mu|) (``control.projection_l2``'s)
 NEWTON_TOL = 1e-10
 #: bytes the compiled loop's copy of the tabulated references (3, T, m) may take; a longer run (a LiveRun

@@ -30,6 +30,10 @@ __all__ = ["project_state", "rk4", "dop853", "StepResult", "DIVERGED_BAR_ERROR"]
 
 #: a relative bar-length error above this after projection means the run has diverged
 DIVERGED_BAR_ERROR = 1e-6
+#: the projection after each RK4 step ends when | |b_i|^2 / l_i^2 - 1 | <= this for every bar (or at the
+#: round-off floor, a few eps: 1e-15 lay on that floor, and steps spent there changed N by an ulp or nothing
+#: at 15 % of the arm's step time; the bars' lengths are then held to 5e-15 of themselves)
+PROJECT_TOL = 1e-14
 
 
 # ---------------------------------------------------------------------------------------------- API
@@ -70,7 +74,7 @@ _STATUS = {1: "diverged: the state became non-finite", 2: "diverged: bar-length 
 
 def rk4(dyn: Dynamics, N: np.ndarray, Nd: np.ndarray, dt: float, nsteps: int, *, t0: float = 0.0,
         gamma: np.ndarray | None = None, rest_length: np.ndarray | None = None, out_every: int = 1,
-        project: bool = True, tol: float = 1e-15, bar_error_limit: float = DIVERGED_BAR_ERROR,
+        project: bool = True, tol: float = PROJECT_TOL, bar_error_limit: float = DIVERGED_BAR_ERROR,
         out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> StepResult:
     """nsteps classical RK4 steps of size dt, s (compiled loop), recording every out_every steps.
 

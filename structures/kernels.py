@@ -276,16 +276,22 @@ def _bar_error(N, e0, e1, lsq, bars, rhs):
     return err
 
 
+#: relative bar-length error (|b|^2 / l^2 - 1) below which a projection step that does not halve it has met the
+#: round-off floor (Newton would square it)
+_PROJECT_FLOOR = 1e-12
+
+
 @nb.njit(**_JIT)
 def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_iter):
     """Project positions onto |b_i| = l_i and velocities onto b_i . b_i' = 0, in the M metric.
 
     Newton steps dN = (B diag(mu)) Cb_f M^-1 with [(B^T B) o G] mu = -c, c_i = (|b_i|^2 - l_i^2)/2 (the
     constraint |b_i|^2 = l_i^2 linearised); then the velocity correction of the same form (b_i . b_i' = 0).
-    The position steps end at tol or at a fixed point: a step that left N unchanged (its correction below
-    half an ulp of every coordinate: the round-off floor of |b_i|^2 / l_i^2, a few eps, may lie above tol)
-    would repeat itself to max_iter, so stopping there changes no bit of the answer. Returns the largest
-    relative bar-length error left, |b|/l - 1.
+    The position steps end at tol or at the round-off floor: the floor of |b_i|^2 / l_i^2, a few eps, may lie
+    above tol, and a step there changes N by an ulp or not at all. Below _PROJECT_FLOOR a Newton step squares
+    the error (to 1e-24 and less), so a step that does not halve it has met the floor; a step that left N
+    unchanged, bit for bit, is a fixed point at any error. Returns the largest relative bar-length error
+    left, |b|/l - 1.
     """
     worst = 0.0
     Nold = np.empty_like(N)
@@ -302,9 +308,12 @@ def _project(N, Nd, e0, e1, lsq, cnp, cn, cbp, cb, cgp, cg, chp, ch, tol, max_it
         # work arrays, once per call and cluster: bar vectors, the matrix and its factor, multipliers, node block
         B, A, L, mu, Y = np.empty((3, nb_c)), np.empty((nb_c, nb_c)), np.empty((nb_c, nb_c)), np.empty(nb_c), \
             np.empty((3, nn_c))
+        err_before = np.inf
         for it in range(max_iter):
-            if _bar_error(N, e0, e1, lsq, bars, rhs) <= tol:
+            err = _bar_error(N, e0, e1, lsq, bars, rhs)
+            if err <= tol or (err <= _PROJECT_FLOOR and err > 0.5 * err_before):
                 break
+            err_before = err
             _cluster_matrix(N, e0, e1, bars, g_blk, B, A)
             _solve_into(A, rhs, L, mu)
             _copy(N, Nold)
