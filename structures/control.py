@@ -22,6 +22,7 @@ the thesis drops them (``feedforward=False`` reproduces its form).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -35,7 +36,7 @@ from scipy import sparse
 from .avoidance import Avoidance, Barrier, barrier, near
 from .dynamics import Dynamics
 from .kernels import NEWTON_FAST, NEWTON_LM
-from .model import Structure, StructureError, node_ref, out_of_range
+from .model import Structure, StructureError, column_dots, column_norms, node_ref, out_of_range
 from .strings import rest_lengths as string_rest_lengths
 
 __all__ = ["Objective", "ControlSpec", "Controller", "ControlStep", "AffineMap", "affine_map",
@@ -588,8 +589,6 @@ class Controller:
             self._gather = (np.array(dim_idx), np.array(col_idx))
         self._dims = (0, 1, 2) if letters & set(FRAME_AXES) else tuple(sorted(AXES.index(a) for a in letters))
         self.weights = np.concatenate([np.full(o.rows, o.weight) for o in spec.objectives])
-        self._exact = _ClarabelQP(s.alpha, self.m, self.lo, self.hi, dense_P=False)
-        self._soft = _ClarabelQP(s.alpha, 0, self.lo, self.hi, dense_P=True)
         self._cvx: Any = None
         self._ref_times: np.ndarray | None = None  # references evaluated on the run's grid (precompute)
         self._ref_cache: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
@@ -605,6 +604,17 @@ class Controller:
             if len(bad):
                 raise StructureError(f"control.actuation: strings[{bad[0]}] has no stiffness, so it cannot be "
                                      "driven through its rest length")
+
+    @functools.cached_property
+    def _exact(self) -> _ClarabelQP:
+        """Clarabel on Eq. 3.28, built when a step first needs it (a run whose every step Newton answers
+        never does: 0.6 ms a controller, with the soft one)."""
+        return _ClarabelQP(self.structure.alpha, self.m, self.lo, self.hi, dense_P=False)
+
+    @functools.cached_property
+    def _soft(self) -> _ClarabelQP:
+        """Clarabel on the soft program, built when the active set first cannot certify its answer."""
+        return _ClarabelQP(self.structure.alpha, 0, self.lo, self.hi, dense_P=True)
 
     def affine(self, N: np.ndarray, Nd: np.ndarray, nodes: np.ndarray | None = None) -> AffineMap:
         """The exact affine map N'' = a0 + A gamma at (N, N') on ``nodes`` (default: the objectives', on the
@@ -941,8 +951,8 @@ class Controller:
         s = self.structure
         S = N[..., :, s.strings[:, 1]] - N[..., :, s.strings[:, 0]]
         Sd = Nd[..., :, s.strings[:, 1]] - Nd[..., :, s.strings[:, 0]]
-        L = np.sqrt(np.sum(S * S, axis=-2))
-        Ld = np.divide(np.sum(S * Sd, axis=-2), L, out=np.zeros_like(L), where=L > 0)
+        L = column_norms(S)
+        Ld = np.divide(column_dots(S, Sd), L, out=np.zeros_like(L), where=L > 0)
         k, z = (np.broadcast_to(v, L.shape) for v in (s.stiffness, s.damping))
         return string_rest_lengths(gamma, L, k, z, Ld, over=dt)
 

@@ -35,7 +35,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .kernels import _accel
-from .model import Structure, StructureError
+from .model import Structure, StructureError, column_norms
 from .strings import force_densities, string_arrays
 
 __all__ = ["Dynamics", "gravity_forces"]
@@ -246,7 +246,7 @@ class Dynamics:
         N, Nd = np.asarray(N, dtype=float), np.asarray(Nd, dtype=float)
         P = (s.mass_matrix_sparse @ Nd.reshape(-1, s.n).T).T.reshape(Nd.shape)  # N' M (M symmetric)
         T = 0.5 * np.einsum("...dj,...dj->...", Nd, P)
-        L = np.linalg.norm(N[..., s.strings[:, 1]] - N[..., s.strings[:, 0]], axis=-2)
+        L = column_norms(N[..., s.strings[:, 1]] - N[..., s.strings[:, 0]])
         V = 0.5 * np.sum(s.stiffness * np.maximum(L - s.rest_length, 0.0) ** 2, axis=-1) \
             - np.einsum("dj,...dj->...", self.W, N)
         return T, V

@@ -551,6 +551,8 @@ def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
 # ---------------------------------------------------------------------------------------------- clearance
 #: m^2: a segment whose squared length is at most this is a point (structures.collisions)
 _POINT_SQ = 1e-30
+#: member count up to which a run's clearance keeps each pair's last measurement (2 (m, m) arrays: 32 MB here)
+_CLEARANCE_MEMORY = 1500
 
 
 @nb.njit(**_JIT)
@@ -639,9 +641,12 @@ def _line_gap(N, ends, i, j):
 
 
 @nb.njit(**_JIT)
-def _member_boxes(N, ends, radius, lo, hi, order, rank):
+def _member_boxes(N, ends, radius, lo, hi, order, rank, resort):
     """The members' axis-aligned boxes, each inflated by its radius, into lo, hi (m, 3), m; ``order`` (m,) the
-    members by lo x (the sweep's order), rank (m,) each member's place in it."""
+    members by lo x, ties by index (the sweep's order: one order whatever sorts it), rank (m,) each member's
+    place in it. resort: ``order`` holds the last frame's, which an insertion sort mends in about m steps
+    when the members moved little (past 8 m moves it gives up: a shuffled order is the merge sort's);
+    otherwise a merge sort (stable: ties stay in index order)."""
     m = ends.shape[0]
     for i in range(m):
         for d in range(3):
@@ -649,15 +654,30 @@ def _member_boxes(N, ends, radius, lo, hi, order, rank):
             x1 = N[d, ends[i, 1]]
             lo[i, d] = min(x0, x1) - radius[i]
             hi[i, d] = max(x0, x1) + radius[i]
-    sorted_x = np.argsort(lo[:, 0])
-    for oi in range(m):  # written out: slice assignment compiles its broadcasting checks (module doc)
-        order[oi] = sorted_x[oi]
-        rank[sorted_x[oi]] = oi
+    moves, budget = 0, 8 * m
+    if resort:
+        for oi in range(1, m):
+            i = order[oi]
+            key = lo[i, 0]
+            q = oi - 1
+            while q >= 0 and (lo[order[q], 0] > key or (lo[order[q], 0] == key and order[q] > i)):
+                order[q + 1] = order[q]
+                q -= 1
+                moves += 1
+            order[q + 1] = i
+            if moves > budget:
+                break
+    if not resort or moves > budget:
+        sorted_x = np.argsort(lo[:, 0], kind="mergesort")
+        for oi in range(m):  # written out: slice assignment compiles its broadcasting checks (module doc)
+            order[oi] = sorted_x[oi]
+    for oi in range(m):
+        rank[order[oi]] = oi
 
 
 @nb.njit(**_JIT)
 def _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, seed, best_pair, best_val, hit_pair, hit_val,
-           offset):
+           offset, seen, seen_at, travel, slack):
     """The sort-and-sweep of :func:`member_clearance` on boxes from :func:`_member_boxes`, hits written from
     row ``offset`` of hit_pair, hit_val (as far as they hold); returns this shape's hit count.
 
@@ -666,7 +686,16 @@ def _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, seed, best_p
     clearance, on a tie the pair first in sweep order (what a sweep without seed keeps, its update being
     strict), each pair measured in the same orientation (the member first in sweep order first); boxes are
     pruned only when strictly farther than the bound, so a pair tying with the seed is still measured. The
-    hits (clearance < threshold <= the bound) are measured either way, in sweep order."""
+    hits (clearance < threshold <= the bound) are measured either way, in sweep order.
+
+    seen, seen_at (m, m), travel (m,): what earlier frames measured ((0, 0) and (0,): nothing kept). seen[i, j]
+    (i < j) the clearance of pair i, j when last measured (-inf: never), seen_at[i, j] travel[i] + travel[j]
+    then; travel the members' motion so far (m: per frame the larger displacement of its two end nodes).
+    A segment whose end nodes move by at most d has every point moved by at most d, so the clearance of a
+    pair has fallen since by at most the travel since: seen - (travel[i] + travel[j] - seen_at) bounds it
+    from below, and a pair whose bound less ``slack`` (m: the round-off of two measurements and of the travel
+    sums, far below it) lies strictly beyond the reach is left out like a box that far; the answers are
+    those without the memory, bit for bit."""
     m = ends.shape[0]
     best = np.inf
     best_pair[0] = -1
@@ -680,6 +709,9 @@ def _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, seed, best_p
         s, t, c = _member_pair_clearance(N, ends, radius, i, j)
         if i > j:
             s, t = t, s
+        if seen.shape[0]:
+            seen[seed[0], seed[1]] = c
+            seen_at[seed[0], seed[1]] = travel[seed[0]] + travel[seed[1]]
         best = c
         best_pair[0], best_pair[1] = seed[0], seed[1]
         best_val[0], best_val[1], best_val[2] = s, t, c
@@ -699,9 +731,12 @@ def _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, seed, best_p
             if (lo[j, 1] - hi[i, 1] > reach or lo[i, 1] - hi[j, 1] > reach or lo[j, 2] - hi[i, 2] > reach
                     or lo[i, 2] - hi[j, 2] > reach):
                 continue
+            i2, j2 = (j, i) if i > j else (i, j)
+            if seen.shape[0]:
+                if seen[i2, j2] - (travel[i2] + travel[j2] - seen_at[i2, j2]) - slack > reach:
+                    continue  # that far when last measured, and not moved enough since to come nearer
             if _line_gap(N, ends, i, j) - radius[i] - radius[j] > reach:
                 continue  # the lines that carry them are that far apart already
-            i2, j2 = (j, i) if i > j else (i, j)
             if len(exempt):
                 key = i2 * m + j2
                 k = np.searchsorted(exempt, key)
@@ -710,6 +745,9 @@ def _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, seed, best_p
             s, t, c = _member_pair_clearance(N, ends, radius, i, j)
             if i > j:
                 s, t = t, s
+            if seen.shape[0]:
+                seen[i2, j2] = c
+                seen_at[i2, j2] = travel[i2] + travel[j2]
             if c < threshold:
                 if offset + count < cap:
                     hit_pair[offset + count, 0] = i2
@@ -745,10 +783,11 @@ def member_clearance(N, ends, radius, exempt, threshold, best_pair, best_val, hi
     m = ends.shape[0]
     lo, hi = np.empty((m, 3)), np.empty((m, 3))
     order, rank = np.empty(m, np.int64), np.empty(m, np.int64)
-    _member_boxes(N, ends, radius, lo, hi, order, rank)
+    _member_boxes(N, ends, radius, lo, hi, order, rank, m < 0)  # no resort: a bool value, not a literal
     no_seed = np.full(2, -1, np.int64)
     return _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, no_seed, best_pair, best_val,
-                  hit_pair, hit_val, np.int64(0))  # a typed 0, not a literal: one _sweep compiled
+                  hit_pair, hit_val, np.int64(0),  # a typed 0, not a literal: one _sweep compiled
+                  np.empty((0, 0)), np.empty((0, 0)), np.empty(0), 0.0)
 
 
 @nb.njit(**_JIT)
@@ -758,18 +797,39 @@ def member_clearance_frames(Ns, ends, radius, exempt, threshold, best_pair, best
     (T, 3) per frame; the hits of all frames in frame order (each frame's in its sweep order) into hit_frame
     (cap,), hit_pair (cap, 2), hit_val (cap, 3) as far as they hold. Each frame's sweep starts bounded by the
     previous frame's least pair (:func:`_sweep`'s seed: the same answers, found with fewer pairs measured).
-    Returns the hit count of all frames (more than cap: call again with room for them)."""
-    T, m = Ns.shape[0], ends.shape[0]
+    Returns the hit count of all frames (more than cap: call again with room for them).
+
+    Up to _CLEARANCE_MEMORY members, each pair's clearance when last measured is kept with the members'
+    travel since (:func:`_sweep`'s seen, seen_at, travel): a pair is measured again only once the members
+    have moved enough to come within reach (the arm's 5 s: 67 pairs a frame where the boxes let 510 by)."""
+    T, m, n = Ns.shape[0], ends.shape[0], Ns.shape[2]
     lo, hi = np.empty((m, 3)), np.empty((m, 3))
     order, rank = np.empty(m, np.int64), np.empty(m, np.int64)
     seed = np.full(2, -1, np.int64)
     cap = hit_frame.shape[0]
     count = np.int64(0)  # typed, not a literal: one _sweep compiled
+    keep = m if m <= _CLEARANCE_MEMORY else 0
+    seen, seen_at, travel = np.full((keep, keep), -np.inf), np.zeros((keep, keep)), np.zeros(keep)
+    step = np.empty(n)
     for f in range(T):
         N = Ns[f]
-        _member_boxes(N, ends, radius, lo, hi, order, rank)
+        slack = 0.0
+        if keep:
+            size = 0.0
+            for j in range(n):  # how far each node moved since the last frame, m; the coordinates' size
+                if f:
+                    dx, dy, dz = N[0, j] - Ns[f - 1, 0, j], N[1, j] - Ns[f - 1, 1, j], N[2, j] - Ns[f - 1, 2, j]
+                    step[j] = np.sqrt(dx * dx + dy * dy + dz * dz)
+                size = max(size, abs(N[0, j]), abs(N[1, j]), abs(N[2, j]))
+            far = 0.0
+            for i in range(m):
+                if f:
+                    travel[i] += max(step[ends[i, 0]], step[ends[i, 1]])
+                far = max(far, travel[i])
+            slack = 1e-10 * (size + far + radius.max())
+        _member_boxes(N, ends, radius, lo, hi, order, rank, f > 0)
         got = _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, seed, best_pair[f], best_val[f],
-                     hit_pair, hit_val, count)
+                     hit_pair, hit_val, count, seen, seen_at, travel, slack)
         for h in range(count, min(count + got, cap)):
             hit_frame[h] = f
         count += got

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Structure", "State", "StructureError", "connectivity_matrix", "member_lengths", "MAX_DENSE_BYTES",
-           "node_ref", "out_of_range"]
+__all__ = ["Structure", "State", "StructureError", "column_dots", "column_norms", "connectivity_matrix",
+           "member_lengths", "MAX_DENSE_BYTES", "node_ref", "out_of_range"]
 
 #: Defaults for member properties (documented in the README).
 DEFAULT_BAR_MASS = 1.0  # kg
@@ -64,6 +64,19 @@ def _check_dense(rows: int, cols: int, what: str) -> None:
     if need > MAX_DENSE_BYTES:
         raise StructureError(f"{what}: a dense {rows:,} x {cols:,} matrix would take {need / 2**30:.1f} GiB; "
                              f"the limit is {MAX_DENSE_BYTES / 2**30:.1f} GiB (the structure is too large for it)")
+
+
+def column_dots(U: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """(..., k) the dot products of the 3-vectors in the columns of U and V (..., 3, k): the three products
+    summed in ``np.sum(U * V, axis=-2)``'s order (the same bits) without a reduction's overhead (a run's
+    samples at once: 0.35 -> 0.07 ms for the arm's 501 x 46 strings)."""
+    return U[..., 0, :] * V[..., 0, :] + U[..., 1, :] * V[..., 1, :] + U[..., 2, :] * V[..., 2, :]
+
+
+def column_norms(V: np.ndarray) -> np.ndarray:
+    """(..., k) the lengths of the 3-vectors in the columns of V (..., 3, k): ``np.linalg.norm(V, axis=-2)``
+    bit for bit (:func:`column_dots`)."""
+    return np.sqrt(column_dots(V, V))
 
 
 def member_lengths(N: np.ndarray, members: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ from .dynamics import Dynamics
 from .fileio import atomic_write, json_default
 from .formats import INTEGRATORS  # one list of the integrators, the scenario format's
 from .integrate import StepResult, dop853, project_state, rk4
-from .model import Structure, StructureError, node_ref
+from .model import Structure, StructureError, column_norms, node_ref
 
 if TYPE_CHECKING:
     from .control import ControlSpec, ControlStep, Controller
@@ -1138,14 +1138,13 @@ class LiveRun:
         (actuation "rest_length"), else the motor schedule computed for all samples in one call
         (``Controller.rest_lengths`` over samples: each row what the sample alone gives)."""
         T = len(command)
+        driven = [m for m, rho in enumerate(self.rest_length_command[:T]) if rho is not None]
+        if not driven:  # the motor schedule of every sample: the arrays as they are, no gathered copies
+            return self.ctrl.rest_lengths(N, Nd, command, self.dt)
         out = np.empty((T, self.dyn.structure.alpha))
-        todo = []
-        for m, rho in enumerate(self.rest_length_command[:T]):
-            if rho is None:
-                todo.append(m)
-            else:
-                out[m] = rho
-        if todo:
+        out[driven] = [self.rest_length_command[m] for m in driven]
+        todo = np.setdiff1d(np.arange(T), driven)
+        if len(todo):
             out[todo] = self.ctrl.rest_lengths(N[todo], Nd[todo], command[todo], self.dt)
         return out
 
@@ -1287,7 +1286,7 @@ def _trajectory(dyn: Dynamics, t: np.ndarray, N: np.ndarray, Nd: np.ndarray, gam
             tension[a:b] = strings.tensions(s, Nb, gamma[a:b])
             if len(act):
                 Bv = Nb[:, :, s.bars[act, 1]] - Nb[:, :, s.bars[act, 0]]
-                bar_error[a:b] = np.abs(np.linalg.norm(Bv, axis=1) - s.bar_lengths[act]).max(axis=1)
+                bar_error[a:b] = np.abs(column_norms(Bv) - s.bar_lengths[act]).max(axis=1)
             P = (M @ Ndb.reshape(-1, s.n).T).T.reshape(Ndb.shape)  # (block, 3, n): N' M (M symmetric)
             kinetic[a:b], potential[a:b] = dyn.energy(Nb, Ndb)
             momentum[a:b] = P.sum(axis=2)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .kernels import string_gammas
-from .model import Structure, StructureError
+from .model import Structure, StructureError, column_norms
 
 __all__ = ["string_arrays", "force_densities", "rest_lengths", "tensions", "static_tensions"]
 
@@ -49,7 +49,7 @@ def tensions(structure: Structure, N: np.ndarray, gamma: np.ndarray) -> np.ndarr
     of samples N (T, 3, n) with gamma (T, alpha)."""
     a, b = structure.strings[:, 0], structure.strings[:, 1]
     S = np.asarray(N)[..., b] - np.asarray(N)[..., a]  # (..., 3, alpha)
-    return np.asarray(gamma) * np.linalg.norm(S, axis=-2)
+    return np.asarray(gamma) * column_norms(S)
 
 
 def static_tensions(structure: Structure, N: np.ndarray | None = None) -> np.ndarray:

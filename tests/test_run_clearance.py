@@ -470,6 +470,26 @@ def test_the_run_kernel_gives_every_frames_answer_bit_for_bit():
     assert count == len(hits) and np.array_equal(few, hits[:5])
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_the_run_kernel_remembering_each_pair_gives_every_frames_answer(seed):
+    """Members wandering (a random walk of each node, steps up to a tenth of the tangle's size, some frames
+    still) with pairs approaching and parting: the kernel that leaves out pairs by their last measurement
+    and the members' travel since gives the single-shape answers frame by frame, bit for bit (a bound that
+    counted one member's travel, or none, or ignored a still frame's, would lose a pair that closed in)."""
+    rng = np.random.default_rng(100 + seed)
+    n, m, T = 24, 36, 60
+    ends = np.array([rng.choice(n, 2, replace=False) for _ in range(m)], np.int64)
+    radius, exempt = rng.uniform(0.0, 0.03, m), np.zeros(0, np.int64)
+    steps = rng.normal(size=(T, 3, n)) * rng.uniform(0.0, 0.1, (T, 1, 1))
+    steps[rng.random(T) < 0.2] = 0.0
+    Ns = rng.uniform(-0.5, 0.5, (3, n)) + np.cumsum(steps, axis=0)
+    pairs, vals, hits = _per_frame(Ns, ends, radius, exempt, 0.05)
+    count, bp, bv, got = _all_frames(Ns, ends, radius, exempt, 0.05, len(hits) + 3)
+    assert len(set(map(tuple, pairs))) >= 5  # the least pair changes hands
+    assert count == len(hits) and np.array_equal(got, hits)
+    assert np.array_equal(bp, pairs) and np.array_equal(bv, vals)
+
+
 def test_run_clearance_makes_room_for_every_hit_of_a_crowded_run():
     """More close pairs over the run than the first call has room for: the second call gets them all, in
     frame order, as the single-shape measurement finds them."""
