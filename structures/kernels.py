@@ -641,12 +641,31 @@ def _line_gap(N, ends, i, j):
 
 
 @nb.njit(**_JIT)
+def _order_by(order, key, budget):
+    """Insertion sort of ``order`` (m,) int64 by (key[i], i) in place, giving up after ``budget`` moves
+    (negative: none); returns the moves made (past the budget: the order is left part-sorted)."""
+    moves = 0
+    for oi in range(1, order.shape[0]):
+        i = order[oi]
+        k = key[i]
+        q = oi - 1
+        while q >= 0 and (key[order[q]] > k or (key[order[q]] == k and order[q] > i)):
+            order[q + 1] = order[q]
+            q -= 1
+            moves += 1
+        order[q + 1] = i
+        if 0 <= budget < moves:
+            return moves
+    return moves
+
+
+@nb.njit(**_JIT)
 def _member_boxes(N, ends, radius, lo, hi, order, rank, resort):
     """The members' axis-aligned boxes, each inflated by its radius, into lo, hi (m, 3), m; ``order`` (m,) the
     members by lo x, ties by index (the sweep's order: one order whatever sorts it), rank (m,) each member's
-    place in it. resort: ``order`` holds the last frame's, which an insertion sort mends in about m steps
-    when the members moved little (past 8 m moves it gives up: a shuffled order is the merge sort's);
-    otherwise a merge sort (stable: ties stay in index order)."""
+    place in it. resort: ``order`` holds the last frame's, which an insertion sort mends in about m moves
+    when the members moved little (past 8 m it gives up); otherwise numpy's sort, whose ties the insertion
+    sort then puts in index order."""
     m = ends.shape[0]
     for i in range(m):
         for d in range(3):
@@ -654,23 +673,12 @@ def _member_boxes(N, ends, radius, lo, hi, order, rank, resort):
             x1 = N[d, ends[i, 1]]
             lo[i, d] = min(x0, x1) - radius[i]
             hi[i, d] = max(x0, x1) + radius[i]
-    moves, budget = 0, 8 * m
-    if resort:
-        for oi in range(1, m):
-            i = order[oi]
-            key = lo[i, 0]
-            q = oi - 1
-            while q >= 0 and (lo[order[q], 0] > key or (lo[order[q], 0] == key and order[q] > i)):
-                order[q + 1] = order[q]
-                q -= 1
-                moves += 1
-            order[q + 1] = i
-            if moves > budget:
-                break
-    if not resort or moves > budget:
-        sorted_x = np.argsort(lo[:, 0], kind="mergesort")
+    key = lo[:, 0]
+    if not resort or _order_by(order, key, 8 * m) > 8 * m:
+        sorted_x = np.argsort(key)
         for oi in range(m):  # written out: slice assignment compiles its broadcasting checks (module doc)
             order[oi] = sorted_x[oi]
+        _order_by(order, key, np.int64(-1))  # typed, not a literal: one _order_by compiled
     for oi in range(m):
         rank[order[oi]] = oi
 
