@@ -9,17 +9,14 @@ step with gamma held (``kernels._rk4_steps``, the very kernel ``rk4`` calls); th
 ``structures.kernels`` (:func:`~structures.kernels.closed_loop_steps`). The answers agree with the Python
 path to round-off (the matrix products and the Cholesky are summed in another order than BLAS/LAPACK's):
 tests/test_fastloop.py holds the T-bar and D-bar runs to 1e-12 at every sample (they agree to 1e-15), the
-arm deployment to 1e-12 of each field's scale for 2 s and 1e-11 over its 5 s (4e-12: the Python path
-against itself, its products reordered, differs by 8e-12 — benchmarks/README.md).
+arm deployment to 1e-12 of each field's scale for 2 s (3e-13) and, over its 5 s, to within twice what the
+Python path makes of a start displaced by 1e-15 m at one node (3e-11 m against up to 1e-10 m: the arm's hold
+amplifies round-off 1e5-fold — no other order of summation can agree closer).
 
-Speed (benchmarks/bench_fastloop.py): the arm's 5 s run 71-73x real time end to end, 92-98x for the loop
-alone (77 us a step: RK4 with projection 46 us, controller 31 us); a batch records its samples at once
-(:meth:`FastLoop.reference_nodes`). The kernels' linear algebra is reorganised for speed without changing a
-bit (blocked Cholesky and residual rows, contiguous F M^-1 and bar-force updates, the projection stopping at
-a fixed point): the RK4 kernel is the Python path's too, and the arm's hand-back steps (Newton runs out of
-iterations at t = 1.5 s or 3 s, depending on round-off) make its agreement hang on every bit — a projection
-stopped at the round-off floor instead (~25 us a step less) moved one hand-back and put a 1e-8 difference
-into one sample's gamma (benchmarks/README.md: why, and the warm-start fix that would lift this).
+Speed (benchmarks/bench_fastloop.py): the arm's 5 s run 106x real time end to end (47 ms), 137x for the loop
+alone (63 us a step: RK4 with projection 37 us, controller 26 us); a batch records its samples at once
+(:meth:`FastLoop.reference_nodes`). Newton converges at every step of the arm (``control.projection_l2``'s
+regularisation), so no step goes back to Python there.
 
 Covered (:func:`uncovered` says why not): mode "exact", cost "l2", actuation "gamma", rows on x/y/z only,
 no avoidance, the references tabulated on the run's grid (``Controller.precompute``: a LiveRun with a
