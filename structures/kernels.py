@@ -19,13 +19,14 @@ array slice assignment (broadcasting checks with their messages, ~2.5 s). That t
 ~11.8 s to ~5.4 s on two cores, and the RK4 loop with it 30-50 % faster on multi-bar clusters (the arm,
 random Class-3), the same elsewhere (benchmarks/README.md, bench_coldstart.py).
 
-Speed without changing a bit (issue 14): the RK4 kernel is also the Python path's, and the closed loop's
-agreement between the two paths on the arm hangs on every bit (its Newton hand-backs move with round-off:
-structures.fastloop), so the hot loops were reorganised only in ways that keep each number's sequence of
-roundings: independent sums interleaved (four Cholesky rows, four residual rows at a time), loops interchanged
-where each entry still sums in increasing index (F M^-1, the bar-force updates on a gathered block), work
-arrays allocated once per cluster, and the projection ended at a fixed point. tests/test_fastloop.py checks
-the Cholesky, the substitutions and the residual against the plain sums, bit for bit.
+Speed without changing a bit (issue 14): the RK4 kernel is also the Python path's, so the hot loops were
+reorganised only in ways that keep each number's sequence of roundings: independent sums interleaved (four
+Cholesky rows, four residual rows at a time), loops interchanged where each entry still sums in increasing
+index (F M^-1, the bar-force updates on a gathered block), work arrays allocated once per cluster.
+tests/test_fastloop.py checks the Cholesky, the substitutions and the residual against the plain sums, bit
+for bit. Two changes of the answers within their tolerances came after: the projection ends at 1e-14 or at
+the round-off floor (``_project``), and Eq. 3.28's Newton is regularised (``_projection_l2``, with
+``control.projection_l2``), so that it converges at every step of the thesis's runs.
 
 The numpy-facing forms live elsewhere: ``structures.strings`` (the string law and its inverse),
 ``structures.dynamics.Dynamics`` (accelerations) and ``structures.integrate`` (steppers).
