@@ -29,6 +29,6 @@ if __name__ == "__main__":  # Dask's worker processes import this file again: ru
     best = min((r for r in done.rows if r["reached"] and r["peak_tension_n"] < 500.0), key=lambda r: r["peak_error_m"])
     scenario = scenario_from_dict(case_scenario(sweep, best))  # what the studio opens for that point
     objective = scenario.control["objectives"][0]
-    print(f"least peak error under 500 N: case {best['case']}, psi {objective['psi']}, deployed in "
+    print(f"least peak error under 500 N: case {best['case'] + 1} of {len(done.rows)}, psi {objective['psi']}, deployed in "
           f"{objective['trajectory']['duration']} s")
     print("wrote", ", ".join(p.name for p in [*done.files, *write_plots(sweep, done.rows, out)]))

@@ -3,7 +3,7 @@ on-disk cache (warm), and tell beforehand which of the two it will be.
 
 numba compiles a kernel of :mod:`structures.kernels` on its first call, for that call's argument types,
 and keeps the machine code on disk (``cache=True``; in ``__pycache__`` or ``$NUMBA_CACHE_DIR``). On a clean
-clone, or after ``kernels.py`` changed, the first run therefore compiles: about 9 s on two cores, against
+clone, or after ``kernels.py`` changed, the first run therefore compiles: about 16 s on two cores, against
 a fraction of a second to load. Every caller hands the kernels the same types (float64 and int64 arrays,
 C-contiguous and writable; ``strings.string_arrays``, ``Dynamics``), so each kernel compiles exactly once;
 :func:`warm_up` calls the six that Python calls — the RK4 loop, the projection, the accelerations, the
@@ -29,8 +29,9 @@ __all__ = ["ENTRY_POINTS", "COLD_COMPILE_S", "cache_is_cold", "warm_up", "Warmup
 ENTRY_POINTS = ("_rk4_steps", "_project", "_accel", "string_gammas", "member_clearance", "member_clearance_frames",
                 "closed_loop_steps")
 #: s: what a cold compile of :data:`ENTRY_POINTS` takes on the project's machine (2 cores), for messages
-#: (benchmarks/bench_coldstart.py measures it; the compiled closed loop added about 3 s of it)
-COLD_COMPILE_S = 9
+#: (benchmarks/bench_coldstart.py measures it: the warm-up on an empty cache 16.1-16.4 s on an idle machine,
+#: 2026-12-15; the compiled closed loop is about 3 s of it)
+COLD_COMPILE_S = 16
 
 
 def _dispatchers() -> list:

@@ -1331,13 +1331,6 @@ def _add_sweep_parser(sub) -> None:
     p.set_defaults(run=_cmd_sweep)
 
 
-def _recorded_cases(sweep: Any, out: str) -> int:
-    """How many of ``sweep``'s cases the results folder ``out`` holds rows for (by case key; 0 when new)."""
-    from structures.sweep import cases, results
-
-    return len({c.key for c in cases(sweep)} & set(results.read_rows(Path(out))))
-
-
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from time import perf_counter
 
@@ -1350,7 +1343,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if args.serial and args.workers is not None:
         raise StructureError("--serial: runs the cases one by one in this process; leave out --workers")
     sweep = load_sweep(args.sweep)
-    before = _recorded_cases(sweep, args.out)
+    before = len(runner.recorded(sweep, args.out))  # a file or another sweep's folder refused here, before the bar
     if before:
         print(f"{PROG}: resuming: {before} of {sweep.case_count} cases already recorded in {args.out}",
               file=sys.stderr)
@@ -1365,7 +1358,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:  # the rows of finished cases are in DIR/parts: say so, and how to go on
         if bar is not None:
             bar.close()
-        print(f"{PROG}: interrupted: {_recorded_cases(sweep, args.out)} of {sweep.case_count} cases recorded in "
+        print(f"{PROG}: interrupted: {len(runner.recorded(sweep, args.out))} of {sweep.case_count} cases recorded in "
               f"{args.out}; run the same command again to resume", file=sys.stderr)
         return 130
     finally:
@@ -1660,3 +1653,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     print(f"tracked {r.frames} frames ({r.rate_hz:g} Hz, {structure.n} markers): {lost} marker-frames lost; "
           f"{r.fps:.0f} frames/s; wrote {', '.join(str(f) for f in files)}")
     return 0
+
+
+if __name__ == "__main__":  # python -m studio.cli COMMAND ...: the same as tensegrity COMMAND ...
+    raise SystemExit(main())

@@ -158,7 +158,7 @@ def test_a_cold_cli_run_compiles_each_kernel_once_and_says_so_in_one_line(tmp_pa
     argv = ["simulate", str(ASSETS / "t2d1_deploy.json"), "--out", str(tmp_path / "run"), "--duration", "0.05"]
     cold = _python(SIGNATURES, *argv, cache=cache)
     lines = [line for line in cold.stderr.splitlines() if "compiling the solver" in line]
-    assert lines == ["tensegrity: compiling the solver (first run only, about 9 s)"], cold.stderr
+    assert lines == ["tensegrity: compiling the solver (first run only, about 16 s)"], cold.stderr
     assert cold.stderr.index("compiling the solver") < cold.stderr.index("%|"), "the line comes before the bar"
     report = json.loads(cold.stdout.strip().splitlines()[-1])
     assert report["cold_after"] is False

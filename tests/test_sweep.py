@@ -277,6 +277,32 @@ def test_out_that_is_a_file_refused(tmp_path):
         run_serial(sweep_from_dict(tbar_sweep()), f)
 
 
+def test_cli_refuses_an_out_file_and_another_sweeps_folder_before_its_bar(tmp_path, capsys):
+    """--out a file, or a folder holding another sweep's results (none of its cases this sweep's): one error
+    line, no progress bar drawn, the folder as it was; a folder sharing cases (the sweep extended) resumes."""
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(tbar_sweep()))
+    f = tmp_path / "file"
+    f.write_text("x")
+    code, _, err = run(capsys, "sweep", path, "--out", f, "--serial")
+    assert code == 2 and err.strip() == f"tensegrity: error: --out {f}: exists and is not a folder"
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(tbar_sweep(name="other", parameters=[
+        {"name": "psi", "path": "control.objectives[0].psi", "values": [7, 8]}])))
+    assert run(capsys, "sweep", other, "--out", tmp_path / "o", "--serial", "--quiet")[0] == 0
+    before = {q.name: q.read_bytes() for q in (tmp_path / "o").rglob("*") if q.is_file()}
+    code, _, err = run(capsys, "sweep", path, "--out", tmp_path / "o", "--serial")
+    assert code == 2 and "%|" not in err, err
+    assert err.strip() == (f"tensegrity: error: --out {tmp_path / 'o'}: holds the results of another sweep ('other'):"
+                           f" 2 cases, none of them this one's; choose another folder or move that one")
+    assert {q.name: q.read_bytes() for q in (tmp_path / "o").rglob("*") if q.is_file()} == before
+    more = tmp_path / "more.json"  # the other sweep with a third value: its two cases are reused
+    more.write_text(json.dumps(tbar_sweep(name="other", parameters=[
+        {"name": "psi", "path": "control.objectives[0].psi", "values": [7, 8, 9]}])))
+    code, out, _ = run(capsys, "sweep", more, "--out", tmp_path / "o", "--serial", "--quiet")
+    assert code == 0 and "1 run now, 2 recorded before" in out
+
+
 def test_plots_written_and_page_self_contained(tmp_path):
     from structures.sweep import plots
 
@@ -290,6 +316,18 @@ def test_plots_written_and_page_self_contained(tmp_path):
     assert "http://" not in page.replace("http://www.w3.org/2000/svg", "") and "https://" not in page
     assert page.count("</script>") == 1  # the user's text cannot close the script
     assert "<b>x</b>" not in page.split("<script>")[0]  # shown as text by the script, not as markup
+
+
+def test_constant_metrics_are_named_in_the_title_not_drawn_as_panels():
+    from structures.sweep.plots import varying_metrics
+
+    rows = [{"reached": True, "mass_kg": 20.5, "peak_error_m": 0.1, "min_clearance_m": None},
+            {"reached": True, "mass_kg": 20.5, "peak_error_m": 0.3, "min_clearance_m": None},
+            {"reached": True, "mass_kg": None, "peak_error_m": 0.2, "min_clearance_m": None}]
+    metrics = ["reached", "peak_error_m", "mass_kg", "min_clearance_m"]
+    assert varying_metrics(rows, metrics) == (["peak_error_m", "min_clearance_m"], {"reached": 1.0, "mass_kg": 20.5})
+    flat = [{"reached": True, "mass_kg": 20.5}] * 2  # nothing varies: every panel kept
+    assert varying_metrics(flat, ["reached", "mass_kg"]) == (["reached", "mass_kg"], {})
 
 
 def test_pareto_front_by_hand():
@@ -389,8 +427,9 @@ def test_sweep_page_marks_a_front_of_one_point_and_drops_a_stale_tip(browser, tm
         page.select_option("#y", "peak_tension_n")
         red = page.eval_on_selector_all("#plot circle", "cs => cs.filter(c => c.getAttribute('fill') === "
                                                         "'#d62728').map(c => +c.dataset.case)")
-        assert red == [0]  # drawn red, though a polyline of one point shows nothing
-        box = page.locator('#plot circle[data-case="2"]').bounding_box()
+        assert red == [1]  # case 0 of the rows, "case 1" for people: drawn red, though a polyline of one point
+        assert "numbered from 1" in page.locator("#desc").text_content()  # shows nothing
+        box = page.locator('#plot circle[data-case="3"]').bounding_box()
         x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
         page.mouse.move(x, y)
         assert page.locator("#tip").is_visible()

@@ -118,7 +118,7 @@ def test_example_08_sweeps_the_arm_and_loads_the_best_case(tmp_path):
     assert p.returncode == 0, p.stderr
     lines = p.stdout.splitlines()
     assert lines[0].startswith("9 cases, 9 run on ") and len([ln for ln in lines if ln.startswith("psi ")]) == 9
-    assert "least peak error under 500 N: case 8, psi 80, deployed in 3.0 s" in p.stdout
+    assert "least peak error under 500 N: case 9 of 9, psi 80, deployed in 3.0 s" in p.stdout
     assert {"results.parquet", "sweep.html", "sweep_pareto.png"} <= {f.name for f in (tmp_path / "arm").iterdir()}
 
 

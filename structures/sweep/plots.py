@@ -85,6 +85,21 @@ def _scatter(ax: Any, rows: Sequence[dict], x: str, y: str) -> None:
     ax.grid(alpha=0.3)
 
 
+def varying_metrics(rows: Sequence[dict], metrics: Sequence[str]) -> tuple[list[str], dict[str, float]]:
+    """The metrics whose figure differs between the rows (in order) and those with one value in every row that
+    has it ({metric: value}): a panel of a constant (the arm's mass, "reached" 1 everywhere) is a flat line on
+    an invented range. A metric no row has counts as varying (its panel says it is empty); when every metric
+    is constant all are kept as panels."""
+    varying, same = [], {}
+    for m in metrics:
+        values = {_number(r.get(m)) for r in rows} - {None}
+        if len(values) == 1:
+            same[m] = values.pop()
+        else:
+            varying.append(m)
+    return (varying, same) if varying else (list(metrics), {})
+
+
 def metric_figure(rows: Sequence[dict], parameter: str, metrics: Sequence[str], title: str = "") -> Any:
     """A matplotlib Figure: one panel per metric against ``parameter``."""
     from matplotlib.figure import Figure
@@ -151,7 +166,8 @@ th{cursor:pointer;background:#f4f4f4}
 const DATA = __DATA__;
 const rows = DATA.rows, cols = DATA.columns, sense = DATA.sense;
 document.getElementById("title").textContent = DATA.name;
-document.getElementById("desc").textContent = DATA.description + " (" + rows.length + " cases)";
+document.getElementById("desc").textContent = DATA.description + " (" + rows.length +
+  " cases, numbered from 1 here as in the studio; results.csv's case column counts from 0)";
 const num = v => (typeof v === "number" && isFinite(v)) ? v : (typeof v === "boolean" ? +v : null);
 const colour = {ok: "#1f77b4", diverged: "#ff7f0e"};
 const sx = document.getElementById("x"), sy = document.getElementById("y");
@@ -232,9 +248,13 @@ def _embedded(value: Any) -> str:
 
 
 def html_page(sweep: Sweep, rows: Sequence[dict]) -> str:
-    """The interactive page: every row, every column, axes to choose, the front of the chosen pair."""
+    """The interactive page: every row, every column, axes to choose, the front of the chosen pair. Cases are
+    numbered for people there, from 1 (the studio's "case 1 of 9"; the files' case column counts from 0)."""
     columns = ["case", *(p.name for p in sweep.parameters), "status", "message", *sweep.metrics]
     clean = [{c: (_number(r.get(c)) if isinstance(r.get(c), float) else r.get(c)) for c in columns} for r in rows]
+    for r in clean:
+        if isinstance(r["case"], int):
+            r["case"] += 1
     data = {"name": sweep.name or sweep.source, "description": sweep.description, "columns": columns,
             "rows": clean, "sense": metrics_mod.SENSE, "x": sweep.pareto[0], "y": sweep.pareto[1]}
     return _PAGE.replace("__TITLE__", html.escape(sweep.name or "sweep")).replace("__DATA__", _embedded(data))
@@ -244,8 +264,9 @@ def write_plots(sweep: Sweep, rows: Sequence[dict], out: str | Path) -> list[Pat
     """``sweep_<parameter>.png`` per parameter (every metric against it), ``sweep_pareto.png`` (the two metrics
     of ``sweep.pareto``) and ``sweep.html`` (interactive) in ``out``; returns the paths."""
     out = Path(out)
-    shown = [m for m in sweep.metrics if m != "wall_s"] or list(sweep.metrics)
-    paths = [_save(metric_figure(rows, p.name, shown, f"{sweep.name}: metrics against {p.name}"),
+    shown, same = varying_metrics(rows, [m for m in sweep.metrics if m != "wall_s"] or list(sweep.metrics))
+    note = ("\nthe same in every case: " + ", ".join(f"{m} = {v:.4g}" for m, v in same.items())) if same else ""
+    paths = [_save(metric_figure(rows, p.name, shown, f"{sweep.name}: metrics against {p.name}{note}"),
                    out / f"sweep_{p.name}.png") for p in sweep.parameters]
     a, b = sweep.pareto
     paths.append(_save(pareto_figure(rows, a, b), out / "sweep_pareto.png"))
