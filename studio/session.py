@@ -314,6 +314,9 @@ class Session:
         #: its objectives (edit, preset, file, undo, redo): panels drop or refresh what belonged to the old one
         self.design_listeners: list[Callable[[], None]] = []
         self.design_version = 0  # counts those changes: work begun on an older design is stale
+        #: called (before it is drawn) when the tab is about to show its run: Run, play, a seek, a frame step;
+        #: a panel that hides the design for a view of its own (the sweep board) gives the design view back
+        self.show_listeners: list[Callable[[], None]] = []
         # simulation
         self.live: LiveRun | None = None
         self.horizon = 0
@@ -451,12 +454,16 @@ class Session:
         self.design_version += 1
         self.autosave()
         self.draw()
-        for listener in list(self.design_listeners):
+        self._call(self.design_listeners)
+        self.on_change()
+
+    def _call(self, listeners: list[Callable[[], None]]) -> None:
+        """Call each of ``listeners``; one that raises is said in a notification, the others still run."""
+        for listener in list(listeners):
             try:
                 listener()
             except Exception as exc:  # noqa: BLE001 - one panel's refresh must not undo the change
                 self.notify("refresh failed", str(exc) or type(exc).__name__, True)
-        self.on_change()
 
     # -- the edits a user makes ----------------------------------------------------------------------------
     def add_member(self, kind: str) -> bool:
@@ -788,6 +795,7 @@ class Session:
         session), unless a later Run or Stop comes first. Returns whether it started or was scheduled."""
         from structures import warmup
 
+        self._call(self.show_listeners)
         prep = warmup.current()
         with self.lock:
             self._runs_asked += 1
@@ -861,6 +869,7 @@ class Session:
         if self.live is None:
             self.start()
             return
+        self._call(self.show_listeners)
         if self.play_t >= self.computed_t() - 1e-12 and not self.computing:
             self.play_t = 0.0
         self.playing = True
@@ -879,12 +888,16 @@ class Session:
         self.draw()
 
     def seek(self, t: float) -> None:
+        self._call(self.show_listeners)
         self.play_t = float(min(max(t, 0.0), self.computed_t()))
         self.draw()
 
     def step_frame(self, delta: int) -> None:
         """Pause and show the sample ``delta`` samples after (before, when negative) the one shown, within
         what has been computed: one frame forward or back."""
+        if self.live is None or not self.live.t:
+            return
+        self._call(self.show_listeners)  # outside the lock: a listener takes its panel's lock, then this one
         with self.lock:
             live = self.live
             if live is None or not live.t:

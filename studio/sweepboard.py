@@ -37,20 +37,25 @@ from structures.sweep.spec import Sweep
 from .scene import ray_point_distance
 
 __all__ = ["SweepData", "Axis", "Board", "Placement", "BoardView", "load_folder", "numeric_columns",
-           "column_label", "make_axis", "layout", "placement_for", "pick_point", "readout", "status_counts",
-           "case_design", "case_description", "STATUS", "STATUS_COLORS", "MAX_POINTS"]
+           "column_label", "make_axis", "layout", "placement_for", "pick_point", "readout", "message_text",
+           "recorded", "front_legend", "status_counts", "case_design", "case_description", "STATUS",
+           "STATUS_COLORS", "MAX_POINTS"]
 
 STATUS = "status"  # the colour-by choice that colours points by their row's status
 #: a row's status -> its points' colour (ok and diverged as the sweep's own plots draw them)
 STATUS_COLORS = {metrics_mod.STATUS_OK: (31, 119, 180), metrics_mod.STATUS_DIVERGED: (255, 127, 14),
                  metrics_mod.STATUS_FAILED: (127, 127, 127)}
 NO_FIGURE = (190, 190, 190)  # a point whose colour metric the run does not have
-FRONT = (214, 39, 40)  # the Pareto front: a red line through its points and a red halo around each
+FRONT = (214, 39, 40)  # the Pareto front: a red line through its points and a red ring around each
 AXIS = (60, 60, 60)
 GRID = (215, 215, 215)
 PAD = 0.05  # fraction of the board left free between the axes and the extreme points
 POINT_FRACTION = 0.012  # a point's radius, as a fraction of the board's width
 HALO_SCALE = 1.8  # a front point's halo radius, in point radii
+#: point radii the (opaque) halo's centre stands behind its point's, seen face-on: just more than
+#: sqrt(HALO_SCALE^2 - 1), so the halo's surface is behind the whole visible half of the point and shows as a
+#: red ring around an unmixed point (a translucent halo in front made it a dark dot in a pink disc)
+HALO_BEHIND = 1.1 * math.sqrt(HALO_SCALE ** 2 - 1.0)
 TICKS = 5  # about this many ticks per axis
 DROP = 10.0  # board widths between the design's lowest node and the board's top
 REACH_PX = 6.0  # px: how far outside a point's sphere a click still takes it
@@ -149,13 +154,32 @@ def _show(v: Any) -> str:
     return str(v)
 
 
+def message_text(row: Mapping[str, Any]) -> str:
+    """A row's message without the status it may begin with (``diverged: bar-length ...`` of a diverged
+    row reads ``bar-length ...``: the read-out says the status already)."""
+    message, status = str(row.get("message") or ""), str(row.get("status") or "")
+    prefix = f"{status}: "
+    return message[len(prefix):] if status and message.startswith(prefix) else message
+
+
+def recorded(data: SweepData) -> str:
+    """How many cases the folder holds: ``9 cases (results.parquet)``, or, with fewer rows than the sweep
+    (sweep.json) has cases, ``6 of 9 cases recorded (interrupted ...: run the same sweep command again ...)``."""
+    planned, n = data.sweep.case_count, len(data.rows)
+    if n < planned:
+        return (f"{n} of {planned} cases recorded (interrupted or still running: run the same sweep command "
+                "again to finish)")
+    return f"{n} cases ({data.source})"
+
+
 def readout(data: SweepData, row: Mapping[str, Any]) -> str:
-    """A row as markdown: its case (1-based, of the sweep's count), status and message, parameters, metrics."""
+    """A row as markdown: its case (1-based, of the sweep's planned cases), status and message, parameters,
+    metrics."""
     case = row.get("case")
-    head = f"**case {case + 1} of {len(data.rows)}**" if isinstance(case, int) else "**case ?**"
+    head = f"**case {case + 1} of {data.sweep.case_count}**" if isinstance(case, int) else "**case ?**"
     lines = [f"{head} · {row.get('status', '?')}"]
-    if row.get("message"):
-        lines.append(f"message: {row['message']}")
+    if message_text(row):
+        lines.append(f"message: {message_text(row)}")
     lines += [f"- {column_label(data, p.name)} = {_show(row.get(p.name))}" for p in data.sweep.parameters]
     lines += [f"- {column_label(data, m)}: {_show(row.get(m))}" for m in data.sweep.metrics if m in row]
     return "\n".join(lines)
@@ -183,7 +207,7 @@ def case_description(data: SweepData, row: Mapping[str, Any], base: str) -> str:
     """The loaded case's description: which case, its values first (the base's own text may name others,
     e.g. "in 3 s" where this case deploys in 2 s), then the base's text."""
     case = row.get("case")
-    which = f"case {case + 1} of {len(data.rows)}" if isinstance(case, int) else "a case"
+    which = f"case {case + 1} of {data.sweep.case_count}" if isinstance(case, int) else "a case"
     values = ", ".join(f"{p.name} = {_show(row.get(p.name))}" for p in data.sweep.parameters)
     sweep = data.sweep.name or data.folder.name
     return f"Sweep {sweep!r}, {which}: {values}." + (f" The base scenario, before these values: {base}" if base
@@ -269,7 +293,7 @@ def _colors(data: SweepData, rows: Sequence[dict], colour: str) -> tuple[np.ndar
     one), and the legend."""
     if colour == STATUS:
         cols = np.array([STATUS_COLORS.get(r.get("status"), NO_FIGURE) for r in rows], dtype=np.uint8)
-        return cols.reshape(-1, 3), "colour: status (ok blue, diverged orange, failed grey); Pareto front red"
+        return cols.reshape(-1, 3), "colour: status (ok blue, diverged orange, failed grey)"
     v = np.array([np.nan if _number(r.get(colour)) is None else _number(r.get(colour)) for r in rows], dtype=float)
     finite = v[np.isfinite(v)]
     cols = np.tile(np.array(NO_FIGURE, dtype=np.uint8), (len(rows), 1))
@@ -283,7 +307,7 @@ def _colors(data: SweepData, rows: Sequence[dict], colour: str) -> tuple[np.ndar
     cols[ok] = colormap(u[ok])
     span = f"from {lo:.4g} (purple) to {hi:.4g} (yellow)" if hi > lo else f"all {lo:.4g}"
     span += ", log scale" if log else ""
-    return cols, f"colour: {column_label(data, colour)} {span}; grey: none; Pareto front red"
+    return cols, f"colour: {column_label(data, colour)} {span}; grey: none"
 
 
 def _front_pair(data: SweepData, x: str, y: str) -> tuple[str, str]:
@@ -321,10 +345,20 @@ def layout(data: SweepData, x: str, y: str, colour: str = STATUS, most: int = MA
     colors, legend = _colors(data, [rows[i] for i in shown], colour)
     where = {i: k for k, i in enumerate(shown)}
     front = tuple(sorted((where[i] for i in front_rows), key=lambda k: (uv[k, 0], uv[k, 1])))
-    legend += f" (front of {column_label(data, a)} and {column_label(data, b)})"
+    line = (a, b) == (x, y)
+    legend += "; " + front_legend(column_label(data, a), column_label(data, b), len(front), line)
     titles = (column_label(data, x), column_label(data, y))
-    return Board(tuple(shown), uv, colors, front, (a, b) == (x, y), X, Y, titles, legend, len(rows) - len(both),
+    return Board(tuple(shown), uv, colors, front, line, X, Y, titles, legend, len(rows) - len(both),
                  len(both) - len(shown))
+
+
+def front_legend(a: str, b: str, points: int, line: bool) -> str:
+    """The legend's words for the Pareto front of metrics ``a`` and ``b`` as :class:`BoardView` draws it:
+    ``points`` points ringed in red, joined by a red line when ``line`` and there are two or more."""
+    if not points:
+        return f"no point of the Pareto front of {a} and {b} is drawn"
+    joined = ", joined by a red line" if line and points > 1 else ""
+    return f"Pareto front of {a} and {b}: points ringed in red{joined}"
 
 
 # ====================================================================== in the world
@@ -398,9 +432,10 @@ class BoardView:
         self.points = place.world(board.uv)
         self._add_axes(board, place)
         self._add_spheres("points", self.points, board.colors, self.radius)
-        if board.front:
+        if board.front:  # opaque red spheres behind the front's points: a red ring around each
             halo = np.tile(np.array(FRONT, dtype=np.uint8), (len(board.front), 1))
-            self._add_spheres("front", self.points[list(board.front)], halo, HALO_SCALE * self.radius, 0.35)
+            behind = np.array([0.0, HALO_BEHIND * self.radius, 0.0])  # the camera looks along +y
+            self._add_spheres("front", self.points[list(board.front)] + behind, halo, HALO_SCALE * self.radius)
             if board.front_line and len(board.front) > 1:
                 P = self.points[list(board.front)]
                 seg = np.stack([P[:-1], P[1:]], axis=1).astype(np.float32)
@@ -408,12 +443,12 @@ class BoardView:
                     f"{self.name}/front_line", seg, viser_rgb(np.tile(np.array(FRONT, np.uint8), (len(seg), 2, 1))),
                     thickness=2.0, thickness_units="screen"))
 
-    def _add_spheres(self, what: str, P: np.ndarray, colors: np.ndarray, r: float, opacity: float = 1.0) -> None:
+    def _add_spheres(self, what: str, P: np.ndarray, colors: np.ndarray, r: float) -> None:
         self.handles.append(self.scene.add_batched_meshes_simple(
             f"{self.name}/{what}", self._sphere[0], self._sphere[1],
             batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(P), 1)), batched_positions=P.astype(np.float32),
             batched_scales=np.full(len(P), r, np.float32), batched_colors=viser_rgb(np.asarray(colors, np.uint8)),
-            opacity=opacity if opacity < 1.0 else None, lod="off", cast_shadow=False))
+            lod="off", cast_shadow=False))
 
     def _add_lines(self, what: str, segs: list, place: Placement, color: tuple, width: float,
                    behind: float) -> None:

@@ -95,7 +95,7 @@ def test_the_colour_scale_at_rest_is_the_legends(session):
     assert session.vmax == pytest.approx(T.max()) and T.max() > 1.0
     assert session.drawn_tensions == pytest.approx((T.min(), T.max()))
     text = legend_markdown(session.vmax, session.drawn_tensions)
-    assert f"{T.max():.3g} N · strings drawn {T.min():.3g}-{T.max():.3g} N" in text
+    assert f"{T.max():.3g} N · strings drawn {T.min():.3g} to {T.max():.3g} N" in text
 
 
 def test_drawn_span_counts_only_taut_strings():

@@ -48,3 +48,11 @@ def test_tracking_error_counts_only_the_coordinates_the_reference_sets():
     R[1, 0] = 0.25
     N[2, 1] = 9.0  # a coordinate no objective sets
     assert tracking_error(N, R) == 0.25
+
+
+def test_the_tension_legend_writes_its_range_with_to_not_a_hyphen():
+    from studio.panels.simulate import legend_markdown
+
+    text = legend_markdown(1.0, (1.81e-15, 4.53e-05))
+    assert "strings drawn 1.81e-15 to 4.53e-05 N" in text  # "1.81e-15-4.53e-05" read as a subtraction
+    assert "strings drawn" not in legend_markdown(1.0, None)  # no taut string drawn: no range

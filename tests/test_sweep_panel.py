@@ -22,6 +22,7 @@ from structures.sweep import run_serial, sweep_from_dict
 from studio import sweepboard as sb
 from studio.panels import Context
 from studio.panels import sweep as panel_mod
+from tests.browser.conftest import wait_until  # polls a condition; its timeout only bounds a hang
 from tests.conftest import recording_session
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
@@ -70,6 +71,29 @@ def test_an_unfinished_sweep_is_read_from_its_parts(folder, tmp_path):
     d = sb.load_folder(copy)
     assert d.source == "parts/"
     assert [(r["psi"], r["theta"]) for r in d.rows] == CASES
+
+
+def test_an_interrupted_sweep_says_how_many_of_its_cases_were_recorded(folder, data, tmp_path):
+    from structures.sweep import results
+
+    assert sb.recorded(data) == "6 cases (results.parquet)"  # all of them: nothing to finish
+    cut = tmp_path / "interrupted"  # as a sweep killed after four cases leaves it: parts/, no results.parquet
+    cut.mkdir()
+    shutil.copy(folder / "sweep.json", cut / "sweep.json")
+    results.write_part(cut, list(data.rows[:4]), results.schema(data.sweep))
+    d = sb.load_folder(cut)
+    assert sb.recorded(d) == ("4 of 6 cases recorded (interrupted or still running: run the same sweep command "
+                              "again to finish)")
+    assert sb.readout(d, d.rows[3]).startswith("**case 4 of 6** · ok")  # of the sweep's cases, not of the rows
+
+
+def test_a_message_is_not_prefixed_by_the_status_it_repeats(data):
+    row = {**data.rows[2], "status": "diverged", "message": "diverged: bar-length constraint violation blew up"}
+    assert sb.message_text(row) == "bar-length constraint violation blew up"
+    text = sb.readout(data, row)
+    assert "**case 3 of 6** · diverged\nmessage: bar-length constraint violation blew up\n" in text
+    failed = sb.readout(data, data.rows[0])  # a message that does not begin with its status stays whole
+    assert "message: case 1: control.objectives[0].psi: must be positive" in failed
 
 
 def _other_sweeps_results(folder: Path, tmp_path: Path) -> Path:
@@ -177,6 +201,30 @@ def test_the_pareto_front_is_the_rows_no_other_beats_on_both(data):
 
     assert sorted(board.rows[k] for k in board.front) == sorted(i for i in ok if not beaten(i))
     assert len(board.front) == 2  # the lowest error (psi 2, theta 3) and the lowest tension (psi 2, theta 1)
+
+
+def test_the_legend_says_the_front_as_it_is_drawn_ringed_in_red(server, data):
+    board = sb.layout(data, "final_error_m", "peak_tension_n")
+    assert board.front_line and len(board.front) == 2
+    assert board.legend.endswith("; Pareto front of final error (m) and peak tension (N): points ringed in red, "
+                                 "joined by a red line")
+    marked = sb.layout(data, "psi", "theta")  # the sweep's own pair, marked but not joined
+    assert marked.legend.endswith("; Pareto front of final error (m) and peak tension (N): points ringed in red")
+    view = sb.BoardView(server.scene, "/test_board")
+    view.show(board, sb.placement_for((np.zeros(3), np.ones(3))))
+    try:
+        (halo,) = [h for h in view.handles if h.name == "/test_board/front"]
+        assert halo.opacity is None  # opaque: the red the legend says, not pink
+        assert tuple(halo.batched_colors[0]) == tuple(sb.viser_rgb(np.array([sb.FRONT], np.uint8))[0])
+        front = view.points[list(board.front)]
+        behind = halo.batched_positions - front  # seen face-on (the camera looks along +y)
+        np.testing.assert_allclose(behind[:, [0, 2]], 0.0, atol=1e-6)
+        r, R = view.radius, float(halo.batched_scales[0])
+        # behind the whole visible half of its point: a red ring around the point's own colour
+        assert R == pytest.approx(sb.HALO_SCALE * r)
+        assert np.all(behind[:, 1] > np.sqrt(R ** 2 - r ** 2)), (behind[:, 1], r, R)
+    finally:
+        view.hide()
 
 
 def test_a_log_axis_when_positive_values_span_decades():
@@ -305,6 +353,34 @@ def test_changing_the_columns_while_browsing_redraws_the_board(tab):
     _choose_axes(panel, "psi", "final_error_m")  # viser runs the update callbacks of a server-side set
     assert panel.board.rows == (2, 3, 4, 5) and len(panel.view.points) == 4
     assert "2 cases without both figures are not drawn" in panel.legend.content
+
+
+@pytest.mark.parametrize("show", [
+    lambda sess: sess.start(),  # Run
+    lambda sess: sess.play(),  # play (a run is started when there is none)
+    lambda sess: sess.seek(0.0),  # the timeline, a contact event of the Clearance folder
+])
+def test_showing_the_run_while_browsing_leaves_the_board_first(tab, show):
+    sess, ctx, panel = tab
+    _choose_axes(panel, "psi", "theta")
+    panel_mod.browse(ctx, panel)
+    assert panel.browsing and not sess.view.nodes.visible and not panel.back.disabled
+    show(sess)
+    assert not panel.browsing and len(panel.view.points) == 0 and panel.board is None  # the board is gone
+    assert sess.view.nodes.visible and sess.view.bars.visible and sess.view.strings.visible
+    assert panel.back.disabled and not panel.browse.disabled
+    sess.stop()
+
+
+def test_a_frame_step_while_browsing_leaves_the_board_first(tab):
+    sess, ctx, panel = tab
+    assert sess.start()
+    wait_until(lambda: sess.live is not None and len(sess.live.t) > 2, what="a few samples")
+    panel_mod.browse(ctx, panel)
+    assert panel.browsing
+    sess.step_frame(1)
+    assert not panel.browsing and sess.view.nodes.visible
+    sess.stop()
 
 
 def test_a_design_change_while_browsing_brings_the_design_back(tab):

@@ -40,7 +40,7 @@ def legend_markdown(vmax: float, drawn: tuple[float, float] | None = None) -> st
     cols = colormap(np.linspace(0, 1, 8))
     blocks = "".join(f'<span style="background:rgb({r},{g},{b});display:inline-block;width:14px;height:10px">'
                      f"</span>" for r, g, b in cols)
-    now = f" · strings drawn {drawn[0]:.3g}-{drawn[1]:.3g} N" if drawn else ""
+    now = f" · strings drawn {drawn[0]:.3g} to {drawn[1]:.3g} N" if drawn else ""  # "-" would read as a sign
     r, g, b = (int(v) for v in CONTACT)
     contact = (f'<span style="background:rgb({r},{g},{b});display:inline-block;width:14px;height:10px"></span> '
                "members in contact or within the clearance margin (Clearance folder)")

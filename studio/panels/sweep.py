@@ -2,9 +2,10 @@
 (:mod:`studio.sweepboard`), a scatter plot in the scene whose points load their case.
 
 "Browse the sweep" hides the design, draws the board (the chosen columns on x and y, points coloured by
-status or by a metric, the Pareto front in red) and frames the camera on it; a click on a point shows its
+status or by a metric, the Pareto front ringed in red) and frames the camera on it; a click on a point shows its
 case (parameters and metrics) and loads its design and scenario as a file would load (undoable), the
-design view coming back with the camera the user had; "Back to the design" returns without loading. The
+design view coming back with the camera the user had; "Back to the design" returns without loading, and so
+does anything that shows the run (Run, play, a seek, a frame step: :attr:`Session.show_listeners`). The
 board takes the scene's clicks while it is shown through :attr:`studio.scene.StructureView.pickers` (the
 design's one click handler asks it first), so a click on the board never selects or adds anything of the
 hidden design.
@@ -24,7 +25,7 @@ from structures.model import StructureError
 from .. import framing
 from ..session import run_settings_of
 from ..sweepboard import STATUS, Board, BoardView, Placement, SweepData, case_design, column_label, layout, \
-    numeric_columns, placement_for, readout, status_counts
+    numeric_columns, placement_for, readout, recorded, status_counts
 from ..text import md_text
 from . import Context
 from .view import FOV_DEG, apply_pose, visible_fraction
@@ -80,8 +81,8 @@ def _make_controls(ctx: Context, data: SweepData) -> SweepPanel:
     labels = {column_label(data, c): c for c in columns}
     names = {c: lab for lab, c in labels.items()}
     with gui.add_folder("Sweep"):
-        gui.add_markdown(f"**{md_text(data.sweep.name or data.folder.name, 200)}** — {len(data.rows)} cases "
-                         f"({md_text(data.source, 40)})")
+        name = md_text(data.sweep.name or data.folder.name, 200)
+        gui.add_markdown(f"**{name}** — {md_text(recorded(data), 200)}")
         counts = gui.add_markdown(md_text(status_counts(data.rows), 200))
         if columns:
             x0, y0 = _default_axes(data, columns)
@@ -267,5 +268,6 @@ def build(ctx: Context, data: SweepData) -> SweepPanel:
             panel.loaded = None
 
     session.design_listeners.append(design_changed)
+    session.show_listeners.append(lambda: back(ctx, panel))  # Run, play, a seek: the design and its run show
     session.view.pickers.insert(0, _claim(ctx, panel))  # first: while shown, the board takes every click
     return panel

@@ -226,7 +226,7 @@ def test_the_legend_reads_the_range_the_strings_are_drawn_over(open_tab):
     assert T.min() > 0 and T.max() > 2.0  # the report's case: a scale well beyond 1 N
     legend = tab.page.get_by_text(re.compile(r"^tension 0")).first
     legend.wait_for(timeout=HANG_MS)
-    want = f"{T.max():.3g} N · strings drawn {T.min():.3g}-{T.max():.3g} N"
+    want = f"{T.max():.3g} N · strings drawn {T.min():.3g} to {T.max():.3g} N"
     wait_until(lambda: want in legend.inner_text(), what=f"the legend to read {want!r}")
     # and the strings are coloured over that same scale: the brightest is the one at the top of it
     from structures.export.colors import colormap

@@ -1,16 +1,19 @@
 """The sweep board in real headless Chromium: ``tensegrity studio --sweep DIR`` on a tiny T-bar sweep run in
 the test; "Browse the sweep" draws the board (the design hidden, the camera on the board), a click on a
 point where the browser draws it loads that case's design and scenario (its gains show in the Objectives
-form), and "Browse" then "Back to the design" returns to the design untouched."""
+form), "Browse" then "Back to the design" returns to the design untouched, and Run pressed while the board
+is shown leaves it the same way, so the design and its run show."""
 
 from __future__ import annotations
+
+import re
 
 import pytest
 
 from studio.panels.sweep import NOTHING
 from tests.test_sweep_panel import make_folder
 
-from .conftest import CLICK_S, close_notifications, wait_until
+from .conftest import CLICK_S, HANG_MS, close_notifications, wait_until
 
 pytestmark = [
     pytest.mark.browser,
@@ -117,3 +120,28 @@ def test_browse_then_back_returns_to_the_design(open_tab):
     wait_until(lambda: tab.page.evaluate("(n) => window.__viserMutable.nodeRefFromName[n].visible",
                                          "/design/nodes"), what="the design shown again")
     assert tab.session.structure is arm and len(tab.session.history) == history
+
+
+def _shown(tab, name: str) -> bool:
+    """Whether the page has scene node ``name`` mounted and visible."""
+    return bool(tab.page.evaluate("(n) => { const o = window.__viserMutable.nodeRefFromName[n]; "
+                                  "return !!o && o.visible; }", name))
+
+
+def test_run_while_browsing_leaves_the_board_and_shows_the_run(open_tab):
+    tab = open_tab()
+    page, session = tab.page, tab.session
+    duration = page.get_by_label("duration (s)", exact=True)  # a short run of the arm's deployment
+    duration.fill("0.3")
+    duration.press("Enter")
+    wait_until(lambda: session.run_settings["duration"] == 0.3, what="the duration on the server")
+    panel = _browse(tab)
+    close_notifications(page)
+    tab.button("Run (restart)").click()
+    page.get_by_text(re.compile(r"computed 0\.30 s of 0\.30 s .*· done")).wait_for(timeout=HANG_MS)
+    for name in ("/design/nodes", "/design/bars", "/design/strings"):
+        wait_until(lambda: _shown(tab, name), what=f"{name} shown in the page")
+    wait_until(lambda: not tab.mounted(POINTS), what="the board gone from the page")
+    assert not panel.browsing and session.live is not None
+    wait_until(lambda: tab.button("Back to the design").is_disabled(), what="Back to the design disabled")
+    assert tab.button("Browse the sweep").is_enabled()
