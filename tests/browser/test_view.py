@@ -233,8 +233,11 @@ def test_follow_mode_moves_the_camera_with_the_design_and_a_run_is_framed(open_t
         return True
 
     wait_until(run_started, what="the run started by the click")
-    # framed again (the camera glides back, then follows the drifting design: compare the framing, not a pose)
+    # framed again: the camera glides back. Held still meanwhile (a loaded machine plays the drift on while the
+    # page is slow to glide, and the follow below is a test of its own); then played on
+    session.pause()
     framed(tab, "the run")
+    session.play()
     wait_until(lambda: session.play_t > 0.3, what="the run playing")
     # while it plays, the camera moves with the design's centroid (both read from the page)
     cam0, c0 = (np.asarray(v) for v in tab.page.evaluate(_CAMERA_AND_CENTROID_JS))
