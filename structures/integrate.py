@@ -31,8 +31,9 @@ __all__ = ["project_state", "rk4", "dop853", "StepResult", "DIVERGED_BAR_ERROR"]
 #: a relative bar-length error above this after projection means the run has diverged
 DIVERGED_BAR_ERROR = 1e-6
 #: the projection after each RK4 step ends when | |b_i|^2 / l_i^2 - 1 | <= this for every bar (or at the
-#: round-off floor, a few eps: 1e-15 lay on that floor, and steps spent there changed N by an ulp or nothing
-#: at 15 % of the arm's step time; the bars' lengths are then held to 5e-15 of themselves)
+#: round-off floor, a few eps: 1e-15 lay on that floor, and the steps spent there changed N by an ulp or not
+#: at all — the arm's closed-loop RK4 step 42 -> 37 us, T_3D_1's free response 317 -> 133 us; the bars'
+#: lengths are then held to 5e-15 of themselves)
 PROJECT_TOL = 1e-14
 
 

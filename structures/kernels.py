@@ -552,7 +552,7 @@ def _rk4_steps(N, Nd, gamma_in, use_strings, W, dt, nsteps, project, tol,
 # ---------------------------------------------------------------------------------------------- clearance
 #: m^2: a segment whose squared length is at most this is a point (structures.collisions)
 _POINT_SQ = 1e-30
-#: member count up to which a run's clearance keeps each pair's last measurement (2 (m, m) arrays: 32 MB here)
+#: member count up to which a run's clearance keeps each pair's last measurement (2 (m, m) arrays: 36 MB here)
 _CLEARANCE_MEMORY = 1500
 
 
@@ -685,6 +685,15 @@ def _member_boxes(N, ends, radius, lo, hi, order, rank, resort):
 
 
 @nb.njit(**_JIT)
+def _remember(seen, seen_at, travel, i, j, c):
+    """Pair i < j measured at clearance c, m: kept with the members' travel so far (:func:`_sweep`'s memory;
+    nothing when it keeps none)."""
+    if seen.shape[0]:
+        seen[i, j] = c
+        seen_at[i, j] = travel[i] + travel[j]
+
+
+@nb.njit(**_JIT)
 def _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, seed, best_pair, best_val, hit_pair, hit_val,
            offset, seen, seen_at, travel, slack):
     """The sort-and-sweep of :func:`member_clearance` on boxes from :func:`_member_boxes`, hits written from
@@ -718,9 +727,7 @@ def _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, seed, best_p
         s, t, c = _member_pair_clearance(N, ends, radius, i, j)
         if i > j:
             s, t = t, s
-        if seen.shape[0]:
-            seen[seed[0], seed[1]] = c
-            seen_at[seed[0], seed[1]] = travel[seed[0]] + travel[seed[1]]
+        _remember(seen, seen_at, travel, seed[0], seed[1], c)
         best = c
         best_pair[0], best_pair[1] = seed[0], seed[1]
         best_val[0], best_val[1], best_val[2] = s, t, c
@@ -754,9 +761,7 @@ def _sweep(N, ends, radius, exempt, threshold, lo, hi, order, rank, seed, best_p
             s, t, c = _member_pair_clearance(N, ends, radius, i, j)
             if i > j:
                 s, t = t, s
-            if seen.shape[0]:
-                seen[i2, j2] = c
-                seen_at[i2, j2] = travel[i2] + travel[j2]
+            _remember(seen, seen_at, travel, i2, j2, c)
             if c < threshold:
                 if offset + count < cap:
                     hit_pair[offset + count, 0] = i2

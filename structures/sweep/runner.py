@@ -170,44 +170,48 @@ class _Recorder:
             raise exc
 
 
-def recorded(sweep: Sweep, out: str | Path) -> dict[str, dict]:
-    """The rows the results folder ``out`` holds for ``sweep``'s cases, by key (empty when it is new).
-
-    Refused, before anything is run or written: ``out`` a file; ``out`` holding rows of which none is one of
-    this sweep's cases (another sweep's results: writing there would leave its plots and parts beside these).
-    A folder sharing some cases with the sweep is the sweep extended or changed: its rows are reused."""
-    out = Path(out)
+def _folder_rows(sweep: Sweep, out: Path) -> dict[str, dict]:
+    """Every row the results folder ``out`` holds, by key (empty when it is new), after refusing, before
+    anything is run or written: ``out`` a file; ``out`` holding rows of which none is one of this sweep's
+    cases (another sweep's results: writing there would leave its plots and parts beside these). A folder
+    sharing some cases with the sweep is the sweep extended or changed: its rows are reused, the others
+    kept."""
     if out.exists() and not out.is_dir():
         raise StructureError(f"--out {out}: exists and is not a folder")
     if not out.is_dir():
         return {}
     rows = results.read_rows(out)
-    keys = {c.key for c in cases(sweep)}
-    if rows and not keys & set(rows):
-        other = out / "sweep.json"
+    if rows and not {c.key for c in cases(sweep)} & set(rows):
         name = ""
         try:
-            name = str(json.loads(other.read_text()).get("name") or "")
+            name = str(json.loads((out / "sweep.json").read_text()).get("name") or "")
         except (OSError, ValueError, AttributeError):
             pass
         raise StructureError(f"--out {out}: holds the results of another sweep{f' ({name!r})' if name else ''}: "
                              f"{len(rows)} cases, none of them this one's; choose another folder or move that one")
-    return {k: r for k, r in rows.items() if k in keys}
+    return rows
+
+
+def recorded(sweep: Sweep, out: str | Path) -> dict[str, dict]:
+    """The rows the results folder ``out`` holds for ``sweep``'s cases, by key; refused as
+    :func:`_folder_rows` says (the CLI asks before it draws its progress bar)."""
+    keys = {c.key for c in cases(sweep)}
+    return {k: r for k, r in _folder_rows(sweep, Path(out)).items() if k in keys}
 
 
 def _prepare(sweep: Sweep, out: Path | None) -> tuple[list[Case], dict[str, dict]]:
-    """The sweep's cases and the rows ``out`` already holds (:func:`recorded` checks the folder first);
+    """The sweep's cases and every row ``out`` already holds (:func:`_folder_rows`, read once), by key;
     ``sweep.json`` written."""
     all_cases = cases(sweep)
     if out is None:
         return all_cases, {}
-    recorded(sweep, out)
+    rows = _folder_rows(sweep, out)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise StructureError(f"--out {out}: cannot create the folder ({exc.strerror or exc})") from None
     atomic_write_text(out / "sweep.json", json.dumps(sweep.to_dict(), indent=1, allow_nan=False) + "\n")
-    return all_cases, results.read_rows(out)
+    return all_cases, rows
 
 
 def _record(sweep: Sweep, out: Path | None, all_cases: list[Case], recorded: dict[str, dict],
